@@ -1,0 +1,45 @@
+"""Writing outputs safely: atomically (temp file + rename), never over an input file."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterable
+
+from sim.errors import InputError
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "check_not_input"]
+
+
+def check_not_input(out: Path, inputs: Iterable[str | Path]) -> None:
+    """Refuse to write ``out`` when it is one of the input files."""
+    out = Path(out)
+    for p in inputs:
+        p = Path(p)
+        if p.exists() and out.exists() and os.path.samefile(p, out):
+            raise InputError(f"output {out} is an input file; choose another output path")
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temp file in the same folder and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path: str | Path, obj) -> Path:
+    return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Create the virtual environment and install shadowqr with its test extras.
+# libzbar0 (for the zbar decoder) comes from Debian; it is installed when we are root,
+# otherwise the zbar adapter reports itself unavailable and everything else works.
+set -euo pipefail
+PY=${1:-python3}
+VENV=${2:-.venv}
+if ! ldconfig -p 2>/dev/null | grep -q libzbar.so.0; then
+    if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
+        (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends libzbar0) \
+            || echo "setup: could not install libzbar0; the zbar decoder will be unavailable" >&2
+    else
+        echo "setup: libzbar0 missing and not root; the zbar decoder will be unavailable" >&2
+    fi
+fi
+[ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
+"$VENV/bin/python" -m pip install -q --upgrade pip
+"$VENV/bin/python" -m pip install -q -e ".[test]"

@@ -1,0 +1,64 @@
+"""Input checks shared by the numerical core: name the argument and what is allowed."""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+import numpy as np
+
+from sim.errors import InputError, MeshError
+
+__all__ = ["as_points", "as_unit_vectors", "check_mesh", "validate_method", "check_positive_int"]
+
+
+def as_points(points, name: str = "points") -> np.ndarray:
+    """Return ``points`` as a C-contiguous (n, 3) float64 array of finite values."""
+    arr = np.asarray(points, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InputError(f"{name} must have shape (n, 3), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name} contains nan or inf values; pass finite coordinates")
+    return np.ascontiguousarray(arr)
+
+
+def as_unit_vectors(vectors, n: int | None = None, name: str = "normals") -> np.ndarray:
+    """Return ``vectors`` normalised to unit length, shape (n, 3); reject zero vectors."""
+    arr = as_points(vectors, name)
+    if n is not None and arr.shape[0] != n:
+        raise InputError(f"{name} must have one row per point: {arr.shape[0]} rows for {n} points")
+    length = np.linalg.norm(arr, axis=1)
+    if np.any(length < 1e-12):
+        bad = int(np.argmin(length))
+        raise InputError(f"{name}[{bad}] is a zero vector; every {name[:-1]} needs a direction")
+    return arr / length[:, None]
+
+
+def check_mesh(mesh):
+    """Check that ``mesh`` is a non-empty trimesh.Trimesh of triangles and return it."""
+    import trimesh
+
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise MeshError(
+            f"expected a triangle mesh (trimesh.Trimesh), got {type(mesh).__name__}; "
+            "load files with carve.mesh.load_mesh"
+        )
+    if len(mesh.faces) == 0:
+        raise MeshError("the mesh has no triangles")
+    if mesh.faces.ndim != 2 or mesh.faces.shape[1] != 3:
+        raise MeshError("the mesh must be made of triangles")
+    return mesh
+
+
+def validate_method(method: str, methods: Iterable[str], what: str = "method") -> str:
+    """Return ``method`` if it is one of ``methods``, else raise naming the allowed ones."""
+    allowed = list(methods)
+    if method not in allowed:
+        raise InputError(f"unknown {what} {method!r}; choose one of: {', '.join(map(str, allowed))}")
+    return method
+
+
+def check_positive_int(value, name: str) -> int:
+    """Return ``value`` as an int >= 1, or raise naming the argument."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise InputError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
