@@ -51,7 +51,8 @@ def load_mesh(path: str | Path, *, scale: float = 1.0, merge: bool = True) -> tr
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise MeshError(f"{path.name}: the file holds no triangles")
     if merge:
-        loaded.merge_vertices()
+        # by position: OBJ files split vertices at UV and normal seams
+        loaded.merge_vertices(merge_tex=True, merge_norm=True)
     if scale != 1.0:
         loaded.apply_scale(scale)
     return loaded
