@@ -23,7 +23,7 @@ DEFAULT_PAYLOAD = "https://example.org/shadowqr"
 DEFAULT_VERSION = 4
 DEFAULT_ECC = "M"
 DEFAULT_MODULE_MM = 1.2
-DEFAULT_DEPTH_MM = 2.0
+DEFAULT_DEPTH_MM = 3.0
 DEFAULT_QUIET_ZONE = 4
 DEFAULT_FLOOR_MM = 2.0
 DEFAULT_PX_PER_MODULE = 8
@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--version", type=int, default=DEFAULT_VERSION, help="QR version 1-40 (default 4)")
     parser.add_argument("--ecc", default=DEFAULT_ECC, help="error-correction level L, M, Q or H (default M)")
     parser.add_argument("--module-size", type=float, default=DEFAULT_MODULE_MM, help="module size, mm (default 1.2)")
-    parser.add_argument("--depth", type=float, default=DEFAULT_DEPTH_MM, help="pocket depth, mm (default 2.0)")
+    parser.add_argument("--depth", type=float, default=DEFAULT_DEPTH_MM, help="pocket depth, mm (default 3.0)")
     parser.add_argument("--material", default=None, help="built-in material (default pla-white-measured)")
     parser.add_argument("--engine", default="ao", choices=("ao", "path"), help="render engine (default ao)")
     parser.add_argument("--px-per-module", type=int, default=DEFAULT_PX_PER_MODULE, help="render pixels a module")
