@@ -1,0 +1,241 @@
+"""Render a mesh to an sRGB 8-bit PNG, as a camera would photograph it.
+
+The default view is orthographic, looking along -Z at the centre of the mesh's bounding
+box, wide enough to hold the whole mesh. The PNG is sRGB-encoded 8-bit gray (as a
+camera stores a photo); gray inside shadowqr is linear.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from carve.files import atomic_write_bytes, check_not_input
+from carve.mesh import load_mesh
+from sim.camera import Camera
+from sim.errors import InputError
+from sim.material import DEFAULT_MATERIAL, MATERIALS
+from sim.render import (
+    BOUNCES_FROM_MATERIAL,
+    DEFAULT_ENGINE,
+    DEFAULT_N_RAYS,
+    DEFAULT_SPP,
+    DEFAULT_SUPERSAMPLE,
+    RENDER_ENGINES,
+    DirectionalLight,
+    render,
+)
+
+__all__ = ["add_arguments", "run", "default_camera", "DEFAULT_VIEW_DIR", "DEFAULT_SIZE", "FIT_MARGIN"]
+
+#: Default viewing direction: straight down.
+DEFAULT_VIEW_DIR = (0.0, 0.0, -1.0)
+#: Default image size (width_px, height_px).
+DEFAULT_SIZE = (320, 320)
+#: Extra room around the mesh when the view is fitted to it (fraction of its extent).
+FIT_MARGIN = 0.05
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected x,y,z numbers, got {text!r}") from None
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected three finite numbers x,y,z, got {text!r}")
+    return values
+
+
+def _size(text: str) -> tuple[int, int]:
+    parts = text.lower().split("x")
+    try:
+        values = [int(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH in pixels (e.g. 320x240), got {text!r}") from None
+    if len(values) == 1:
+        values = values * 2
+    if len(values) != 2 or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"expected WxH with both >= 1 pixel, got {text!r}")
+    return values[0], values[1]
+
+
+def _bounces(text: str):
+    if text == BOUNCES_FROM_MATERIAL:
+        return BOUNCES_FROM_MATERIAL
+    if text.lower() in ("none", "converged"):
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected {BOUNCES_FROM_MATERIAL!r}, 'converged' or an integer >= 0, got {text!r}"
+        ) from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"bounces must be >= 0, got {value}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("mesh", help="mesh file (STL, OBJ, PLY, OFF, 3MF, glTF), mm")
+    parser.add_argument("--out", required=True, help="output PNG (sRGB 8-bit gray)")
+    parser.add_argument("--scale", type=float, default=1.0, help="file units to mm (default 1)")
+    parser.add_argument("--engine", choices=list(RENDER_ENGINES), default=DEFAULT_ENGINE,
+                        help=f"ao (embree, ours) or path (Mitsuba); default {DEFAULT_ENGINE}")
+    parser.add_argument("--material", choices=list(MATERIALS), default=DEFAULT_MATERIAL,
+                        help=f"built-in material (default {DEFAULT_MATERIAL})")
+    parser.add_argument("--bounces", type=_bounces, default=BOUNCES_FROM_MATERIAL,
+                        help="inter-reflections: 'material' (default), 'converged' or an integer")
+    view = parser.add_argument_group("camera")
+    view.add_argument("--view-dir", type=_triple, default=DEFAULT_VIEW_DIR, metavar="X,Y,Z",
+                      help="viewing direction before tilt (default 0,0,-1: looking down)")
+    view.add_argument("--target", type=_triple, default=None, metavar="X,Y,Z",
+                      help="point at the image centre (default: the mesh's bounding-box centre)")
+    view.add_argument("--distance", type=float, default=None,
+                      help="eye to target, mm (default: outside the mesh, fitted for perspective); "
+                      "orthographic rays start on the eye's plane, so keep the eye outside the mesh")
+    view.add_argument("--tilt", type=float, default=0.0, help="tilt of the view about the target, degrees")
+    view.add_argument("--azimuth", type=float, default=0.0,
+                      help="which way the tilt goes: 0 lowers the camera towards the image bottom, degrees")
+    proj = view.add_mutually_exclusive_group()
+    proj.add_argument("--ortho-width", type=float, default=None, metavar="MM",
+                      help="orthographic view width, mm (default: fits the mesh)")
+    proj.add_argument("--fov", type=float, default=None, metavar="DEG",
+                      help="perspective camera with this vertical field of view, degrees")
+    view.add_argument("--size", type=_size, default=DEFAULT_SIZE, metavar="WxH",
+                      help=f"image size in pixels (default {DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})")
+    light = parser.add_argument_group("light")
+    light.add_argument("--ambient", type=float, default=1.0, help="uniform sky radiance (default 1)")
+    light.add_argument("--light-dir", type=_triple, default=None, metavar="X,Y,Z",
+                       help="directional light, direction towards it")
+    light.add_argument("--light-irradiance", type=float, default=None,
+                       help="its irradiance relative to the sky (default 1 with --light-dir)")
+    sensor = parser.add_argument_group("sampling and sensor")
+    sensor.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="Gaussian noise, linear gray")
+    sensor.add_argument("--blur", type=float, default=0.0, metavar="PX", help="Gaussian blur sigma, pixels")
+    sensor.add_argument("--background", type=float, default=0.0, help="gray where the mesh is missed")
+    sensor.add_argument("--supersample", type=int, default=DEFAULT_SUPERSAMPLE,
+                        help=f"camera samples per pixel per axis, ao engine (default {DEFAULT_SUPERSAMPLE})")
+    sensor.add_argument("--rays", type=int, default=DEFAULT_N_RAYS,
+                        help=f"hemisphere rays per sample, ao engine (default {DEFAULT_N_RAYS})")
+    sensor.add_argument("--spp", type=int, default=DEFAULT_SPP,
+                        help=f"samples per pixel, path engine (default {DEFAULT_SPP})")
+    sensor.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    parser.add_argument("--json", action="store_true", help="print a machine-readable summary")
+
+
+def default_camera(
+    bounds: np.ndarray,
+    *,
+    size=DEFAULT_SIZE,
+    view_dir=DEFAULT_VIEW_DIR,
+    target=None,
+    distance: float | None = None,
+    tilt_deg: float = 0.0,
+    azimuth_deg: float = 0.0,
+    ortho_width: float | None = None,
+    fov_deg: float | None = None,
+) -> Camera:
+    """A camera that views a mesh's bounding box ``bounds`` ((2, 3) mm) whole.
+
+    Orthographic unless ``fov_deg`` is given; the view width (orthographic) or distance
+    (perspective) is fitted to the box's corners with :data:`FIT_MARGIN` to spare; the
+    eye of an orthographic camera is placed outside the box.
+    """
+    bounds = np.asarray(bounds, dtype=np.float64)
+    centre = bounds.mean(axis=0)
+    target = centre if target is None else np.asarray(target, dtype=np.float64)
+    corners = np.array([[bounds[i, 0], bounds[j, 1], bounds[k, 2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    reach = float(np.linalg.norm(corners - target, axis=1).max())
+    reach = max(reach, 1e-3)
+    if fov_deg is None:
+        d = distance if distance is not None else 2.0 * reach + 1.0
+        probe = Camera.view_along(target, view_dir, distance=d, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg,
+                                  width_mm=1.0, resolution=size)
+        if ortho_width is None:
+            rel = corners - target
+            half_x = np.abs(rel @ np.asarray(probe.right)).max()
+            half_y = np.abs(rel @ np.asarray(probe.up)).max()
+            ortho_width = 2.0 * max(half_x, half_y * size[0] / size[1]) * (1.0 + FIT_MARGIN)
+            ortho_width = max(ortho_width, 1e-3)
+        return Camera.view_along(target, view_dir, distance=d, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg,
+                                 width_mm=ortho_width, resolution=size)
+    if not (0 < fov_deg < 180):
+        raise InputError(f"--fov must be in (0, 180) degrees, got {fov_deg}")
+    if distance is None:
+        half = math.radians(fov_deg) / 2
+        half = min(half, math.atan(math.tan(half) * size[0] / size[1]))
+        distance = reach * (1.0 + FIT_MARGIN) / math.sin(half)
+    return Camera.view_along(target, view_dir, distance=distance, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg,
+                             fov_deg=fov_deg, resolution=size)
+
+
+def _png_bytes(image: np.ndarray) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:  # pragma: no cover - cv2 encodes any uint8 gray image
+        raise InputError("could not encode the image as PNG")
+    return buf.tobytes()
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    if out.suffix.lower() != ".png":
+        raise InputError(f"--out {out} must end in .png (the render is written as a PNG)")
+    check_not_input(out, [args.mesh])
+    if args.light_irradiance is not None and args.light_dir is None:
+        raise InputError("--light-irradiance needs --light-dir (the direction towards the light)")
+    for name in ("distance", "ortho_width"):
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise InputError(f"--{name.replace('_', '-')} must be > 0 mm, got {value}")
+    mesh = load_mesh(args.mesh, scale=args.scale)
+    camera = default_camera(
+        mesh.bounds, size=args.size, view_dir=args.view_dir, target=args.target, distance=args.distance,
+        tilt_deg=args.tilt, azimuth_deg=args.azimuth, ortho_width=args.ortho_width, fov_deg=args.fov,
+    )
+    light = None
+    if args.light_dir is not None:
+        irr = 1.0 if args.light_irradiance is None else args.light_irradiance
+        light = DirectionalLight(direction=args.light_dir, irradiance=irr)
+    result = render(
+        mesh, camera, engine=args.engine, material=args.material, ambient=args.ambient, light=light,
+        supersample=args.supersample, n_rays=args.rays, bounces=args.bounces, noise_sigma=args.noise,
+        blur_sigma_px=args.blur, background=args.background, seed=args.seed, spp=args.spp,
+    )
+    atomic_write_bytes(out, _png_bytes(result.to_uint8()))
+    summary = {
+        "out": str(out),
+        "mesh": str(args.mesh),
+        "engine": result.engine,
+        "material": result.material.name,
+        "bounces": result.bounces,
+        "samples": result.samples,
+        "size": [camera.width_px, camera.height_px],
+        "camera": {
+            "projection": camera.projection,
+            "eye": list(camera.eye),
+            "forward": list(camera.forward),
+            "up": list(camera.up),
+            "width_mm": camera.width_mm,
+            "fov_deg": camera.fov_deg,
+        },
+        "settings": result.settings,
+        "hit_fraction": float(result.hit.mean()),
+        "mean_gray_on_mesh": float(result.gray[result.hit].mean()) if result.hit.any() else None,
+        "encoding": "sRGB 8-bit gray",
+        "seconds": round(result.seconds, 4),
+    }
+    if args.json:
+        sys.stdout.write(json.dumps(summary, indent=2) + "\n")
+    else:
+        sys.stdout.write(
+            f"wrote {out} ({camera.width_px}x{camera.height_px}, {result.engine} engine, "
+            f"{result.material.name}, {result.seconds:.2f} s)\n"
+        )
+    return 0
