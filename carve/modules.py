@@ -1,0 +1,838 @@
+"""Module optimization: fewer, smaller black blobs within the Reed-Solomon budget.
+
+A carved pocket reads dark only when it is small: an isolated black module darkens
+far more than one inside a big black blob at the same depth. :func:`optimize` makes
+the black modules of a symbol darker in three steps:
+
+1. ``mask``: the data mask (any of the 8 gives a valid code) with the lowest energy.
+2. ``padding``: the padding codewords after the terminator, which decoders ignore
+   (the EC codewords follow them), chosen per mask by coordinate descent to
+   minimise the mean black connectivity of the proxy's kernel; then the best mask.
+   Steps 1 and 2 spend no error-correction budget.
+3. ``flips``: the paper's greedy module optimization (its Eq. 3-6). Black data/EC
+   modules are flipped to white one at a time, each time the flip that lowers
+
+       E_m = (1 - lam) / N * sum_{m black} I(m) / I(m0) + lam * L(Q)
+
+   most, until no flip lowers it. ``I(m)`` is the intensity of black module ``m`` now,
+   ``I(m0)`` before the flips, ``N`` the number of black modules, and
+   ``L(Q) = mean over blocks of (e_b / eps_b) ** 2`` with ``e_b`` the erroneous
+   codewords of block ``b`` and ``eps_b`` its ``max_errors`` (infinite past it).
+   No block spends more than ``max_errors - reserve`` codewords.
+
+Intensities come from a model the caller chooses: a callable ``model(matrix) ->
+(h, w) float`` giving each module's gray or irradiance (lower is darker), outside the
+matrix white. :class:`NeighbourhoodModel` is a fast proxy with a ``radius`` (flips
+are then evaluated on small windows); :class:`AOModel` is the real one, ambient
+occlusion from :mod:`sim` on a pocketed flat plate, to check a result with.
+
+Steps 1-2 change which modules are black, so ``I(m0)`` is undefined across them;
+energies compared across steps (:attr:`StageReport.energy`) use the white surface
+as reference, ``I(m0) = model(all white)``, i.e. (1 - lam) times the mean black
+intensity relative to white, plus lam * L.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from carve.qr import N_MASKS, QRSymbol, with_codewords
+from carve.rs import ec_bit_basis
+from sim.errors import InputError
+from sim.validation import check_positive_int, validate_method
+
+__all__ = [
+    "DEFAULT_LAM",
+    "DEFAULT_RESERVE",
+    "DEFAULT_SEED",
+    "STEPS",
+    "PADDING_PASSES",
+    "ENERGY_TOLERANCE",
+    "PROXY_BASE",
+    "PROXY_EDGE",
+    "PROXY_CORNER",
+    "PROXY_FAR",
+    "AO_DEPTH_MM",
+    "AO_MODULE_MM",
+    "AO_SAMPLES",
+    "AO_N_RAYS",
+    "AO_FLOOR_MM",
+    "AO_BORDER",
+    "IntensityModel",
+    "NeighbourhoodModel",
+    "fit_neighbourhood_model",
+    "AOModel",
+    "BlobStats",
+    "StageReport",
+    "ModuleResult",
+    "blob_stats",
+    "module_energy",
+    "optimize",
+]
+
+DEFAULT_LAM = 0.1
+#: Correctable codewords left unspent in every block.
+DEFAULT_RESERVE = 1
+DEFAULT_SEED = 0
+#: The optimization steps, in the order they run.
+STEPS = ("mask", "padding", "flips")
+#: Coordinate-descent passes over the padding codewords.
+PADDING_PASSES = 2
+#: A flip must lower E_m by more than this to be taken.
+ENERGY_TOLERANCE = 1e-12
+
+#: Proxy defaults, least-squares fit to per-module AO of carved flat plates (1 mm deep
+#: pockets, 1.2 mm modules, 5 x 5 samples, 64 rays; 6 symbols, versions 3-6, with and
+#: without random flips; RMS 0.018): intensity of an isolated black module and what
+#: each black neighbour adds, by offset: edge (1, 0), corner (1, 1), far (2, 0).
+#: Farther neighbours add < 0.002 each.
+PROXY_BASE = 0.259
+PROXY_EDGE = 0.112
+PROXY_CORNER = 0.0144
+PROXY_FAR = 0.0049
+
+#: AOModel defaults: pocket depth, module pitch, samples per module side, rays per
+#: sample, floor left under the pockets and white border (quiet zone) in modules.
+AO_DEPTH_MM = 1.0
+AO_MODULE_MM = 1.2
+AO_SAMPLES = 5
+AO_N_RAYS = 64
+AO_FLOOR_MM = 1.0
+AO_BORDER = 4
+
+#: An intensity model: bool (h, w) matrix, True = black -> (h, w) float, lower darker.
+IntensityModel = Callable[[np.ndarray], np.ndarray]
+
+
+def _neighbour_kernel(edge: float, corner: float, far: float) -> np.ndarray:
+    """(5, 5) weights by offset: edge (1, 0), corner (1, 1), far (2, 0); zero centre."""
+    k = np.zeros((5, 5))
+    d2 = (np.arange(-2, 3)[:, None] ** 2) + (np.arange(-2, 3)[None, :] ** 2)
+    k[d2 == 1] = edge
+    k[d2 == 2] = corner
+    k[d2 == 4] = far
+    return k
+
+
+@dataclass(frozen=True)
+class NeighbourhoodModel:
+    """Fast proxy of a module's darkness from its black neighbourhood.
+
+    A black module's intensity is ``base + sum over black neighbours of their
+    weight``: ``edge`` for the 4 edge neighbours, ``corner`` for the 4 diagonal ones,
+    ``far`` for the 4 at two modules straight out (outside the matrix white). White
+    modules get 1. On a flat plate a pocket floor is darker the more walls surround it:
+    each missing wall lets in light, the defaults are a fit to AO (see
+    :data:`PROXY_BASE`); refit for other depths with :func:`fit_neighbourhood_model`.
+
+    Attributes
+    ----------
+    base, edge, corner, far : float
+        Intensity units (AO for the defaults).
+    radius : int
+        2: a flip changes intensities only this far (modules); :func:`optimize` uses it.
+    """
+
+    base: float = PROXY_BASE
+    edge: float = PROXY_EDGE
+    corner: float = PROXY_CORNER
+    far: float = PROXY_FAR
+
+    radius = 2
+
+    def __post_init__(self) -> None:
+        for name in ("base", "edge", "corner", "far"):
+            v = getattr(self, name)
+            if not np.isfinite(v):
+                raise InputError(f"{name} must be finite, got {v!r}")
+        if not self.base > 0:
+            raise InputError(f"base must be > 0 (the intensity of an isolated black module), got {self.base!r}")
+
+    @property
+    def kernel(self) -> np.ndarray:
+        """(5, 5) float: the neighbour weights, zero centre."""
+        return _neighbour_kernel(self.edge, self.corner, self.far)
+
+    def __call__(self, matrix: np.ndarray) -> np.ndarray:
+        """(h, w) float intensities of the modules of ``matrix`` ((h, w) bool, True black)."""
+        from scipy.ndimage import correlate
+
+        b = np.asarray(matrix, dtype=bool)
+        near = correlate(b.astype(np.float64), self.kernel, mode="constant", cval=0.0)
+        return np.where(b, self.base + near, 1.0)
+
+
+def fit_neighbourhood_model(matrices: Sequence[np.ndarray], intensities: Sequence[np.ndarray]) -> NeighbourhoodModel:
+    """Least-squares :class:`NeighbourhoodModel` from black-module intensities.
+
+    Parameters
+    ----------
+    matrices : sequence of (h, w) bool
+        Symbols, True = black.
+    intensities : sequence of (h, w) float
+        Their per-module intensities (e.g. from :class:`AOModel`); only black modules count.
+
+    Returns
+    -------
+    NeighbourhoodModel
+    """
+    from scipy.ndimage import correlate
+
+    if len(matrices) != len(intensities) or not matrices:
+        raise InputError("need as many intensity arrays as matrices, at least one")
+    rows, target = [], []
+    for m, v in zip(matrices, intensities):
+        b = np.asarray(m, dtype=bool)
+        v = np.asarray(v, dtype=np.float64)
+        if v.shape != b.shape:
+            raise InputError(f"intensities of shape {v.shape} for a {b.shape} matrix")
+        feats = [correlate(b.astype(np.float64), _neighbour_kernel(*unit), mode="constant")[b]
+                 for unit in ((1, 0, 0), (0, 1, 0), (0, 0, 1))]
+        rows.append(np.column_stack([np.ones(int(b.sum()))] + feats))
+        target.append(v[b])
+    a = np.vstack(rows)
+    y = np.concatenate(target)
+    if len(y) < 4:
+        raise InputError("need at least 4 black modules to fit 4 parameters")
+    coef = np.linalg.lstsq(a, y, rcond=None)[0]
+    return NeighbourhoodModel(*(float(c) for c in coef))
+
+
+@dataclass(frozen=True)
+class AOModel:
+    """Ambient occlusion of each module of a symbol carved into a flat plate.
+
+    Black modules become pockets ``depth`` deep in the top of a plate (built on the
+    integer module grid, adjacent black modules merged into rectangles, then scaled:
+    float positions leave slivers); ``samples x samples`` points per module on the
+    pocket floors and the top, AO by :func:`sim.ambient_occlusion`, and per-module
+    Gaussian-weighted means (:func:`sim.measures.module_means_from_samples`).
+
+    Attributes
+    ----------
+    depth : float > 0, mm
+    module : float > 0, mm
+        Module pitch.
+    samples : int >= 1
+        Samples per module side.
+    n_rays : int >= 1
+        AO rays per sample.
+    seed : int >= 0
+    floor : float > 0, mm
+        Material left under the pockets.
+    border : int >= 0, modules
+        White plate around the symbol.
+    material : str, optional
+        If given, return that material's linear gray (``sim.material``) instead of AO.
+    """
+
+    depth: float = AO_DEPTH_MM
+    module: float = AO_MODULE_MM
+    samples: int = AO_SAMPLES
+    n_rays: int = AO_N_RAYS
+    seed: int = 0
+    floor: float = AO_FLOOR_MM
+    border: int = AO_BORDER
+    material: str | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("depth", "module", "floor"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise InputError(f"{name} must be > 0 mm, got {v!r}")
+        check_positive_int(self.samples, "samples")
+        check_positive_int(self.n_rays, "n_rays")
+        if isinstance(self.border, bool) or not isinstance(self.border, (int, np.integer)) or self.border < 0:
+            raise InputError(f"border must be an integer >= 0 modules, got {self.border!r}")
+
+    def plate(self, matrix: np.ndarray):
+        """The carved plate (watertight trimesh, mm) for ``matrix``; x right, y up, top z = thickness."""
+        from carve.pockets import Pocket, pocketed_plate
+
+        b = np.asarray(matrix, dtype=bool)
+        h, w = b.shape
+        q = self.border
+        s = self.module
+        rects = _rectangles(b)
+        pockets = [
+            Pocket(q + c0, q + (h - r1), c1 - c0, r1 - r0, self.depth / s) for r0, r1, c0, c1 in rects
+        ]
+        mesh = pocketed_plate(w + 2 * q, h + 2 * q, (self.depth + self.floor) / s, pockets)
+        mesh.apply_scale(s)
+        return mesh
+
+    def sample_points(self, matrix: np.ndarray) -> np.ndarray:
+        """(h, w, samples, samples, 3) float, mm: sample points on the floors and the top."""
+        b = np.asarray(matrix, dtype=bool)
+        h, w = b.shape
+        n = self.samples
+        s = self.module
+        q = self.border
+        frac = (np.arange(n) + 0.5) / n
+        rows, cols = np.arange(h), np.arange(w)
+        # sample (i, j) of module (r, c): row i runs down the module, like the matrix
+        y = (q + (h - 1 - rows)[:, None] + (1.0 - frac)[None, :]) * s  # (h, n)
+        x = (q + cols[:, None] + frac[None, :]) * s  # (w, n)
+        top = self.depth + self.floor
+        z = np.where(b, top - self.depth, top)  # (h, w)
+        pts = np.empty((h, w, n, n, 3))
+        pts[..., 0] = x[None, :, None, :]
+        pts[..., 1] = y[:, None, :, None]
+        pts[..., 2] = z[:, :, None, None]
+        return pts
+
+    def __call__(self, matrix: np.ndarray) -> np.ndarray:
+        """(h, w) float: per-module mean AO (or gray if ``material``), 1 on open white."""
+        from sim import ambient_occlusion
+
+        try:
+            from sim.measures import module_means_from_samples
+        except ImportError:  # pragma: no cover - sim.measures is part of sim
+            module_means_from_samples = _module_means_local
+        b = np.asarray(matrix, dtype=bool)
+        h, w = b.shape
+        pts = self.sample_points(b)
+        flat = pts.reshape(-1, 3)
+        normals = np.zeros_like(flat)
+        normals[:, 2] = 1.0
+        ao = ambient_occlusion(self.plate(b), flat, normals, n_rays=self.n_rays, seed=self.seed)
+        values = ao.reshape(h, w, self.samples, self.samples)
+        if self.material is not None:
+            from sim.material import get_material
+
+            values = get_material(self.material).gray(values)
+        return module_means_from_samples(values)
+
+
+def _module_means_local(samples: np.ndarray, sigma_samples: float = 1.0) -> np.ndarray:
+    n, m = samples.shape[-2:]
+    wy = np.exp(-0.5 * ((np.arange(n) - (n - 1) / 2) / sigma_samples) ** 2)
+    wx = np.exp(-0.5 * ((np.arange(m) - (m - 1) / 2) / sigma_samples) ** 2)
+    wgt = np.outer(wy, wx)
+    return np.einsum("...ij,ij->...", samples, wgt / wgt.sum())
+
+
+def _rectangles(b: np.ndarray) -> list[tuple[int, int, int, int]]:
+    """Cover the True cells of ``b`` with disjoint rectangles (r0, r1, c0, c1), half-open.
+
+    Row runs, merged downwards while the run below has the same extent.
+    """
+    h, w = b.shape
+    runs: dict[tuple[int, int], int] = {}  # (c0, c1) -> r0 of the open rectangle
+    out = []
+    for r in range(h + 1):
+        row_runs = set()
+        if r < h:
+            c = 0
+            while c < w:
+                if b[r, c]:
+                    c0 = c
+                    while c < w and b[r, c]:
+                        c += 1
+                    row_runs.add((c0, c))
+                else:
+                    c += 1
+        for key in list(runs):
+            if key not in row_runs:
+                out.append((runs.pop(key), r, key[0], key[1]))
+        for key in row_runs:
+            runs.setdefault(key, r)
+    return out
+
+
+@dataclass(frozen=True)
+class BlobStats:
+    """Black blobs (4-connected) of a matrix.
+
+    Attributes
+    ----------
+    n_black : int
+    n_blobs : int
+    sizes : tuple of int
+        Blob sizes in modules, largest first.
+    """
+
+    n_black: int
+    n_blobs: int
+    sizes: tuple[int, ...] = field(repr=False)
+
+    @property
+    def max_size(self) -> int:
+        return self.sizes[0] if self.sizes else 0
+
+    @property
+    def mean_size(self) -> float:
+        return self.n_black / self.n_blobs if self.n_blobs else 0.0
+
+    @property
+    def n_isolated(self) -> int:
+        """Blobs of one module."""
+        return sum(1 for s in self.sizes if s == 1)
+
+    @property
+    def module_weighted_mean_size(self) -> float:
+        """Mean, over black modules, of the size of the blob a module is in."""
+        return float(sum(s * s for s in self.sizes) / self.n_black) if self.n_black else 0.0
+
+
+def blob_stats(matrix) -> BlobStats:
+    """Count and size the 4-connected black blobs of a (h, w) bool matrix (True black)."""
+    from scipy.ndimage import label
+
+    b = np.asarray(matrix, dtype=bool)
+    if b.ndim != 2:
+        raise InputError(f"matrix must be 2-d, got shape {b.shape}")
+    labels, n = label(b)
+    sizes = np.bincount(labels.ravel())[1:]
+    return BlobStats(int(b.sum()), int(n), tuple(int(s) for s in sorted(sizes, reverse=True)))
+
+
+def _loss(errors: np.ndarray, max_errors: np.ndarray) -> float:
+    if np.any(errors > max_errors):
+        return float("inf")
+    ratio = np.divide(errors, max_errors, out=np.zeros(len(errors)), where=max_errors > 0)
+    return float(np.mean(ratio**2))
+
+
+def module_energy(
+    matrix,
+    intensities,
+    reference,
+    errors: Sequence[int],
+    max_errors: Sequence[int],
+    *,
+    lam: float = DEFAULT_LAM,
+) -> float:
+    """The paper's E_m of a matrix (its Eq. 3-6).
+
+    Parameters
+    ----------
+    matrix : (h, w) bool
+        True = black.
+    intensities : (h, w) float
+        I(m) now.
+    reference : (h, w) float
+        I(m0), the intensities before the change (or of a white surface).
+    errors, max_errors : (n_blocks,) int
+        Erroneous codewords of each block and what it survives.
+    lam : float in [0, 1]
+
+    Returns
+    -------
+    float
+        (1 - lam) * mean over black m of I(m) / I(m0) + lam * L(Q); inf past a budget.
+    """
+    b = np.asarray(matrix, dtype=bool)
+    n = int(b.sum())
+    ratio = float(np.sum(np.asarray(intensities)[b] / np.asarray(reference)[b])) / n if n else 0.0
+    return (1.0 - lam) * ratio + lam * _loss(np.asarray(errors), np.asarray(max_errors))
+
+
+@dataclass(frozen=True)
+class StageReport:
+    """The symbol after one optimization step.
+
+    Attributes
+    ----------
+    step : str
+        'original', 'mask', 'padding' or 'flips'.
+    mask : int
+    energy : float
+        E_m with a white reference (comparable across steps).
+    mean_black : float
+        Mean intensity of the black modules, model units (AO for :class:`AOModel`).
+    blobs : BlobStats
+    errors : tuple of int
+        Erroneous codewords per block (flips only).
+    """
+
+    step: str
+    mask: int
+    energy: float
+    mean_black: float
+    blobs: BlobStats
+    errors: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class ModuleResult:
+    """What :func:`optimize` made.
+
+    Attributes
+    ----------
+    symbol : QRSymbol
+        The error-free symbol after the mask and padding steps (what the flips are
+        errors against; its ``matrix`` decodes without using any budget).
+    matrix : (h, w) bool
+        The final matrix, True = black: ``symbol.matrix`` with ``flipped`` set white.
+    flipped : (k, 2) int
+        (row, column) of the flipped modules, in the order they were flipped.
+    energy_before, energy_after : float
+        E_m of the flip step (paper's definition, reference = before the flips).
+    budget_used : tuple of int
+        Erroneous codewords per block.
+    budget : tuple of int
+        Codewords each block may spend: max_errors - reserve (at least 0).
+    stages : tuple of StageReport
+        The input symbol and the symbol after each step that ran.
+    """
+
+    symbol: QRSymbol
+    matrix: np.ndarray = field(repr=False)
+    flipped: np.ndarray = field(repr=False)
+    energy_before: float = 0.0
+    energy_after: float = 0.0
+    budget_used: tuple[int, ...] = ()
+    budget: tuple[int, ...] = ()
+    stages: tuple[StageReport, ...] = ()
+
+
+def _model_values(model: IntensityModel, matrix: np.ndarray) -> np.ndarray:
+    values = np.asarray(model(matrix), dtype=np.float64)
+    if values.shape != matrix.shape:
+        raise InputError(f"the intensity model returned shape {values.shape} for a {matrix.shape} matrix")
+    if not np.all(np.isfinite(values)) or np.any(values <= 0):
+        raise InputError("the intensity model must return finite intensities > 0")
+    return values
+
+
+def _stage(step, symbol_mask, matrix, model, white, errors, max_errors, lam) -> StageReport:
+    values = _model_values(model, matrix)
+    energy = module_energy(matrix, values, white, errors, max_errors, lam=lam)
+    mean_black = float(values[matrix].mean()) if matrix.any() else 0.0
+    return StageReport(step, int(symbol_mask), energy, mean_black, blob_stats(matrix), tuple(int(e) for e in errors))
+
+
+@dataclass(frozen=True)
+class _PaddingPlan:
+    """What the padding search needs that does not depend on the mask.
+
+    For each free codeword: the (P, 2) modules that change with it (its own 8, MSB
+    first, then its block's EC modules), the bits those take for each of the 256
+    values relative to the current EC (EC is GF(2)-linear in the data), and the
+    module pairs within the kernel radius among them.
+    """
+
+    free: tuple[tuple[int, int], ...]
+    pcoords: dict
+    ec_flip_bits: dict  # (k, pos) -> (256, 8 n_ec) bool: EC bits flipped by value v
+    ec_tables: dict  # (k, pos) -> (256, n_ec) int: EC codewords contributed by value v
+    pairs: dict  # (k, pos) -> (P, P) sparse symmetric kernel weights among the P modules
+
+
+def _codeword_coords(symbol: QRSymbol) -> dict[tuple[int, int], np.ndarray]:
+    """(block, codeword) -> (8, 2) module coordinates, bit 7 first."""
+    cmap = symbol.codeword_map
+    rr, cc = np.nonzero(cmap[..., 0] >= 0)
+    order = np.lexsort((-cmap[rr, cc, 2], cmap[rr, cc, 1], cmap[rr, cc, 0]))
+    rr, cc = rr[order], cc[order]
+    blk, idx = cmap[rr, cc, 0], cmap[rr, cc, 1]
+    starts = np.flatnonzero(np.r_[True, (blk[1:] != blk[:-1]) | (idx[1:] != idx[:-1])])
+    ends = np.r_[starts[1:], len(rr)]
+    return {(int(blk[a]), int(idx[a])): np.stack([rr[a:e], cc[a:e]], axis=1) for a, e in zip(starts, ends)}
+
+
+def _padding_plan(symbol: QRSymbol, kernel: np.ndarray) -> _PaddingPlan:
+    from scipy.sparse import csr_matrix
+
+    radius = kernel.shape[0] // 2
+    free = tuple(symbol.free_codewords())
+    coords = _codeword_coords(symbol)
+    values = np.arange(256)
+    lsb_bits = (values[:, None] >> np.arange(8)[None, :]) & 1  # (256, 8), bit b = 1 << b
+    msb = np.arange(7, -1, -1)
+
+    def close_pairs(pa, pb, same):
+        d = pa[:, None, :] - pb[None, :, :]
+        close = np.abs(d).max(axis=2) <= radius
+        if same:
+            close = np.triu(close, 1)
+        ia, ib = np.nonzero(close)
+        return ia, ib, kernel[d[ia, ib, 0] + radius, d[ia, ib, 1] + radius]
+
+    by_block: dict[int, list[int]] = {}
+    for k, i in free:
+        by_block.setdefault(k, []).append(i)
+    pcoords, flips, tables, pairs = {}, {}, {}, {}
+    for k, positions in by_block.items():
+        blk = symbol.blocks[k]
+        e_coords = np.concatenate([coords[(k, blk.n_data + e)] for e in range(blk.n_ec)])
+        ea, eb, ew = close_pairs(e_coords, e_coords, True)
+        basis = ec_bit_basis(blk.n_data, blk.n_ec, positions).astype(np.int64)  # (p, 8, n_ec)
+        for j, pos in enumerate(positions):
+            table = np.bitwise_xor.reduce(lsb_bits[:, :, None] * basis[j][None, :, :], axis=1)
+            own = coords[(k, pos)]
+            n_own = len(own)
+            oa, ob, ow = close_pairs(own, own, True)
+            xa, xb, xw = close_pairs(own, e_coords, False)
+            key = (k, pos)
+            pcoords[key] = np.concatenate([own, e_coords])
+            tables[key] = table
+            flips[key] = ((table[:, :, None] >> msb[None, None, :]) & 1).reshape(256, -1).astype(bool)
+            ia = np.concatenate([oa, xa, ea + n_own])
+            ib = np.concatenate([ob, xb + n_own, eb + n_own])
+            n_p = len(pcoords[key])
+            upper = csr_matrix((np.concatenate([ow, xw, ew]), (ia, ib)), shape=(n_p, n_p))
+            pairs[key] = (upper + upper.T).tocsr()  # symmetric kernel weights within P
+    return _PaddingPlan(free, pcoords, flips, tables, pairs)
+
+
+def _optimize_padding(
+    symbol: QRSymbol, kernel: np.ndarray, plan: _PaddingPlan, rng: np.random.Generator
+) -> QRSymbol:
+    """Coordinate descent over the padding codewords: minimise mean black connectivity.
+
+    Connectivity A / N, with A the sum over ordered pairs of black modules of the
+    kernel weight (the proxy's quadratic form) and N the black modules. For one
+    codeword all 256 values are scored at once: its own 8 modules and its block's
+    EC modules change, every other module stays.
+    """
+    from scipy.ndimage import correlate
+
+    from carve.qr import mask_pattern
+
+    if not plan.free:
+        return symbol
+    maskpat = mask_pattern(symbol.mask, symbol.size)
+    msb = np.arange(7, -1, -1)
+    value_bits = ((np.arange(256)[:, None] >> msb[None, :]) & 1).astype(bool)  # (256, 8)
+    data = [symbol.data_codewords(k).astype(np.int64).copy() for k in range(len(symbol.blocks))]
+    ec = [symbol.ec_codewords(k).astype(np.int64).copy() for k in range(len(symbol.blocks))]
+    b = np.array(symbol.matrix, dtype=bool)
+    near = correlate(b.astype(np.float64), kernel, mode="constant", cval=0.0)
+    total = float(near[b].sum())
+    n_black = int(b.sum())
+    for _ in range(PADDING_PASSES):
+        changed = False
+        for t_idx in rng.permutation(len(plan.free)):
+            k, pos = key = plan.free[t_idx]
+            pc = plan.pcoords[key]
+            kpp = plan.pairs[key]
+            table = plan.ec_tables[key]
+            u = int(data[k][pos])
+            base_ec = ec[k] ^ table[u]  # EC with this codeword's contribution removed
+            base_bits = ((base_ec[:, None] >> msb[None, :]) & 1).reshape(-1).astype(bool)
+            pmask = maskpat[pc[:, 0], pc[:, 1]]
+            x = np.concatenate([value_bits, plan.ec_flip_bits[key] ^ base_bits[None, :]], axis=1)
+            x ^= pmask[None, :]
+            x0 = b[pc[:, 0], pc[:, 1]].astype(np.float64)
+            kx0 = kpp @ x0
+            c = near[pc[:, 0], pc[:, 1]] - kx0  # K * (black modules outside P), at P
+            a_out = total - 2.0 * x0 @ c - x0 @ kx0
+            xt = np.ascontiguousarray(x.T, dtype=np.float64)  # (P, 256)
+            a = a_out + 2.0 * c @ xt + np.sum(np.asarray(kpp @ xt) * xt, axis=0)
+            nb = n_black - x0.sum() + xt.sum(axis=0)
+            score = np.divide(a, nb, out=np.zeros_like(a), where=nb > 0)
+            best = int(np.argmin(score))
+            if score[best] < score[u] - ENERGY_TOLERANCE:
+                data[k][pos] = best
+                ec[k] = base_ec ^ table[best]
+                b[pc[:, 0], pc[:, 1]] = x[best]
+                near = correlate(b.astype(np.float64), kernel, mode="constant", cval=0.0)
+                total = float(near[b].sum())
+                n_black = int(b.sum())
+                changed = True
+        if not changed:
+            break
+    out = with_codewords(symbol, data)
+    if not np.array_equal(out.matrix, b):  # pragma: no cover - internal consistency
+        raise RuntimeError("padding optimization lost track of the matrix")
+    return out
+
+
+def _flip_greedy(symbol, model, lam, budget, rng):
+    """The paper's greedy flips; returns (matrix, flipped, e_before, e_after, errors)."""
+    b = np.array(symbol.matrix, dtype=bool)
+    h, w = b.shape
+    cmap = symbol.codeword_map
+    max_errors = np.array([blk.max_errors for blk in symbol.blocks])
+    offsets = np.cumsum([0] + [blk.n_total for blk in symbol.blocks])
+    cw_id = np.where(cmap[..., 0] >= 0, offsets[np.maximum(cmap[..., 0], 0)] + cmap[..., 1], -1)
+    erroneous = np.zeros(offsets[-1], dtype=bool)
+    errors = np.zeros(len(symbol.blocks), dtype=np.int64)
+    current = _model_values(model, b)
+    reference = current.copy()
+    s_sum = float(np.sum(current[b] / reference[b]))
+    n_black = int(b.sum())
+    e_before = module_energy(b, current, reference, errors, max_errors, lam=lam)
+    radius = getattr(model, "radius", None)
+    if radius is None:
+        radius = max(h, w)
+    radius = int(radius)
+
+    cand = np.argwhere(b & (cw_id >= 0))
+    cand = cand[rng.permutation(len(cand))]
+    alive = np.ones(len(cand), dtype=bool)
+    delta = np.zeros(len(cand))
+    cand_index = -np.ones((h, w), dtype=np.int64)
+    cand_index[cand[:, 0], cand[:, 1]] = np.arange(len(cand))
+
+    def local_delta(r, c):
+        """(delta of sum of ratios over black modules, new intensities in the inner window)."""
+        r0, r1 = max(r - 2 * radius, 0), min(r + 2 * radius + 1, h)
+        c0, c1 = max(c - 2 * radius, 0), min(c + 2 * radius + 1, w)
+        win = b[r0:r1, c0:c1].copy()
+        win[r - r0, c - c0] = False
+        vals = _model_values(model, win)
+        i0, i1 = max(r - radius, 0), min(r + radius + 1, h)
+        j0, j1 = max(c - radius, 0), min(c + radius + 1, w)
+        new = vals[i0 - r0 : i1 - r0, j0 - c0 : j1 - c0]
+        blk_new = win[i0 - r0 : i1 - r0, j0 - c0 : j1 - c0]
+        blk_old = b[i0:i1, j0:j1]
+        ref = reference[i0:i1, j0:j1]
+        old = current[i0:i1, j0:j1]
+        d = float(np.sum(new[blk_new] / ref[blk_new]) - np.sum(old[blk_old] / ref[blk_old]))
+        return d, (i0, i1, j0, j1, new)
+
+    for t, (r, c) in enumerate(cand):
+        delta[t] = local_delta(r, c)[0]
+
+    flipped = []
+    loss_now = _loss(errors, max_errors)
+    energy = e_before
+    while True:
+        blocks_c = cmap[cand[:, 0], cand[:, 1], 0]
+        new_err = ~erroneous[cw_id[cand[:, 0], cand[:, 1]]]
+        ok = alive & ~(new_err & (errors[blocks_c] >= budget[blocks_c]))
+        if not ok.any() or n_black <= 1:
+            break
+        # L(Q) after each candidate: only its block's term changes
+        with np.errstate(divide="ignore", invalid="ignore"):
+            e_b = errors[blocks_c] + new_err
+            me = max_errors[blocks_c]
+            term_new = np.where(me > 0, (e_b / np.maximum(me, 1)) ** 2, 0.0)
+            term_old = np.where(me > 0, (errors[blocks_c] / np.maximum(me, 1)) ** 2, 0.0)
+        loss_c = loss_now + (term_new - term_old) / len(symbol.blocks)
+        e_c = (1 - lam) * (s_sum + delta) / (n_black - 1) + lam * loss_c
+        e_c[~ok] = np.inf
+        best = int(np.argmin(e_c))
+        if not e_c[best] < energy - ENERGY_TOLERANCE:
+            break
+        r, c = cand[best]
+        d, (i0, i1, j0, j1, new) = local_delta(r, c)
+        b[r, c] = False
+        current[i0:i1, j0:j1] = new
+        s_sum += d
+        n_black -= 1
+        cid = cw_id[r, c]
+        if not erroneous[cid]:
+            erroneous[cid] = True
+            errors[cmap[r, c, 0]] += 1
+        loss_now = _loss(errors, max_errors)
+        energy = (1 - lam) * s_sum / n_black + lam * loss_now
+        alive[best] = False
+        flipped.append((int(r), int(c)))
+        # candidates within 2 radius see a changed neighbourhood
+        rr0, rr1 = max(r - 2 * radius, 0), min(r + 2 * radius + 1, h)
+        cc0, cc1 = max(c - 2 * radius, 0), min(c + 2 * radius + 1, w)
+        near = cand_index[rr0:rr1, cc0:cc1]
+        for t in near[near >= 0]:
+            if alive[t]:
+                delta[t] = local_delta(*cand[t])[0]
+    # recompute from scratch: the running sums are exact for windowed models only
+    final = _model_values(model, b)
+    e_after = module_energy(b, final, reference, errors, max_errors, lam=lam)
+    return b, np.array(flipped, dtype=np.int64).reshape(-1, 2), e_before, e_after, errors
+
+
+def optimize(
+    symbol: QRSymbol,
+    intensity_model: IntensityModel,
+    *,
+    lam: float = DEFAULT_LAM,
+    reserve: int = DEFAULT_RESERVE,
+    seed: int = DEFAULT_SEED,
+    steps: Sequence[str] = STEPS,
+) -> ModuleResult:
+    """Make the black modules of a symbol darker: mask, padding, then the paper's flips.
+
+    Parameters
+    ----------
+    symbol : QRSymbol
+        From :func:`carve.qr.encode`.
+    intensity_model : callable
+        ``model(matrix (h, w) bool) -> (h, w) float``, intensity per module, lower is
+        darker, outside the matrix white. With a ``radius`` attribute (modules: a
+        flip changes intensities only that far) flips are scored on small windows;
+        without, every candidate costs a full call. :class:`NeighbourhoodModel` is the
+        fast proxy; check results with :class:`AOModel`.
+    lam : float in [0, 1]
+        Weight of the error-budget term L(Q).
+    reserve : int >= 0
+        Correctable codewords left unspent in each block.
+    seed : int >= 0
+        Order of the candidate flips and padding codewords (ties).
+    steps : sequence of {'mask', 'padding', 'flips'}
+        Which steps run (all by default, always in that order).
+
+    Returns
+    -------
+    ModuleResult
+    """
+    if not isinstance(symbol, QRSymbol):
+        raise InputError(f"symbol must be a QRSymbol from carve.qr.encode, got {type(symbol).__name__}")
+    if not callable(intensity_model):
+        raise InputError("intensity_model must be callable: model(matrix) -> (h, w) intensities")
+    lam = float(lam)
+    if not 0.0 <= lam <= 1.0:
+        raise InputError(f"lam must lie in [0, 1], got {lam}")
+    if isinstance(reserve, bool) or not isinstance(reserve, (int, np.integer)) or reserve < 0:
+        raise InputError(f"reserve must be an integer >= 0 codewords, got {reserve!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed must be an integer >= 0, got {seed!r}")
+    if isinstance(steps, str):
+        steps = (steps,)
+    for s in steps:
+        validate_method(s, STEPS, "optimization step")
+    rng = np.random.default_rng(seed)
+    max_errors = np.array([blk.max_errors for blk in symbol.blocks])
+    budget = np.maximum(max_errors - int(reserve), 0)
+    zeros = np.zeros(len(symbol.blocks), dtype=np.int64)
+    white = _model_values(intensity_model, np.zeros_like(symbol.matrix, dtype=bool))
+    kernel = getattr(intensity_model, "kernel", None)
+    if kernel is None:
+        kernel = NeighbourhoodModel().kernel
+
+    def energy_of(sym: QRSymbol) -> float:
+        vals = _model_values(intensity_model, sym.matrix)
+        return module_energy(sym.matrix, vals, white, zeros, max_errors, lam=lam)
+
+    stages = [_stage("original", symbol.mask, symbol.matrix, intensity_model, white, zeros, max_errors, lam)]
+    current = symbol
+    if "mask" in steps or "padding" in steps:
+        data = [symbol.data_codewords(k) for k in range(len(symbol.blocks))]
+        variants = [symbol if m == symbol.mask else with_codewords(symbol, data, mask=m) for m in range(N_MASKS)]
+        if "mask" in steps:
+            current = min(variants, key=energy_of)
+            stages.append(_stage("mask", current.mask, current.matrix, intensity_model, white, zeros, max_errors, lam))
+        if "padding" in steps:
+            pool = variants if "mask" in steps else [current]
+            kernel = np.asarray(kernel, dtype=np.float64)
+            plan = _padding_plan(symbol, kernel)
+            padded = [_optimize_padding(v, kernel, plan, rng) for v in pool]
+            best = min(padded, key=energy_of)
+            if energy_of(best) < energy_of(current):
+                current = best
+            stages.append(_stage("padding", current.mask, current.matrix, intensity_model, white, zeros, max_errors, lam))
+    if "flips" in steps:
+        matrix, flipped, e0, e1, errors = _flip_greedy(current, intensity_model, lam, budget, rng)
+        stages.append(_stage("flips", current.mask, matrix, intensity_model, white, errors, max_errors, lam))
+    else:
+        matrix, flipped, errors = np.array(current.matrix), np.zeros((0, 2), dtype=np.int64), zeros
+        e0 = e1 = module_energy(matrix, _model_values(intensity_model, matrix), _model_values(intensity_model, matrix), zeros, max_errors, lam=lam)
+    matrix = np.ascontiguousarray(matrix)
+    matrix.setflags(write=False)
+    flipped.setflags(write=False)
+    return ModuleResult(
+        symbol=current,
+        matrix=matrix,
+        flipped=flipped,
+        energy_before=float(e0),
+        energy_after=float(e1),
+        budget_used=tuple(int(e) for e in errors),
+        budget=tuple(int(x) for x in budget),
+        stages=tuple(stages),
+    )

@@ -1,0 +1,265 @@
+"""Ambient occlusion and bounced irradiance at points of a mesh, relative to open sky.
+
+The sky is uniform and white (radiance 1 in every direction), surfaces are
+Lambertian with one albedo and two-sided. ``E`` is the irradiance relative to an
+open flat surface under that sky: 1 there, less in pockets.
+
+- :func:`ambient_occlusion`: cosine-weighted visibility of the sky,
+  ``AO(p) = (1/pi) * integral over the hemisphere of (n . w) V(p, w) dw``.
+- :func:`irradiance`: the same plus light reflected by the mesh itself (diffuse
+  inter-reflection), traced as paths: each of the ``n_rays`` first-level directions
+  of a point continues as one path; at each hit it leaves in a cosine-weighted
+  direction about the face normal (normal + a fixed stratified uniform-sphere
+  direction for that path and bounce); a path that reaches the sky after ``j``
+  hits adds ``albedo ** j``. The paths of many points are traced together, one
+  Embree batch per bounce for each block of ``RAYS_PER_TASK`` first-level rays,
+  blocks spread over the threads.
+
+Both use fixed stratified direction sets per seed (see :mod:`sim.hemisphere`), so
+the result is a smooth, repeatable function of the geometry. Embree works in
+float32 (see :mod:`sim.rays`).
+
+Normals given with the points must point out of the solid, towards the open side
+(the caller's responsibility: a flipped normal sees the inside of the part, AO 0).
+At hit points the face normal is flipped to face the incoming ray (two-sided).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from sim.errors import InputError
+from sim.hemisphere import cosine_directions, sphere_directions, tangent_frames
+from sim.rays import RayEngine, engine_for, parallel_map
+from sim.validation import as_points, as_unit_vectors, check_mesh, check_positive_int
+
+__all__ = [
+    "DEFAULT_N_RAYS",
+    "DEFAULT_SEED",
+    "CONVERGED_TOLERANCE",
+    "CONVERGED_MAX_BOUNCES",
+    "RAYS_PER_TASK",
+    "ambient_occlusion",
+    "irradiance",
+    "converged_bounces",
+]
+
+#: First-level rays per point.
+DEFAULT_N_RAYS = 256
+#: Seed of the direction sets.
+DEFAULT_SEED = 0
+#: ``bounces=None`` traces until the light a path could still gather, ``albedo ** (j + 1)``,
+#: is at most this (E units, absolute): the truncation bias is below it.
+CONVERGED_TOLERANCE = 1e-3
+#: Hard cap on the bounces of ``bounces=None`` (albedo near 1).
+CONVERGED_MAX_BOUNCES = 1000
+#: Rays per work item handed to a thread (memory per item about 60 bytes a ray).
+RAYS_PER_TASK = 1 << 18
+
+
+def _check_seed(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed must be an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def _check_albedo(albedo) -> float:
+    try:
+        value = float(albedo)
+    except (TypeError, ValueError):
+        raise InputError(f"albedo must be a number in [0, 1], got {albedo!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise InputError(f"albedo must be in [0, 1] (fraction of light reflected), got {albedo!r}")
+    return value
+
+
+def _check_bounces(bounces) -> int | None:
+    if bounces is None:
+        return None
+    if isinstance(bounces, bool) or not isinstance(bounces, (int, np.integer)) or bounces < 0:
+        raise InputError(f"bounces must be None (converged) or an integer >= 0, got {bounces!r}")
+    return int(bounces)
+
+
+def _prepare(mesh, points, normals, n_rays, seed):
+    check_mesh(mesh)
+    pts = as_points(points, "points")
+    nrm = as_unit_vectors(normals, len(pts), "normals")
+    return pts, nrm, check_positive_int(n_rays, "n_rays"), _check_seed(seed)
+
+
+def _chunks(n_points: int, n_rays: int) -> list[slice]:
+    size = max(1, RAYS_PER_TASK // n_rays)
+    return [slice(a, min(a + size, n_points)) for a in range(0, n_points, size)]
+
+
+def _first_rays(engine: RayEngine, pts, nrm, local32):
+    """Origins (m*k, 3) float32 in the engine frame, directions (m*k, 3) float32."""
+    k = len(local32)
+    start = pts + engine.ray_offset(pts)[:, None] * nrm
+    o32 = engine.local_origins(start)
+    frames = tangent_frames(nrm).astype(np.float32)
+    d32 = np.matmul(local32[None, :, :], frames).reshape(-1, 3)
+    return np.repeat(o32, k, axis=0), np.ascontiguousarray(d32)
+
+
+@lru_cache(maxsize=1024)
+def _sphere_directions32(n_rays: int, seed: int, depth: int) -> np.ndarray:
+    return np.ascontiguousarray(sphere_directions(n_rays, seed, depth), dtype=np.float32)
+
+
+def converged_bounces(albedo: float, tolerance: float = CONVERGED_TOLERANCE) -> int:
+    """Bounces that ``bounces=None`` traces at ``albedo``: least k with albedo**(k+1) <= tolerance.
+
+    Capped at ``CONVERGED_MAX_BOUNCES``; 0 for albedo 0. At albedo 0.87: 49.
+    """
+    albedo = _check_albedo(albedo)
+    if albedo <= tolerance:
+        return 0
+    if albedo >= 1.0:
+        return CONVERGED_MAX_BOUNCES
+    return int(min(CONVERGED_MAX_BOUNCES, max(0, math.ceil(math.log(tolerance) / math.log(albedo)) - 1)))
+
+
+def ambient_occlusion(
+    mesh,
+    points,
+    normals,
+    n_rays: int = DEFAULT_N_RAYS,
+    seed: int = DEFAULT_SEED,
+    max_distance: float | None = None,
+) -> np.ndarray:
+    """Ambient occlusion: cosine-weighted sky visibility at each point.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface, mm.
+    points : (n, 3) float, mm
+        Points on the surface.
+    normals : (n, 3) float
+        Outward normals at the points (the caller orients them; normalised here).
+    n_rays : int, >= 1
+        Stratified directions per point; the Monte Carlo standard error is at most
+        about ``0.5 / sqrt(n_rays)`` (stratification makes it smaller).
+    seed : int, >= 0
+        Chooses the fixed direction set.
+    max_distance : float, mm, optional
+        Only occluders nearer than this count (None: any distance).
+
+    Returns
+    -------
+    (n,) float64 in [0, 1]
+        1 on an open flat surface.
+    """
+    pts, nrm, n_rays, seed = _prepare(mesh, points, normals, n_rays, seed)
+    if max_distance is not None and not (np.isfinite(max_distance) and max_distance > 0):
+        raise InputError(f"max_distance must be > 0 mm or None, got {max_distance!r}")
+    engine = engine_for(mesh)
+    local32 = cosine_directions(n_rays, seed).astype(np.float32)
+
+    def task(s: slice) -> np.ndarray:
+        o32, d32 = _first_rays(engine, pts[s], nrm[s], local32)
+        tmax = None if max_distance is None else np.full(len(o32), max_distance, dtype=np.float32)
+        occ = engine.occluded_block(o32, d32, tmax)
+        return 1.0 - occ.reshape(-1, n_rays).mean(axis=1)
+
+    parts = parallel_map(task, _chunks(len(pts), n_rays), engine.threads)
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def irradiance(
+    mesh,
+    points,
+    normals,
+    *,
+    albedo: float,
+    bounces: int | None = None,
+    n_rays: int = DEFAULT_N_RAYS,
+    seed: int = DEFAULT_SEED,
+) -> np.ndarray:
+    """Irradiance relative to open sky, with diffuse inter-reflection on the mesh.
+
+    Uniform white sky (radiance 1) all around; the mesh is Lambertian with ``albedo``
+    and two-sided. ``bounces=0`` is :func:`ambient_occlusion` (identical values for the
+    same ``n_rays`` and ``seed``); ``bounces=k`` follows up to k inter-reflections after
+    the first hit (Mitsuba's path integrator with ``max_depth = k + 2``); ``None``
+    follows :func:`converged_bounces` of them, which leaves a bias below
+    ``CONVERGED_TOLERANCE`` (at albedo 0.87 eight bounces are still 0.02-0.06 short
+    in deep pockets). More bounces never give less light.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface, mm.
+    points : (n, 3) float, mm
+    normals : (n, 3) float
+        Outward normals at the points (the caller orients them).
+    albedo : float in [0, 1]
+        Diffuse reflectance of the surface.
+    bounces : int >= 0 or None
+    n_rays : int, >= 1
+        Paths per point; the first segment of each is a fixed stratified direction.
+    seed : int, >= 0
+        Chooses the fixed direction sets of every bounce.
+
+    Returns
+    -------
+    (n,) float64, >= 0
+        1 on an open flat surface; at most 1 anywhere for albedo < 1.
+    """
+    pts, nrm, n_rays, seed = _prepare(mesh, points, normals, n_rays, seed)
+    albedo = _check_albedo(albedo)
+    bounces = _check_bounces(bounces)
+    depth_max = converged_bounces(albedo) if bounces is None else bounces
+    if depth_max == 0 or albedo == 0.0:
+        return ambient_occlusion(mesh, pts, nrm, n_rays=n_rays, seed=seed)
+    engine = engine_for(mesh)
+    local32 = cosine_directions(n_rays, seed).astype(np.float32)
+
+    # per face f: rows 2f and 2f+1 hold n and -n, n the unit normal as stored
+    normals32 = engine.face_normals.astype(np.float32)
+    sided = np.empty((2 * engine.n_faces, 3), dtype=np.float32)
+    sided[0::2], sided[1::2] = normals32, -normals32
+    offset = np.float32(engine.offset)  # hit points lie on the mesh: one offset fits all
+
+    def task(s: slice) -> np.ndarray:
+        # float32 in the engine's shifted frame throughout: what embree sees anyway
+        pos, dirs = _first_rays(engine, pts[s], nrm[s], local32)
+        tri, tfar = engine.intersect_block(pos, dirs)
+        value = (tri < 0).astype(np.float64)
+        live = np.flatnonzero(tri >= 0)
+        ray = live % n_rays  # which of the point's paths: picks its direction at every bounce
+        tri = np.take(tri, live)
+        pos = np.take(pos, live, axis=0)
+        dirs = np.take(dirs, live, axis=0)
+        pos += np.take(tfar, live)[:, None] * dirs
+        throughput = albedo
+        for depth in range(1, depth_max + 1):
+            if len(live) == 0:
+                break
+            # two-sided: leave on the side the ray came from
+            back = np.einsum("ij,ij->i", np.take(normals32, tri, axis=0), dirs) > 0.0
+            normal = np.take(sided, 2 * tri + back, axis=0)
+            pos += offset * normal
+            # normal + uniform sphere direction: cosine-weighted about the normal, not unit
+            # (embree's distances are then in units of its length, which the update below keeps)
+            dirs = np.take(_sphere_directions32(n_rays, seed, depth), ray, axis=0)
+            dirs += normal
+            tri, tfar = engine.intersect_block(pos, dirs)
+            escaped = tri < 0
+            # a path escapes once, and its value is still 0 then
+            value[live[escaped]] = throughput
+            keep = np.flatnonzero(~escaped)
+            live, ray, tri = np.take(live, keep), np.take(ray, keep), np.take(tri, keep)
+            pos = np.take(pos, keep, axis=0)
+            dirs = np.take(dirs, keep, axis=0)
+            pos += np.take(tfar, keep)[:, None] * dirs
+            throughput *= albedo
+        return value.reshape(-1, n_rays).mean(axis=1)
+
+    parts = parallel_map(task, _chunks(len(pts), n_rays), engine.threads)
+    return np.concatenate(parts) if parts else np.zeros(0)

@@ -1,0 +1,166 @@
+"""Bounced irradiance: the integrating-sphere oracle, the AO limit, monotonicity, inputs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from carve.pockets import Pocket, pocketed_plate
+from sim import ambient_occlusion, irradiance
+from sim.errors import InputError
+from sim.irradiance import CONVERGED_TOLERANCE, converged_bounces
+
+#: Paths per point in the integrating-sphere checks.
+SPHERE_RAYS = 8192
+#: A path's value lies in [0, 1], so its variance is at most E (1 - E): the standard
+#: error of one point's estimate is at most sqrt(E (1 - E) / n). 4 of them bound it.
+SPHERE_SIGMAS = 4.0
+#: A faceted sphere (icosphere, 4 subdivisions) is not quite a sphere: view factors
+#: between its facets differ from area fractions by this much (E units).
+FACETING_TOL = 0.005
+SPHERE_RADIUS_MM = 10.0
+SPHERE_ALBEDO = 0.8
+PLATE_THICKNESS_MM = 4.0
+UP = np.array([[0.0, 0.0, 1.0]])
+
+
+@pytest.fixture(scope="module")
+def integrating_sphere():
+    """Inner surface of a sphere with a port (a cap cut off above z = R/2), and its port fraction.
+
+    From any point of a sphere the view factor to any region of it is that region's
+    share of the sphere's area, so every wall point sees the sky through the port with
+    AO = f (the port's area fraction), and with albedo rho, k bounces give
+    E_k = f * sum_{j<=k} (rho (1 - f))**j, E_inf = f / (1 - rho (1 - f)).
+    """
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=SPHERE_RADIUS_MM)
+    keep = sphere.triangles_center[:, 2] < SPHERE_RADIUS_MM / 2.0
+    wall = trimesh.Trimesh(sphere.vertices, sphere.faces[keep], process=False)
+    port_fraction = 1.0 - wall.area / sphere.area
+    rng = np.random.default_rng(7)
+    faces = rng.choice(len(wall.faces), 12, replace=False)
+    # wall points see the inside: their "outward" normal points to the centre
+    return wall, wall.triangles_center[faces], -wall.face_normals[faces], port_fraction
+
+
+def sphere_irradiance(f: float, albedo: float, bounces: int | None) -> float:
+    q = albedo * (1.0 - f)
+    if bounces is None:
+        return f / (1.0 - q)
+    return f * sum(q**j for j in range(bounces + 1))
+
+
+@pytest.mark.parametrize("bounces", [0, 1, 3, None])
+def test_integrating_sphere(integrating_sphere, bounces):
+    wall, points, normals, f = integrating_sphere
+    expected = sphere_irradiance(f, SPHERE_ALBEDO, bounces)
+    tol = SPHERE_SIGMAS * math.sqrt(expected * (1.0 - expected) / SPHERE_RAYS) + FACETING_TOL
+    e = irradiance(wall, points, normals, albedo=SPHERE_ALBEDO, bounces=bounces, n_rays=SPHERE_RAYS)
+    assert np.max(np.abs(e - expected)) <= tol
+
+
+def square_pockets():
+    """A plate with a square, a long and a deep pocket, and points on their floors (mm)."""
+    pockets = [Pocket(1, 1, 1.2, 1.2, 1.0), Pocket(4, 1, 1.2, 6.0, 1.5), Pocket(7, 7, 1.2, 1.2, 2.5)]
+    plate = pocketed_plate(10.0, 10.0, PLATE_THICKNESS_MM, pockets)
+    floors = np.array([[p.x + p.w / 2, p.y + p.h / 2, PLATE_THICKNESS_MM - p.depth] for p in pockets])
+    corners = np.array([[p.x + 0.1, p.y + 0.1, PLATE_THICKNESS_MM - p.depth] for p in pockets])
+    return plate, np.vstack([floors, corners])
+
+
+def test_zero_bounces_is_ambient_occlusion():
+    plate, points = square_pockets()
+    normals = np.repeat(UP, len(points), axis=0)
+    ao = ambient_occlusion(plate, points, normals, n_rays=300, seed=4)
+    e = irradiance(plate, points, normals, albedo=0.87, bounces=0, n_rays=300, seed=4)
+    np.testing.assert_array_equal(e, ao)
+    np.testing.assert_array_equal(irradiance(plate, points, normals, albedo=0.0, n_rays=300, seed=4), ao)
+
+
+def test_more_bounces_never_darker():
+    plate, points = square_pockets()
+    normals = np.repeat(UP, len(points), axis=0)
+    values = [
+        irradiance(plate, points, normals, albedo=0.87, bounces=b, n_rays=512) for b in (0, 1, 2, 8, None)
+    ]
+    for fewer, more in zip(values, values[1:]):
+        assert np.all(more >= fewer)
+    assert np.all(values[1] > values[0])
+    assert np.all(values[-1] <= 1.0)
+
+
+@pytest.mark.parametrize("albedo", [0.0, 0.5, 0.87, 1.0])
+def test_open_flat_surface_is_one(albedo):
+    plate, _ = square_pockets()
+    points = np.array([[0.5, 0.5, PLATE_THICKNESS_MM], [9.5, 3.0, PLATE_THICKNESS_MM]])
+    e = irradiance(plate, points, np.repeat(UP, 2, axis=0), albedo=albedo, n_rays=128)
+    np.testing.assert_array_equal(e, 1.0)
+
+
+def test_closed_box_inside_is_dark():
+    box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    e = irradiance(box, [[0.0, 0.0, -1.0]], [[0.0, 0.0, 1.0]], albedo=0.87, bounces=5, n_rays=64)
+    assert e[0] == 0.0
+
+
+def test_seeded_and_independent_of_batch():
+    plate, points = square_pockets()
+    normals = np.repeat(UP, len(points), axis=0)
+    a = irradiance(plate, points, normals, albedo=0.87, n_rays=128, seed=2)
+    np.testing.assert_array_equal(a, irradiance(plate, points, normals, albedo=0.87, n_rays=128, seed=2))
+    np.testing.assert_array_equal(a[2:3], irradiance(plate, points[2:3], normals[2:3], albedo=0.87, n_rays=128, seed=2))
+    assert not np.array_equal(a, irradiance(plate, points, normals, albedo=0.87, n_rays=128, seed=3))
+
+
+def test_converged_bounces():
+    assert converged_bounces(0.0) == 0
+    k = converged_bounces(0.87)
+    assert 0.87 ** (k + 1) <= CONVERGED_TOLERANCE < 0.87**k
+    assert k > 40  # eight bounces are not converged at this albedo
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(albedo=-0.1), "albedo"),
+        (dict(albedo=1.5), "albedo"),
+        (dict(albedo=float("nan")), "albedo"),
+        (dict(albedo="white"), "albedo"),
+        (dict(bounces=-1), "bounces"),
+        (dict(bounces=1.5), "bounces"),
+        (dict(bounces=True), "bounces"),
+        (dict(n_rays=0), "n_rays"),
+        (dict(normals=[[0, 0, 1], [0, 0, 1]]), "one row per point"),
+    ],
+)
+def test_bad_inputs(kwargs, match):
+    plate, points = square_pockets()
+    args = dict(mesh=plate, points=points[:1], normals=UP, albedo=0.5) | kwargs
+    with pytest.raises(InputError, match=match):
+        irradiance(**args)
+
+
+def test_albedo_is_keyword_only():
+    plate, points = square_pockets()
+    with pytest.raises(TypeError):
+        irradiance(plate, points[:1], UP, 0.5)
+
+
+#: Float32 rounding differs between a plate and its translated copy, so a few paths of
+#: n may take another way at an edge; each changes a point's value by at most 1 / n.
+TRANSLATED_PATH_FLIPS = 2
+
+
+@pytest.mark.parametrize("shift", [(150.0, -150.0, 150.0), (-400.0, 0.0, 0.0)])
+def test_far_from_origin_gives_same_irradiance(shift):
+    """Bounce origins leave their faces by the float32 spacing there: no path hits its own face."""
+    plate, points = square_pockets()
+    normals = np.repeat(UP, len(points), axis=0)
+    near = irradiance(plate, points, normals, albedo=0.87, n_rays=256)
+    far_plate = plate.copy()
+    far_plate.apply_translation(shift)
+    far = irradiance(far_plate, points + np.array(shift), normals, albedo=0.87, n_rays=256)
+    assert np.max(np.abs(far - near)) <= TRANSLATED_PATH_FLIPS / 256
