@@ -447,6 +447,8 @@ class StageReport:
     blobs : BlobStats
     errors : tuple of int
         Erroneous codewords per block (flips only).
+    matrix : (h, w) bool
+        The matrix after the step, True = black (read-only).
     """
 
     step: str
@@ -455,6 +457,7 @@ class StageReport:
     mean_black: float
     blobs: BlobStats
     errors: tuple[int, ...]
+    matrix: np.ndarray = field(repr=False, default=None)
 
 
 @dataclass(frozen=True)
@@ -503,7 +506,10 @@ def _stage(step, symbol_mask, matrix, model, white, errors, max_errors, lam) -> 
     values = _model_values(model, matrix)
     energy = module_energy(matrix, values, white, errors, max_errors, lam=lam)
     mean_black = float(values[matrix].mean()) if matrix.any() else 0.0
-    return StageReport(step, int(symbol_mask), energy, mean_black, blob_stats(matrix), tuple(int(e) for e in errors))
+    frozen = np.array(matrix, dtype=bool)
+    frozen.setflags(write=False)
+    return StageReport(step, int(symbol_mask), energy, mean_black, blob_stats(matrix), tuple(int(e) for e in errors),
+                       frozen)
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ import trimesh
 
 from carve.placement import Placement
 from sim.errors import PlacementError
-from sim.rays import engine_for, ray_offset
+from sim.rays import engine_for
 from sim.validation import check_mesh
 
 __all__ = [
@@ -326,7 +326,7 @@ def project_grid(
         entry = points.reshape(-1, 3)[flat_hit]
         # the offset is along the normal: divide by cos so that it clears the surface along d
         cos_e = np.clip(-(normals.reshape(-1, 3)[flat_hit] @ d), 0.05, 1.0)
-        step = ray_offset(entry) / cos_e
+        step = engine.ray_offset(entry) / cos_e
         exit_hits = engine.first_hit(entry + step[:, None] * d, np.broadcast_to(d, entry.shape))
         through = np.where(exit_hits.hit, exit_hits.distance + step, np.inf)
         thickness.reshape(-1)[flat_hit] = through

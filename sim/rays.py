@@ -5,9 +5,10 @@ float32 before every query, and distances come back in float32. To keep that
 precision where the geometry is, the engine stores the mesh shifted by the centre
 of its bounding box (kept in float64) and shifts the rays by the same amount.
 Rays start at distance 0, so a ray leaving a surface must start a little off it:
-:func:`ray_offset` gives an offset along the normal that scales with the float32
-spacing at the coordinates (a fixed 1e-6 mm is lost at 150 mm from the origin,
-while 1e-2 mm already lets rays skip the walls of shallow pockets).
+``ray_offset(points, mesh)`` (or ``engine.ray_offset(points)``) gives an offset along
+the normal that scales with the float32 spacing at the mesh's coordinates as Embree
+sees them (a fixed 1e-6 mm is lost at 150 mm from the origin, while 1e-2 mm already
+lets rays skip the walls of shallow pockets).
 
 embreex releases the GIL while it traces, so a batch is split into contiguous
 slices traced by a thread pool; slices are views, never fancy-indexed copies.
@@ -93,17 +94,17 @@ def _slices(n: int, threads: int, min_per_thread: int = MIN_RAYS_PER_THREAD) -> 
 def ray_offset(points, mesh=None) -> np.ndarray:
     """Distance (mm) to move a ray origin off its surface, per point.
 
-    Pass the ``mesh`` the rays start on: then this is
-    ``engine_for(mesh).ray_offset(points)``, which also covers the float32 rounding
-    of the mesh's own (possibly large) triangles; without it, only the points'
-    coordinates are looked at, which is not enough on a mesh with triangles much
-    farther from the origin than the points (a large flat face, say).
-
     ``RAY_OFFSET_ULPS`` float32 spacings at the largest absolute coordinate of each
     point, and at least ``RAY_OFFSET_MIN_MM``: about 2e-6 mm at 1 mm from the origin,
     2.4e-4 mm at 150 mm, 1e-3 mm at 1000 mm (1e-6 to 1e-3 mm give the same AO; 1e-2 mm
     already brightens pockets). Embree works in float32, so a fixed offset that is
     right near the origin is lost far from it.
+
+    Pass the ``mesh`` the rays start on: then this is
+    ``engine_for(mesh).ray_offset(points)``, which also covers the float32 rounding
+    of the mesh's own triangles. Without it only the points' coordinates count, which
+    is not enough where a large triangle reaches far beyond the points (a ray from
+    near the origin of a tilted 400 mm plate hits its own face).
 
     Parameters
     ----------

@@ -37,7 +37,7 @@ from sim.errors import InputError
 from sim.irradiance import irradiance
 from sim.material import DEFAULT_MATERIAL, Material, get_material
 from sim.path import path_radiance
-from sim.rays import engine_for, ray_offset
+from sim.rays import engine_for
 from sim.validation import check_mesh, check_positive_int, validate_method
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -220,7 +220,7 @@ def shade_ao(
             lit = np.flatnonzero(cos > 0)
             if len(lit):
                 p = points[lit]
-                start = p + ray_offset(p)[:, None] * normals[lit]
+                start = p + engine.ray_offset(p)[:, None] * normals[lit]
                 shadowed = engine.occluded(start, np.broadcast_to(l_dir, (len(lit), 3)))
                 E[lit] += np.where(shadowed, 0.0, light.irradiance * cos[lit])
         gray[hit] = material.gray(E)

@@ -164,3 +164,22 @@ def test_far_from_origin_gives_same_irradiance(shift):
     far_plate.apply_translation(shift)
     far = irradiance(far_plate, points + np.array(shift), normals, albedo=0.87, n_rays=256)
     assert np.max(np.abs(far - near)) <= TRANSLATED_PATH_FLIPS / 256
+
+
+def test_pocket_near_origin_of_large_tilted_plate():
+    """Bounce origins must clear float32 rounding of a 400 mm plate's big triangles.
+
+    The same pocket in a 10 mm and a 400 mm plate (both tilted alike) sees the same
+    light: beyond the pocket both are the same open plane.
+    """
+    rotation = trimesh.transformations.euler_matrix(0.3, 0.2, 0.0)
+    pocket = Pocket(1.0, 1.0, 1.2, 1.2, 1.0)
+    # two on the floor, one on the pocket's +x wall (facing -x)
+    points = np.array([[1.6, 1.6, 2.0], [1.1, 1.3, 2.0], [2.2, 1.6, 2.5]]) @ rotation[:3, :3].T
+    normals = np.array([[0, 0, 1.0], [0, 0, 1.0], [-1.0, 0, 0]]) @ rotation[:3, :3].T
+    values = []
+    for size in (10.0, 400.0):
+        plate = pocketed_plate(size, size, 3.0, [pocket])
+        plate.apply_transform(rotation)
+        values.append(irradiance(plate, points, normals, albedo=0.87, n_rays=256))
+    assert np.max(np.abs(values[1] - values[0])) <= TRANSLATED_PATH_FLIPS / 256

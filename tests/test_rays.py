@@ -137,3 +137,16 @@ def test_engine_usable_from_pool_threads(box):
     results = parallel_map(lambda _: engine.occluded(origins, directions), [0, 1, 2, 3], threads=2)
     for result in results:
         np.testing.assert_array_equal(result, expected)
+
+
+def test_engine_offset_covers_large_triangles():
+    """Near the origin of a 400 mm plate the offset follows the plate's float32 spacing."""
+    from carve.pockets import pocketed_plate
+
+    plate = pocketed_plate(400.0, 400.0, 1.0)
+    points = np.array([[0.5, 0.5, 1.0]])
+    engine = engine_for(plate)
+    assert engine.offset >= 8 * np.spacing(np.float32(200.0))
+    assert engine.offset <= 1e-3
+    np.testing.assert_array_equal(ray_offset(points, plate), engine.ray_offset(points))
+    assert ray_offset(points, plate)[0] > ray_offset(points)[0]
