@@ -6,11 +6,13 @@ the black modules of a symbol darker in three steps:
 
 1. ``mask``: the data mask (any of the 8 gives a valid code) with the lowest energy.
 2. ``padding``: the padding codewords after the terminator, which decoders ignore
-   (the EC codewords follow them), chosen per mask by coordinate descent to
-   minimise the mean black connectivity of the proxy's kernel; then the best mask.
+   (the EC codewords follow them), chosen for each mask by coordinate descent to
+   minimise the mean black connectivity under the model's ``kernel`` (the proxy's
+   neighbour weights; :class:`NeighbourhoodModel`'s defaults for a model without
+   one); then the mask and padding of lowest energy.
    Steps 1 and 2 spend no error-correction budget.
 3. ``flips``: the paper's greedy module optimization (its Eq. 3-6). Black data/EC
-   modules are flipped to white one at a time, each time the flip that lowers
+   modules are flipped to white, each time the move that lowers
 
        E_m = (1 - lam) / N * sum_{m black} I(m) / I(m0) + lam * L(Q)
 
@@ -18,7 +20,10 @@ the black modules of a symbol darker in three steps:
    ``I(m0)`` before the flips, ``N`` the number of black modules, and
    ``L(Q) = mean over blocks of (e_b / eps_b) ** 2`` with ``e_b`` the erroneous
    codewords of block ``b`` and ``eps_b`` its ``max_errors`` (infinite past it).
-   No block spends more than ``max_errors - reserve`` codewords.
+   No block spends more than ``max_errors - reserve`` codewords. The paper's moves
+   flip one module (``search='module'``); the default ``search='codeword'`` also
+   weighs the best run of flips inside a fresh codeword as one move, since only the
+   first flip of a codeword costs budget.
 
 Intensities come from a model the caller chooses: a callable ``model(matrix) ->
 (h, w) float`` giving each module's gray or irradiance (lower is darker), outside the
@@ -49,6 +54,8 @@ __all__ = [
     "DEFAULT_RESERVE",
     "DEFAULT_SEED",
     "STEPS",
+    "FLIP_SEARCHES",
+    "DEFAULT_SEARCH",
     "PADDING_PASSES",
     "ENERGY_TOLERANCE",
     "PROXY_BASE",
@@ -79,6 +86,9 @@ DEFAULT_RESERVE = 1
 DEFAULT_SEED = 0
 #: The optimization steps, in the order they run.
 STEPS = ("mask", "padding", "flips")
+#: Moves of the flip step (see :func:`optimize`).
+FLIP_SEARCHES = ("codeword", "module")
+DEFAULT_SEARCH = "codeword"
 #: Coordinate-descent passes over the padding codewords.
 PADDING_PASSES = 2
 #: A flip must lower E_m by more than this to be taken.
@@ -206,8 +216,7 @@ class AOModel:
     """Ambient occlusion of each module of a symbol carved into a flat plate.
 
     Black modules become pockets ``depth`` deep in the top of a plate (built on the
-    integer module grid, adjacent black modules merged into rectangles, then scaled:
-    float positions leave slivers); ``samples x samples`` points per module on the
+    integer module grid by :func:`carve.pockets.module_pocket_plate`); ``samples x samples`` points per module on the
     pocket floors and the top, AO by :func:`sim.ambient_occlusion`, and per-module
     Gaussian-weighted means (:func:`sim.measures.module_means_from_samples`).
 
@@ -250,19 +259,12 @@ class AOModel:
 
     def plate(self, matrix: np.ndarray):
         """The carved plate (watertight trimesh, mm) for ``matrix``; x right, y up, top z = thickness."""
-        from carve.pockets import Pocket, pocketed_plate
+        from carve.pockets import module_pocket_plate
 
         b = np.asarray(matrix, dtype=bool)
-        h, w = b.shape
-        q = self.border
-        s = self.module
-        rects = _rectangles(b)
-        pockets = [
-            Pocket(q + c0, q + (h - r1), c1 - c0, r1 - r0, self.depth / s) for r0, r1, c0, c1 in rects
-        ]
-        mesh = pocketed_plate(w + 2 * q, h + 2 * q, (self.depth + self.floor) / s, pockets)
-        mesh.apply_scale(s)
-        return mesh
+        return module_pocket_plate(
+            b * self.depth, self.module, quiet_zone=self.border, thickness=self.depth + self.floor
+        )
 
     def sample_points(self, matrix: np.ndarray) -> np.ndarray:
         """(h, w, samples, samples, 3) float, mm: sample points on the floors and the top."""
@@ -287,11 +289,8 @@ class AOModel:
     def __call__(self, matrix: np.ndarray) -> np.ndarray:
         """(h, w) float: per-module mean AO (or gray if ``material``), 1 on open white."""
         from sim import ambient_occlusion
+        from sim.measures import module_means_from_samples
 
-        try:
-            from sim.measures import module_means_from_samples
-        except ImportError:  # pragma: no cover - sim.measures is part of sim
-            module_means_from_samples = _module_means_local
         b = np.asarray(matrix, dtype=bool)
         h, w = b.shape
         pts = self.sample_points(b)
@@ -305,42 +304,6 @@ class AOModel:
 
             values = get_material(self.material).gray(values)
         return module_means_from_samples(values)
-
-
-def _module_means_local(samples: np.ndarray, sigma_samples: float = 1.0) -> np.ndarray:
-    n, m = samples.shape[-2:]
-    wy = np.exp(-0.5 * ((np.arange(n) - (n - 1) / 2) / sigma_samples) ** 2)
-    wx = np.exp(-0.5 * ((np.arange(m) - (m - 1) / 2) / sigma_samples) ** 2)
-    wgt = np.outer(wy, wx)
-    return np.einsum("...ij,ij->...", samples, wgt / wgt.sum())
-
-
-def _rectangles(b: np.ndarray) -> list[tuple[int, int, int, int]]:
-    """Cover the True cells of ``b`` with disjoint rectangles (r0, r1, c0, c1), half-open.
-
-    Row runs, merged downwards while the run below has the same extent.
-    """
-    h, w = b.shape
-    runs: dict[tuple[int, int], int] = {}  # (c0, c1) -> r0 of the open rectangle
-    out = []
-    for r in range(h + 1):
-        row_runs = set()
-        if r < h:
-            c = 0
-            while c < w:
-                if b[r, c]:
-                    c0 = c
-                    while c < w and b[r, c]:
-                        c += 1
-                    row_runs.add((c0, c))
-                else:
-                    c += 1
-        for key in list(runs):
-            if key not in row_runs:
-                out.append((runs.pop(key), r, key[0], key[1]))
-        for key in row_runs:
-            runs.setdefault(key, r)
-    return out
 
 
 @dataclass(frozen=True)
@@ -649,25 +612,32 @@ def _optimize_padding(
     return out
 
 
-def _flip_greedy(symbol, model, lam, budget, rng):
-    """The paper's greedy flips; returns (matrix, flipped, e_before, e_after, errors)."""
+def _flip_greedy(symbol, model, lam, budget, rng, search="module"):
+    """Greedy flips of black data/EC modules to white.
+
+    ``search='module'`` is the paper's: each move flips one module. ``'codeword'``
+    also scores, for every codeword not yet erroneous, the best run of flips inside
+    it (built greedily, any length 1-8) as one move: the first flip of a codeword
+    pays its L(Q) cost, the next ones in it are free, which one-module moves cannot
+    see. Returns (matrix, flipped, e_before, e_after, errors).
+    """
     b = np.array(symbol.matrix, dtype=bool)
     h, w = b.shape
     cmap = symbol.codeword_map
+    n_blocks = len(symbol.blocks)
     max_errors = np.array([blk.max_errors for blk in symbol.blocks])
     offsets = np.cumsum([0] + [blk.n_total for blk in symbol.blocks])
     cw_id = np.where(cmap[..., 0] >= 0, offsets[np.maximum(cmap[..., 0], 0)] + cmap[..., 1], -1)
+    cw_block = np.repeat(np.arange(n_blocks), [blk.n_total for blk in symbol.blocks])
     erroneous = np.zeros(offsets[-1], dtype=bool)
-    errors = np.zeros(len(symbol.blocks), dtype=np.int64)
+    errors = np.zeros(n_blocks, dtype=np.int64)
     current = _model_values(model, b)
     reference = current.copy()
     s_sum = float(np.sum(current[b] / reference[b]))
     n_black = int(b.sum())
     e_before = module_energy(b, current, reference, errors, max_errors, lam=lam)
     radius = getattr(model, "radius", None)
-    if radius is None:
-        radius = max(h, w)
-    radius = int(radius)
+    radius = max(h, w) if radius is None else int(radius)
 
     cand = np.argwhere(b & (cw_id >= 0))
     cand = cand[rng.permutation(len(cand))]
@@ -675,16 +645,19 @@ def _flip_greedy(symbol, model, lam, budget, rng):
     delta = np.zeros(len(cand))
     cand_index = -np.ones((h, w), dtype=np.int64)
     cand_index[cand[:, 0], cand[:, 1]] = np.arange(len(cand))
+    cand_cw = cw_id[cand[:, 0], cand[:, 1]]
+    cand_block = cmap[cand[:, 0], cand[:, 1], 0]
 
-    def local_delta(r, c):
-        """(delta of sum of ratios over black modules, new intensities in the inner window)."""
-        r0, r1 = max(r - 2 * radius, 0), min(r + 2 * radius + 1, h)
-        c0, c1 = max(c - 2 * radius, 0), min(c + 2 * radius + 1, w)
+    def local_delta(mods: np.ndarray):
+        """Flip ``mods`` ((k, 2) rows, cols): change of the sum of ratios, new inner intensities."""
+        rs, cs = mods[:, 0], mods[:, 1]
+        r0, r1 = max(rs.min() - 2 * radius, 0), min(rs.max() + 2 * radius + 1, h)
+        c0, c1 = max(cs.min() - 2 * radius, 0), min(cs.max() + 2 * radius + 1, w)
         win = b[r0:r1, c0:c1].copy()
-        win[r - r0, c - c0] = False
+        win[rs - r0, cs - c0] = False
         vals = _model_values(model, win)
-        i0, i1 = max(r - radius, 0), min(r + radius + 1, h)
-        j0, j1 = max(c - radius, 0), min(c + radius + 1, w)
+        i0, i1 = max(rs.min() - radius, 0), min(rs.max() + radius + 1, h)
+        j0, j1 = max(cs.min() - radius, 0), min(cs.max() + radius + 1, w)
         new = vals[i0 - r0 : i1 - r0, j0 - c0 : j1 - c0]
         blk_new = win[i0 - r0 : i1 - r0, j0 - c0 : j1 - c0]
         blk_old = b[i0:i1, j0:j1]
@@ -693,51 +666,97 @@ def _flip_greedy(symbol, model, lam, budget, rng):
         d = float(np.sum(new[blk_new] / ref[blk_new]) - np.sum(old[blk_old] / ref[blk_old]))
         return d, (i0, i1, j0, j1, new)
 
-    for t, (r, c) in enumerate(cand):
-        delta[t] = local_delta(r, c)[0]
+    for t in range(len(cand)):
+        delta[t] = local_delta(cand[t : t + 1])[0]
 
-    flipped = []
+    # codeword moves: row g of g_delta holds the change of the ratio sum for flipping the
+    # best 1..8 modules of codeword cids[g] (inf where none); g_mods the modules
+    members: dict[int, np.ndarray] = {}
+    if search == "codeword":
+        for cid in np.unique(cand_cw):
+            members[int(cid)] = np.flatnonzero(cand_cw == cid)
+    cids = np.array(sorted(members), dtype=np.int64)
+    row_of = {int(c): g for g, c in enumerate(cids)}
+    g_delta = np.full((len(cids), 8), np.inf)
+    g_mods: dict[int, list[np.ndarray]] = {}
+
+    def update_group(cid: int) -> None:
+        ts = [t for t in members[cid] if alive[t]]
+        chosen: list[int] = []
+        row = np.full(8, np.inf)
+        prefixes = []
+        while ts:
+            trial = [local_delta(cand[chosen + [t]])[0] for t in ts]
+            k = int(np.argmin(trial))
+            chosen.append(ts.pop(k))
+            row[len(chosen) - 1] = trial[k]
+            prefixes.append(cand[chosen].copy())
+        g_delta[row_of[cid]] = row
+        g_mods[cid] = prefixes
+
+    for cid in members:
+        update_group(cid)
+    g_block = cw_block[cids] if len(cids) else np.zeros(0, dtype=np.int64)
+    g_n = np.arange(1, 9)[None, :]
+
+    def block_term(e, me):
+        return np.where(me > 0, (e / np.maximum(me, 1)) ** 2, 0.0)
+
+    flipped: list[tuple[int, int]] = []
     loss_now = _loss(errors, max_errors)
     energy = e_before
-    while True:
-        blocks_c = cmap[cand[:, 0], cand[:, 1], 0]
-        new_err = ~erroneous[cw_id[cand[:, 0], cand[:, 1]]]
-        ok = alive & ~(new_err & (errors[blocks_c] >= budget[blocks_c]))
-        if not ok.any() or n_black <= 1:
-            break
-        # L(Q) after each candidate: only its block's term changes
-        with np.errstate(divide="ignore", invalid="ignore"):
-            e_b = errors[blocks_c] + new_err
-            me = max_errors[blocks_c]
-            term_new = np.where(me > 0, (e_b / np.maximum(me, 1)) ** 2, 0.0)
-            term_old = np.where(me > 0, (errors[blocks_c] / np.maximum(me, 1)) ** 2, 0.0)
-        loss_c = loss_now + (term_new - term_old) / len(symbol.blocks)
+    while n_black > 1:
+        new_err = ~erroneous[cand_cw]
+        ok = alive & ~(new_err & (errors[cand_block] >= budget[cand_block]))
+        if search == "codeword":
+            ok &= ~new_err  # a codeword's first flip is a codeword move
+        loss_c = loss_now + (block_term(errors[cand_block] + new_err, max_errors[cand_block])
+                             - block_term(errors[cand_block], max_errors[cand_block])) / n_blocks
         e_c = (1 - lam) * (s_sum + delta) / (n_black - 1) + lam * loss_c
         e_c[~ok] = np.inf
-        best = int(np.argmin(e_c))
-        if not e_c[best] < energy - ENERGY_TOLERANCE:
+        best = int(np.argmin(e_c)) if len(e_c) else -1
+        best_e = e_c[best] if best >= 0 else np.inf
+        move = None if best < 0 else cand[best : best + 1]
+        if len(cids):
+            room = (errors[g_block] < budget[g_block])[:, None] & (g_n < n_black)
+            loss_g = loss_now + (block_term(errors[g_block] + 1, max_errors[g_block])
+                                 - block_term(errors[g_block], max_errors[g_block])) / n_blocks
+            e_g = (1 - lam) * (s_sum + g_delta) / np.maximum(n_black - g_n, 1) + lam * loss_g[:, None]
+            e_g[~room | ~np.isfinite(g_delta)] = np.inf
+            flat = int(np.argmin(e_g))
+            if e_g.flat[flat] < best_e:
+                g, j = divmod(flat, 8)
+                best_e, move = e_g[g, j], g_mods[int(cids[g])][j]
+        if move is None or not best_e < energy - ENERGY_TOLERANCE:
             break
-        r, c = cand[best]
-        d, (i0, i1, j0, j1, new) = local_delta(r, c)
-        b[r, c] = False
+        d, (i0, i1, j0, j1, new) = local_delta(move)
+        b[move[:, 0], move[:, 1]] = False
         current[i0:i1, j0:j1] = new
         s_sum += d
-        n_black -= 1
-        cid = cw_id[r, c]
-        if not erroneous[cid]:
-            erroneous[cid] = True
-            errors[cmap[r, c, 0]] += 1
+        n_black -= len(move)
+        for r, c in move:
+            cid = int(cw_id[r, c])
+            if not erroneous[cid]:
+                erroneous[cid] = True
+                errors[cmap[r, c, 0]] += 1
+                if cid in row_of:
+                    g_delta[row_of[cid]] = np.inf
+            alive[cand_index[r, c]] = False
+            flipped.append((int(r), int(c)))
         loss_now = _loss(errors, max_errors)
         energy = (1 - lam) * s_sum / n_black + lam * loss_now
-        alive[best] = False
-        flipped.append((int(r), int(c)))
-        # candidates within 2 radius see a changed neighbourhood
-        rr0, rr1 = max(r - 2 * radius, 0), min(r + 2 * radius + 1, h)
-        cc0, cc1 = max(c - 2 * radius, 0), min(c + 2 * radius + 1, w)
+        # moves within 2 radius of a flip see a changed neighbourhood
+        rr0, rr1 = max(move[:, 0].min() - 2 * radius, 0), min(move[:, 0].max() + 2 * radius + 1, h)
+        cc0, cc1 = max(move[:, 1].min() - 2 * radius, 0), min(move[:, 1].max() + 2 * radius + 1, w)
         near = cand_index[rr0:rr1, cc0:cc1]
-        for t in near[near >= 0]:
+        near = near[near >= 0]
+        for t in near:
             if alive[t]:
-                delta[t] = local_delta(*cand[t])[0]
+                delta[t] = local_delta(cand[t : t + 1])[0]
+        if search == "codeword":
+            for cid in {int(cand_cw[t]) for t in near}:
+                if not erroneous[cid]:
+                    update_group(cid)
     # recompute from scratch: the running sums are exact for windowed models only
     final = _model_values(model, b)
     e_after = module_energy(b, final, reference, errors, max_errors, lam=lam)
@@ -752,6 +771,7 @@ def optimize(
     reserve: int = DEFAULT_RESERVE,
     seed: int = DEFAULT_SEED,
     steps: Sequence[str] = STEPS,
+    search: str = DEFAULT_SEARCH,
 ) -> ModuleResult:
     """Make the black modules of a symbol darker: mask, padding, then the paper's flips.
 
@@ -773,6 +793,11 @@ def optimize(
         Order of the candidate flips and padding codewords (ties).
     steps : sequence of {'mask', 'padding', 'flips'}
         Which steps run (all by default, always in that order).
+    search : {'codeword', 'module'}
+        Moves of the flip step: ``'module'`` flips one module a move (the paper);
+        ``'codeword'`` also weighs the best run of flips inside a fresh codeword as
+        one move (its L(Q) cost is paid once), so it finds flips one-module moves
+        never start. Same energy, same budget.
 
     Returns
     -------
@@ -793,6 +818,7 @@ def optimize(
         steps = (steps,)
     for s in steps:
         validate_method(s, STEPS, "optimization step")
+    validate_method(search, FLIP_SEARCHES, "flip search")
     rng = np.random.default_rng(seed)
     max_errors = np.array([blk.max_errors for blk in symbol.blocks])
     budget = np.maximum(max_errors - int(reserve), 0)
@@ -810,25 +836,29 @@ def optimize(
     current = symbol
     if "mask" in steps or "padding" in steps:
         data = [symbol.data_codewords(k) for k in range(len(symbol.blocks))]
-        variants = [symbol if m == symbol.mask else with_codewords(symbol, data, mask=m) for m in range(N_MASKS)]
+        masks = range(N_MASKS) if "mask" in steps else (symbol.mask,)
+        variants = [symbol if m == symbol.mask else with_codewords(symbol, data, mask=m) for m in masks]
         if "mask" in steps:
             current = min(variants, key=energy_of)
             stages.append(_stage("mask", current.mask, current.matrix, intensity_model, white, zeros, max_errors, lam))
         if "padding" in steps:
-            pool = variants if "mask" in steps else [current]
+            pool = variants
             kernel = np.asarray(kernel, dtype=np.float64)
             plan = _padding_plan(symbol, kernel)
             padded = [_optimize_padding(v, kernel, plan, rng) for v in pool]
             best = min(padded, key=energy_of)
             if energy_of(best) < energy_of(current):
                 current = best
-            stages.append(_stage("padding", current.mask, current.matrix, intensity_model, white, zeros, max_errors, lam))
+            stages.append(
+                _stage("padding", current.mask, current.matrix, intensity_model, white, zeros, max_errors, lam)
+            )
     if "flips" in steps:
-        matrix, flipped, e0, e1, errors = _flip_greedy(current, intensity_model, lam, budget, rng)
+        matrix, flipped, e0, e1, errors = _flip_greedy(current, intensity_model, lam, budget, rng, search)
         stages.append(_stage("flips", current.mask, matrix, intensity_model, white, errors, max_errors, lam))
     else:
         matrix, flipped, errors = np.array(current.matrix), np.zeros((0, 2), dtype=np.int64), zeros
-        e0 = e1 = module_energy(matrix, _model_values(intensity_model, matrix), _model_values(intensity_model, matrix), zeros, max_errors, lam=lam)
+        values = _model_values(intensity_model, matrix)
+        e0 = e1 = module_energy(matrix, values, values, zeros, max_errors, lam=lam)
     matrix = np.ascontiguousarray(matrix)
     matrix.setflags(write=False)
     flipped.setflags(write=False)

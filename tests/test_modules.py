@@ -10,7 +10,6 @@ import pytest
 from carve.modules import (
     AOModel,
     NeighbourhoodModel,
-    _rectangles,
     blob_stats,
     fit_neighbourhood_model,
     module_energy,
@@ -26,7 +25,7 @@ VOLUME_RTOL = 1e-9
 
 PAYLOADS = ("https://example.org/shadowqr", "HELLO WORLD 42", "31415926535897932384", "shadow-qr: carved, not printed")
 DECODE_CASES = [(v, e, PAYLOADS[(v + i) % len(PAYLOADS)]) for v in (2, 3, 4, 6) for i, e in enumerate(ECC_LEVELS)]
-DECODE_CASES += [(1, "L", "HI"), (1, "H", "12345"), (10, "M", PAYLOADS[0]), (14, "H", PAYLOADS[3] * 3)]
+DECODE_CASES += [(1, "L", "HI"), (1, "H", "12345"), (10, "M", PAYLOADS[0]), (9, "H", PAYLOADS[3] * 2)]
 
 
 @pytest.fixture(scope="module")
@@ -60,6 +59,15 @@ def test_optimized_code_decodes_and_keeps_budget(version, ecc, payload, proxy):
     assert res.budget == tuple(max(b.max_errors - (0 if version == 3 else 1), 0) for b in sym.blocks)
 
 
+@pytest.mark.parametrize("version,ecc,payload", [(2, "L", "HELLO"), (4, "H", "https://example.org/x"),
+                                                  (6, "M", "0123456789" * 2)])
+def test_whole_budget_spent_still_decodes(version, ecc, payload, proxy):
+    """lam = 0, reserve = 0: every block spends all it survives, and both decoders still read it."""
+    res = optimize(encode(payload, version=version, ecc=ecc), proxy, lam=0.0, reserve=0)
+    assert res.budget_used == tuple(b.max_errors for b in res.symbol.blocks)
+    assert _read_all(res.matrix) == (payload, payload)
+
+
 def test_flips_are_black_data_modules_turned_white(proxy):
     sym = encode(PAYLOADS[0], version=4, ecc="H")
     res = optimize(sym, proxy, lam=0.02)
@@ -90,9 +98,20 @@ def test_steps_lower_the_energy(proxy):
     assert res.stages[2].blobs.mean_size < res.stages[0].blobs.mean_size
 
 
+@pytest.mark.parametrize("search", ["module", "codeword"])
+def test_both_searches_decode_within_budget(search, proxy):
+    payload = PAYLOADS[3]
+    res = optimize(encode(payload, version=5, ecc="M"), proxy, search=search, lam=0.05)
+    assert len(res.flipped) > 0
+    assert _read_all(res.matrix) == (payload, payload)
+    assert _errors(res) == res.budget_used
+    assert all(u <= b for u, b in zip(res.budget_used, res.budget))
+    assert res.energy_after < res.energy_before
+
+
 def test_lower_lam_spends_more(proxy):
     sym = encode(PAYLOADS[1], version=5, ecc="Q")
-    spent = [sum(optimize(sym, proxy, lam=lam, steps=("flips",)).budget_used) for lam in (0.1, 0.01)]
+    spent = [sum(optimize(sym, proxy, lam=lam, steps=("flips",), search="module").budget_used) for lam in (0.1, 0.01)]
     assert spent[1] >= spent[0]
 
 
@@ -150,15 +169,6 @@ def test_blob_stats():
     assert st.mean_size == pytest.approx(5 / 3)
 
 
-def test_rectangles_tile_the_black_modules():
-    rng = np.random.default_rng(2)
-    m = rng.random((17, 13)) < 0.55
-    cover = np.zeros(m.shape, dtype=int)
-    for r0, r1, c0, c1 in _rectangles(m):
-        cover[r0:r1, c0:c1] += 1
-    assert np.array_equal(cover, m.astype(int))
-
-
 def test_ao_plate_is_watertight_with_exact_pockets():
     sym = encode("HI", version=1, ecc="L", mask=0)
     model = AOModel(depth=1.0, module=1.2)
@@ -195,7 +205,9 @@ def test_proxy_result_is_darker_under_ao(proxy):
 
 @pytest.mark.parametrize(
     "kwargs,match",
-    [({"lam": 1.5}, "lam"), ({"reserve": -1}, "reserve"), ({"seed": -2}, "seed"), ({"steps": ("mask", "shuffle")}, "step")],
+    [({"lam": 1.5}, "lam"), ({"reserve": -1}, "reserve"), ({"seed": -2}, "seed"),
+     ({"steps": ("mask", "shuffle")}, "step"),
+     ({"search": "pixel"}, "flip search")],
 )
 def test_bad_arguments(kwargs, match, proxy):
     sym = encode("HI", version=1)

@@ -36,7 +36,9 @@ ALPHABETS = {
 }
 MODE_CHAR = {"numeric": "1", "alphanumeric": "A", "byte": "a"}
 #: Remainder bits per version (ISO/IEC 18004 Table 1).
-REMAINDER = {v: 7 if 2 <= v <= 6 else 3 if 14 <= v <= 20 or 28 <= v <= 34 else 4 if 21 <= v <= 27 else 0 for v in range(1, 41)}
+REMAINDER = {
+    v: 7 if 2 <= v <= 6 else 3 if 14 <= v <= 20 or 28 <= v <= 34 else 4 if 21 <= v <= 27 else 0 for v in range(1, 41)
+}
 
 
 def _fits(payload: str, version: int, ecc: str) -> bool:
@@ -136,7 +138,8 @@ def test_map_covers_every_bit_once(version, ecc):
 
 @pytest.mark.parametrize(
     "version,ecc,max_errors",
-    [(1, "L", 2), (1, "M", 4), (1, "Q", 6), (1, "H", 8), (2, "L", 4), (3, "L", 7), (2, "M", 8), (4, "M", 9), (40, "H", 15)],
+    [(1, "L", 2), (1, "M", 4), (1, "Q", 6), (1, "H", 8), (2, "L", 4), (3, "L", 7), (2, "M", 8), (4, "M", 9),
+     (40, "H", 15)],
 )
 def test_max_errors_table(version, ecc, max_errors):
     """Half the EC codewords less ISO/IEC 18004 Table 9's misdecode protection."""
