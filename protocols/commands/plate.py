@@ -1,0 +1,57 @@
+"""Write a printable calibration plate: square pockets graded in size and depth.
+
+Writes plate.stl, plate.3mf, plate.json (the exact geometry the analysis reads back)
+and protocol.html (how to print and photograph it) into --out DIR.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from calib.plate import DEFAULT_DEPTHS, DEFAULT_SIZES, make_plate, write_plate
+
+__all__ = ["add_arguments", "run"]
+
+
+def _lengths(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers in mm, got {text!r}") from None
+    if not values or not all(math.isfinite(v) and v > 0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected numbers > 0 mm, got {text!r}")
+    return values
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, help="folder for the plate files (created if missing)")
+    parser.add_argument("--sizes", type=_lengths, default=DEFAULT_SIZES, metavar="MM,...",
+                        help=f"pocket sizes, mm (default {','.join(f'{v:g}' for v in DEFAULT_SIZES)})")
+    parser.add_argument("--depths", type=_lengths, default=DEFAULT_DEPTHS, metavar="MM,...",
+                        help=f"pocket depths, mm (default {','.join(f'{v:g}' for v in DEFAULT_DEPTHS)})")
+    parser.add_argument("--thickness", type=float, default=None,
+                        help="plate thickness, mm (default: deepest pocket + 1.5, at least 4)")
+    parser.add_argument("--json", action="store_true", help="print a machine-readable summary")
+
+
+def run(args: argparse.Namespace) -> int:
+    plate = make_plate(args.sizes, args.depths, args.thickness)
+    files = write_plate(plate, args.out)
+    summary = {
+        "id": plate.id,
+        "size_mm": [plate.width_mm, plate.height_mm, plate.thickness_mm],
+        "pockets": len(plate.pockets),
+        "files": {"stl": str(files.stl), "3mf": str(files.three_mf), "json": str(files.json),
+                  "protocol": str(files.protocol)},
+    }
+    if args.json:
+        sys.stdout.write(json.dumps(summary, indent=2) + "\n")
+    else:
+        sys.stdout.write(
+            f"plate {plate.id}: {plate.width_mm:g} x {plate.height_mm:g} x {plate.thickness_mm:g} mm, "
+            f"{len(plate.pockets)} pockets -> {args.out} (read protocol.html before printing)\n"
+        )
+    return 0

@@ -1,0 +1,138 @@
+"""calib.profile: the shipped profiles, TOML round trips, validation, `shadowqr profile show`."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from calib.fit import calibrate_response
+from calib.profile import (
+    BUILTIN_PROFILES,
+    SCHEMA_VERSION,
+    FitQuality,
+    Printer,
+    Validity,
+    builtin_profile_path,
+    calibration_profile,
+    format_profile,
+    load_profile,
+    parse_profile,
+    read_profile,
+    resolve_profile,
+    write_profile,
+)
+from protocols.cli import main
+from sim.errors import ProfileError
+from sim.material import MATERIALS, response_curve
+
+#: Irradiances at which curves are compared.
+E_GRID = np.linspace(0.0, 1.0, 11)
+
+
+@pytest.mark.parametrize("name", list(BUILTIN_PROFILES))
+def test_builtin_profiles_are_the_sim_materials(name):
+    assert builtin_profile_path(name).is_file()
+    material = resolve_profile(name)
+    assert material == MATERIALS[name]
+    profile = load_profile(name)
+    assert profile.schema_version == SCHEMA_VERSION and profile.provenance
+    np.testing.assert_array_equal(material.gray(E_GRID), MATERIALS[name].gray(E_GRID))
+
+
+def test_pla_white_profile_keeps_the_papers_8bit_curve():
+    curve = resolve_profile("pla-white-measured").curve
+    assert curve.method == "encoded-gamma"
+    assert curve.encoded(1.0) * 255 == pytest.approx(195.6, abs=1e-9)
+
+
+def _profile(**changes):
+    base = dict(
+        name="test-pla", albedo=0.8, bounces=3, curve=response_curve("gamma-offset", a=0.7, gamma=0.6, b=0.05),
+        material_name="PLA", colour="white", printer=Printer("mk4", 0.4, 0.2),
+        fit=FitQuality("gamma-offset", "bic", 0.004, 0.005, 40, 10, -100.0, -95.0, "ok"),
+        validity=Validity((0.6, 3.0), (0.2, 4.0), (0.05, 1.0)), plate_id="SQP-0001", lighting="window",
+    )
+    base.update(changes)
+    from calib.profile import Profile
+
+    return Profile(**base)
+
+
+def test_write_read_round_trip(tmp_path):
+    profile = _profile()
+    path = write_profile(profile, tmp_path / "p.toml")
+    back = read_profile(path)
+    assert back.created  # set on writing
+    from dataclasses import replace
+
+    assert replace(back, created="") == profile
+    assert back.material.curve == profile.curve and back.material.bounces == 3
+
+
+def test_converged_bounces_and_spline_round_trip():
+    curve = response_curve("spline", knots_irradiance=[0.0, 0.5, 1.0], knots_gray=[0.05, 0.5, 0.8])
+    profile = _profile(bounces=None, curve=curve)
+    text = format_profile(profile)
+    assert 'bounces = "converged"' in text
+    assert parse_profile(text) == profile
+
+
+BAD_EDITS = [
+    ('albedo = 0.8', 'albedo = 1.5', "material.albedo"),
+    ('albedo = 0.8', 'albedo = "high"', "material.albedo"),
+    ('bounces = 3', 'bounces = -1', "material.bounces"),
+    ('method = "gamma-offset"', 'method = "cubic"', "response.method"),
+    ('gamma = 0.6', 'gamma = -0.6', "response.params"),
+    ('name = "test-pla"\n', 'name = "test-pla"\ncolor = "red"\n', "color"),
+    ('rms = 0.004', 'rms = -1.0', "fit.rms"),
+    ('sizes_mm = [\n    0.6,\n    3.0,\n]', 'sizes_mm = [3.0, 0.6]', "validity.sizes_mm"),
+]
+
+
+@pytest.mark.parametrize("old,new,field", BAD_EDITS)
+def test_malformed_profiles_name_the_field(old, new, field):
+    text = format_profile(_profile())
+    assert old in text, old
+    with pytest.raises(ProfileError, match=field.replace(".", r"\.").replace("[", r"\[")):
+        parse_profile(text.replace(old, new, 1), "edited.toml")
+
+
+def test_missing_field_and_bad_toml_and_future_schema():
+    text = format_profile(_profile())
+    with pytest.raises(ProfileError, match="material"):
+        parse_profile("\n".join(l for l in text.splitlines() if not l.startswith("albedo")))
+    with pytest.raises(ProfileError, match="not valid TOML"):
+        parse_profile("name = ")
+    with pytest.raises(ProfileError, match="newer than this shadowqr reads"):
+        parse_profile(text.replace(f"schema_version = {SCHEMA_VERSION}", "schema_version = 99"))
+
+
+def test_resolve_profile_from_a_file_and_unknown_names(tmp_path):
+    path = write_profile(_profile(), tmp_path / "mine.toml")
+    assert resolve_profile(str(path)).name == "test-pla"
+    with pytest.raises(ProfileError, match="neither a built-in profile"):
+        resolve_profile("no-such-profile")
+
+
+def test_profile_from_a_calibration_validates():
+    E = np.linspace(0.05, 1.0, 30)
+    cal = calibrate_response(E, 0.8 * E**0.7 + 0.01 * np.sin(7 * E), methods=("gamma", "spline"))
+    profile = calibration_profile(cal, name="cal", albedo=0.87, bounces=None, irradiance=E)
+    assert parse_profile(format_profile(profile)) == profile
+    assert profile.fit.n_heldout == len(cal.heldout) and profile.validity.irradiance == (0.05, 1.0)
+
+
+def test_profile_show_cli(tmp_path, capsys):
+    assert main(["profile", "show", "lambertian-0.87"]) == 0
+    out = capsys.readouterr().out
+    assert "response  linear: a=0.87" in out and "bounces converged" in out
+    assert main(["profile", "show", "pla-white-measured", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["response"]["method"] == "encoded-gamma" and data["material"]["bounces"] == 0
+    bad = tmp_path / "future.toml"
+    bad.write_text(format_profile(_profile()).replace("schema_version = 1", "schema_version = 2"))
+    assert main(["profile", "show", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "newer" in err and len(err.strip().splitlines()) == 1
