@@ -14,7 +14,33 @@ import trimesh
 from carve.mesh import from_manifold, to_manifold
 from sim.errors import InputError
 
-__all__ = ["Pocket", "pocketed_plate", "subtract_boxes", "module_pocket_plate"]
+__all__ = [
+    "Pocket",
+    "pocketed_plate",
+    "subtract_boxes",
+    "module_pocket_plate",
+    "TOOL_CLEARANCE_MM",
+    "CONNECTOR_HALF_WIDTH_MODULES",
+    "CONNECTOR_EXTRA_DEPTH_MM",
+    "SIMPLIFY_TOLERANCE_MM",
+    "CORNER_NUDGE_MODULES",
+    "grid_corner_depths",
+    "surface_pockets",
+]
+
+#: The top of the prism tools lies this far (mm, along -d) above the highest corner of the grid.
+TOOL_CLEARANCE_MM = 1.0
+#: Where two pockets meet only diagonally at a grid corner (a pinch: an edge of four faces
+#: once a file merges vertices by position), a connector column this wide (modules, each
+#: side of the corner) joins them ...
+CONNECTOR_HALF_WIDTH_MODULES = 1e-3
+#: ... reaching this far (mm) below the shallower of the two floors, so that no face of it
+#: is coplanar with a floor.
+CONNECTOR_EXTRA_DEPTH_MM = 0.01
+#: Edges of the carved mesh shorter than this (mm) are collapsed (rounding leftovers).
+SIMPLIFY_TOLERANCE_MM = 1e-6
+#: A corner ray that slips between triangles is cast again this far (modules) inside each cell.
+CORNER_NUDGE_MODULES = 1e-4
 
 
 @dataclass(frozen=True)
@@ -136,3 +162,215 @@ def module_pocket_plate(
     if cutters:
         body = body - manifold3d.Manifold.batch_boolean(cutters, manifold3d.OpType.Add)
     return from_manifold(body.scale((module_size, module_size, 1.0)))
+
+
+def grid_corner_depths(mesh: trimesh.Trimesh, placement, modules: int) -> np.ndarray:
+    """Surface depth along ``d`` at the corners of the symbol's module grid.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, mm
+    placement : carve.placement.Placement
+    modules : int
+        Symbol side ``n`` in modules.
+
+    Returns
+    -------
+    (n + 1, n + 1) float, mm
+        ``c[i, j]``: distance along ``d`` from the placement point to the first surface hit
+        of the ray through grid corner (row ``i`` from the top, column ``j`` from the left).
+
+    Raises
+    ------
+    PlacementError
+        A corner ray misses the mesh (the region leaves it).
+    """
+    from sim.errors import PlacementError
+    from sim.rays import engine_for
+
+    n = int(modules)
+    m, d = placement.module_size, placement.d
+    lead = float(np.max((placement.center - np.asarray(mesh.vertices)) @ d))
+    start = max(lead, 0.0) + 1.0
+    idx = np.arange(n + 1, dtype=np.float64)
+    x = (idx[None, :] - n / 2.0) * m + 0.0 * idx[:, None]
+    y = (n / 2.0 - idx[:, None]) * m + 0.0 * idx[None, :]
+    engine = engine_for(mesh)
+
+    def cast(xx, yy):
+        origins = placement.to_world(xx, yy, -start).reshape(-1, 3)
+        hits = engine.first_hit(origins, np.broadcast_to(d, origins.shape))
+        return np.where(hits.hit, hits.distance - start, np.nan).reshape(xx.shape)
+
+    depth = cast(x, y)
+    missed = np.isnan(depth)
+    if missed.any():
+        # a ray through a vertex or an edge can slip between float32 triangles: nudge it
+        eps = CORNER_NUDGE_MODULES * m
+        tries = [cast(x[missed] + sx * eps, y[missed] + sy * eps) for sx in (-1, 1) for sy in (-1, 1)]
+        depth[missed] = np.nanmean(np.stack(tries), axis=0) if np.isfinite(np.stack(tries)).any() else np.nan
+        if np.isnan(depth).any():
+            raise PlacementError(
+                f"{int(np.isnan(depth).sum())} corners of the module grid lie off the mesh: move the "
+                "code away from the edge of the surface, or use smaller modules or a lower version"
+            )
+    return depth
+
+
+def _writable(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """``mesh``, or a copy of it whose arrays are writable (manifold3d's bindings refuse
+    read-only arrays, and :func:`carve.mesh.from_manifold` returns read-only vertices)."""
+    if np.asarray(mesh.vertices).flags.writeable and np.asarray(mesh.faces).flags.writeable:
+        return mesh
+    return trimesh.Trimesh(vertices=np.array(mesh.vertices), faces=np.array(mesh.faces), process=False)
+
+
+def _pinches(depths: np.ndarray) -> list[tuple[int, int, float]]:
+    """Interior grid corners where pockets meet only diagonally over some depth range.
+
+    Around corner (i, j) the cells (i-1, j-1), (i-1, j), (i, j-1), (i, j) are air down to
+    their depths (0 for uncarved); over depths where one diagonal pair is air and the other
+    material, the solid and the air each touch themselves along the corner's edge.
+
+    Returns
+    -------
+    list of (i, j, depth)
+        The corner and the depth (mm) down to which the pinch runs (the shallower floor of
+        the diagonal pair that is air).
+    """
+    a, b = depths[:-1, :-1], depths[:-1, 1:]
+    c, d = depths[1:, :-1], depths[1:, 1:]
+    main = np.minimum(a, d)  # (i-1, j-1) and (i, j) air down to here
+    anti = np.minimum(b, c)
+    pinch_main = main > np.maximum(b, c)
+    pinch_anti = anti > np.maximum(a, d)
+    out = []
+    for (r, q) in np.argwhere(pinch_main | pinch_anti):
+        depth = main[r, q] if pinch_main[r, q] else anti[r, q]
+        out.append((int(r) + 1, int(q) + 1, float(depth)))
+    return out
+
+
+def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float):
+    """Manifolds of the module prisms in grid units: x = column, y = -row (modules), z = depth (mm)."""
+    import manifold3d
+
+    rows, cols = np.nonzero(depths > 0)
+    # 8 vertices a prism: top 0-3, floor 4-7, in the order (i, j), (i, j+1), (i+1, j+1), (i+1, j)
+    # seen from the camera (looking along +z in these units, x right, y up) the top is wound
+    # clockwise, so that its normal points to -z (out of the prism, towards the camera)
+    faces = np.array(
+        [
+            [0, 1, 2], [0, 2, 3],  # top (z = top, normal -z)
+            [4, 6, 5], [4, 7, 6],  # floor (normal +z)
+            [0, 4, 5], [0, 5, 1],  # row i side
+            [1, 5, 6], [1, 6, 2],  # column j + 1 side
+            [2, 6, 7], [2, 7, 3],  # row i + 1 side
+            [3, 7, 4], [3, 4, 0],  # column j side
+        ],
+        dtype=np.uint32,
+    )
+    tools = []
+    boxes = []
+    for r, c in zip(rows, cols):
+        xy = np.array([[c, -r], [c + 1, -r], [c + 1, -r - 1], [c, -r - 1]], dtype=np.float64)
+        floor = np.array([corners[r, c], corners[r, c + 1], corners[r + 1, c + 1], corners[r + 1, c]]) + depths[r, c]
+        boxes.append((xy, floor))
+    e = CONNECTOR_HALF_WIDTH_MODULES
+    for i, j, depth in _pinches(depths):
+        # grid corner (i, j): x = j, y = -i
+        xy = np.array([[j - e, -i + e], [j + e, -i + e], [j + e, -i - e], [j - e, -i - e]], dtype=np.float64)
+        boxes.append((xy, np.full(4, corners[i, j] + depth + CONNECTOR_EXTRA_DEPTH_MM)))
+    for xy, floor in boxes:
+        verts = np.vstack([np.column_stack([xy, np.full(4, top)]), np.column_stack([xy, floor])])
+        tool = manifold3d.Manifold(manifold3d.Mesh64(vert_properties=verts, tri_verts=faces))
+        if tool.status() != manifold3d.Error.NoError or tool.is_empty():
+            # the winding convention above failed (a mirrored frame): flip it
+            tool = manifold3d.Manifold(
+                manifold3d.Mesh64(vert_properties=verts, tri_verts=np.ascontiguousarray(faces[:, ::-1]))
+            )
+        tools.append(tool)
+    return tools
+
+
+def surface_pockets(
+    mesh: trimesh.Trimesh,
+    placement,
+    depths: np.ndarray,
+    *,
+    corner_depths: np.ndarray | None = None,
+) -> trimesh.Trimesh:
+    """Cut one prism pocket per carved module into a closed mesh, along the view direction.
+
+    Each module with a depth > 0 becomes a tool: a prism along ``d`` over the module's
+    square in the grid plane, its floor the four grid corners' surface points moved
+    ``depth`` along ``d`` (so the floor follows the surface), its top well above the
+    surface. The tools are built on the integer module grid (x = column, y = row, in
+    modules; depth in mm), united there, mapped through the placement frame and
+    subtracted with manifold3d. Where two pockets meet only diagonally at a grid corner, a
+    thin connector column (``CONNECTOR_HALF_WIDTH_MODULES``) joins them, so that no edge of
+    the result belongs to four faces once vertices are merged by position (an STL file).
+    On a flat plate looked at straight on this gives the pockets of
+    :func:`module_pocket_plate`, less those hair-thin connectors (a relative volume
+    difference below 1e-5 for a QR code).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, mm
+        A closed volume (watertight, outward normals).
+    placement : carve.placement.Placement
+    depths : (n, n) float, mm, >= 0
+        Pocket depth along ``d`` per symbol module (row 0 at the top of the image); 0
+        leaves the module uncarved.
+    corner_depths : (n + 1, n + 1) float, mm, optional
+        :func:`grid_corner_depths` of this mesh and placement (computed when missing; pass
+        it when carving the same region many times).
+
+    Returns
+    -------
+    trimesh.Trimesh
+        The carved mesh, watertight.
+
+    Raises
+    ------
+    InputError
+        ``depths`` not a finite (n, n) array >= 0, or ``corner_depths`` of the wrong shape.
+    MeshError
+        The mesh is not a closed manifold, or the carve left an empty or broken result.
+    """
+    import manifold3d
+
+    from sim.errors import MeshError
+
+    depths = np.asarray(depths, dtype=np.float64)
+    if depths.ndim != 2 or depths.shape[0] != depths.shape[1] or depths.size == 0:
+        raise InputError(f"depths must be a non-empty (n, n) array, got shape {depths.shape}")
+    if not np.all(np.isfinite(depths)) or np.any(depths < 0):
+        raise InputError("depths must be finite and >= 0 mm")
+    n = depths.shape[0]
+    body = to_manifold(_writable(mesh))
+    if not np.any(depths > 0):
+        return from_manifold(body)
+    if corner_depths is None:
+        corner_depths = grid_corner_depths(mesh, placement, n)
+    corners = np.asarray(corner_depths, dtype=np.float64)
+    if corners.shape != (n + 1, n + 1) or not np.all(np.isfinite(corners)):
+        raise InputError(f"corner_depths must be a finite ({n + 1}, {n + 1}) array, got shape {corners.shape}")
+    top = float(corners.min()) - TOOL_CLEARANCE_MM
+    tool = manifold3d.Manifold.batch_boolean(_prism_tools(depths, corners, top), manifold3d.OpType.Add)
+    # grid units -> world: x (column) * m u, y (-row) * m v, z * d, about the grid's top-left corner
+    m = placement.module_size
+    u, v, d = placement.u, placement.v, placement.d
+    origin = placement.center + (-n / 2.0) * m * u + (n / 2.0) * m * v
+    affine = np.column_stack([m * u, m * v, d, origin])  # (3, 4)
+    tool = tool.transform(affine.tolist())
+    # coplanar overlapping floors leave vertices 1e-8 mm apart: collapse them, or a file
+    # in float32 (STL) merges them into edges of four faces
+    carved = (body - tool).simplify(SIMPLIFY_TOLERANCE_MM)
+    status = carved.status()
+    if status != manifold3d.Error.NoError or carved.is_empty():
+        raise MeshError(
+            f"carving the pockets failed ({status.name}); check that the mesh is a closed volume "
+            "(merge vertices, fill holes, fix winding) and that the pockets stay inside it"
+        )
+    return from_manifold(carved)

@@ -16,8 +16,15 @@ __all__ = ["main", "COMMANDS"]
 
 #: subcommand name -> module in ``protocols.commands`` with ``add_arguments`` and ``run``.
 COMMANDS = {
+    "carve": "protocols.commands.carve",
     "demo": "protocols.commands.demo",
     "render": "protocols.commands.render",
+    "validate": "protocols.commands.validate",
+    "study": "protocols.commands.study",
+    "batch": "protocols.commands.batch",
+    "plate": "protocols.commands.plate",
+    "calibrate": "protocols.commands.calibrate",
+    "profile": "protocols.commands.profile",
 }
 
 EXIT_OK, EXIT_NOT_MET, EXIT_BAD_INPUT = 0, 1, 2

@@ -1,0 +1,156 @@
+"""The paper's comparison on the Stanford bunny: uniform, uniform after module optimization, optimized.
+
+``python -m bench.bench_carve`` (or ``python -m bench carve``): the bunny
+(../shared/meshes/bunny.off, scaled to 150 mm long), a Version-4 code of 1.2 mm modules
+(level M) on its flank where the ray along -Z through the bounding-box centre meets it,
+looking against the surface normal there, 5 x 5 samples a module, 64 ray directions.
+For each material, three carves meeting the same target:
+
+- ``uniform``: the code as encoded, every black module at one depth, the shallowest
+  uniform depth that meets the target (bisection to ``BISECT_TOL_MM``);
+- ``uniform+modules``: the same after module optimization (mask, padding, flips);
+- ``optimized``: module optimization, then per-module depths (:func:`carve.depth.optimize_depths`).
+
+The paper's numbers (mean depth, bunny): 8.16, 5.44 and 1.86 mm. ``mean_depth_mm`` averages
+over the black modules' area, ``mean_depth_code_mm`` over the whole code (white modules 0).
+Times are wall seconds on this machine (uniform rows: the whole bisection); the optimized row adds the final ``path`` render
+(8 px a module, 64 spp, sRGB) and its decoding, as ``shadowqr carve`` runs them.
+
+The default runs ``pla-white-measured`` with the ``paper`` target; ``--full`` adds
+``lambertian-0.87`` (the physics of the path renders), whose optimized carve is also rendered
+at tilts 0 and 20 degrees with sensor noise of three seeds; that takes ten minutes more
+(its uniform bisections trace converged bounces in deep pockets).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from carve.carving import carve
+from carve.mesh import load_mesh
+from carve.placement import placement_for
+
+__all__ = ["BUNNY", "BUNNY_LENGTH_MM", "bunny", "bunny_placement", "minimal_uniform", "run"]
+
+BUNNY = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "bunny.off"
+BUNNY_LENGTH_MM = 150.0
+PAYLOAD = "https://example.org/shadowqr/carved-not-printed/v4"  # 50 bytes: Version 4 at M
+VERSION = 4
+ECC = "M"
+MODULE_MM = 1.2
+BISECT_TOL_MM = 0.05
+MATERIALS_DEFAULT = (("pla-white-measured", "paper"),)
+MATERIALS_FULL = (("pla-white-measured", "paper"), ("lambertian-0.87", "paper"))
+#: --full: the ideal matte carve is also rendered tilted, with sensor noise (linear gray sigma).
+TILTS_DEG = (0.0, 20.0)
+NOISE_SEEDS = (0, 1, 2)
+NOISE_SIGMA = 0.01
+PAPER = {"uniform": 8.16, "uniform+modules": 5.44, "optimized": 1.86}
+
+
+def bunny(path: Path = BUNNY):
+    """The Stanford bunny scaled so that its longest side is ``BUNNY_LENGTH_MM``."""
+    mesh = load_mesh(path)
+    mesh.apply_scale(BUNNY_LENGTH_MM / float(np.ptp(mesh.bounds, axis=0).max()))
+    return mesh
+
+
+def bunny_placement(mesh, samples: int = 5):
+    """Where the ray along -Z through the bounding-box centre meets the bunny, facing the surface."""
+    from sim.rays import engine_for
+
+    centre = np.asarray(mesh.bounds).mean(axis=0)
+    hit = engine_for(mesh).first_hit((centre + (0, 0, 1000.0))[None], np.array([[0.0, 0.0, -1.0]]))
+    return placement_for(mesh, hit.points[0], module_size=MODULE_MM, samples=samples)
+
+
+def minimal_uniform(mesh, placement, *, material, target, optimize_modules, hi: float):
+    """The shallowest uniform depth (mm) that meets the target, by bisection; and its result."""
+    lo_d, hi_d, best = 0.0, hi, None
+    res = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC,
+                uniform=hi_d, optimize_modules=optimize_modules)
+    if not res.meets_target:
+        return None, res
+    best = res
+    while hi_d - lo_d > BISECT_TOL_MM:
+        mid = 0.5 * (lo_d + hi_d)
+        res = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC,
+                    uniform=mid, optimize_modules=optimize_modules)
+        if res.meets_target:
+            hi_d, best = mid, res
+        else:
+            lo_d = mid
+    return hi_d, best
+
+
+def _final_check(result, *, tilt_deg: float = 0.0, noise_sigma: float = 0.0, seed: int = 0):
+    from protocols.commands.carve import final_render
+    from protocols.decoders import decode_all
+
+    t = time.perf_counter()
+    image, sc_path, rms = final_render(result, px_per_module=8, spp=64, seed=seed, tilt_deg=tilt_deg,
+                                       noise_sigma=noise_sigma)
+    decoded = decode_all(image.to_uint8())
+    readers = [n for n, r in decoded.items() if r.text == PAYLOAD]
+    return time.perf_counter() - t, sc_path, rms, readers
+
+
+def run(full: bool = False) -> list[dict]:
+    """Print the table; return its rows (one dict a carve)."""
+    if not BUNNY.is_file():
+        print(f"skipped: {BUNNY} is absent")
+        return []
+    mesh = bunny()
+    placement = bunny_placement(mesh)
+    print(f"bunny {BUNNY_LENGTH_MM:g} mm long, {len(mesh.faces)} faces; code V{VERSION}-{ECC}, {MODULE_MM} mm "
+          f"modules at {np.round(placement.point, 1).tolist()} looking along {np.round(placement.d, 2).tolist()}")
+    print(f"{'material':20s} {'carve':16s} {'met':>5s} {'mean mm':>8s} {'code mm':>8s} {'paper':>6s} "
+          f"{'SC sim':>7s} {'SC path':>7s} {'RMS':>6s} {'s':>6s}  read by", flush=True)
+    rows = []
+
+    def emit(row):
+        rows.append(row)
+        sp = "" if row["sc_path"] is None else f"{row['sc_path']:.3f}"
+        rm = "" if row["rms"] is None else f"{row['rms']:.3f}"
+        rd = "" if row["readers"] is None else (", ".join(row["readers"]) or "none")
+        print(f"{row['material']:20s} {row['carve']:16s} {str(row['meets']):>5s} {row['mean_depth_mm']:8.2f} "
+              f"{row['mean_depth_code_mm']:8.2f} {PAPER[row['carve']]:6.2f} {row['sc']:7.3f} {sp:>7s} {rm:>6s} "
+              f"{row['seconds']:6.1f}  {rd}", flush=True)
+
+    for material, target in MATERIALS_FULL if full else MATERIALS_DEFAULT:
+        probe = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC,
+                      uniform=1.0)
+        hi = float(np.min(probe.depth.max_depths[probe.matrix]))
+        for name, kwargs in (("uniform", dict(optimize_modules=False)), ("uniform+modules", dict(optimize_modules=True))):
+            t = time.perf_counter()
+            depth, res = minimal_uniform(mesh, placement, material=material, target=target, hi=hi, **kwargs)
+            emit(dict(material=material, target=target, carve=name, meets=res.meets_target,
+                      mean_depth_mm=res.mean_depth_mm, mean_depth_code_mm=res.mean_depth_code_mm,
+                      seconds=time.perf_counter() - t, sc=res.sc_simulated, readers=None, sc_path=None, rms=None))
+        t = time.perf_counter()
+        res = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC)
+        carve_s = time.perf_counter() - t
+        render_s, sc_path, rms, readers = _final_check(res)
+        emit(dict(material=material, target=target, carve="optimized", meets=res.meets_target,
+                  mean_depth_mm=res.mean_depth_mm, mean_depth_code_mm=res.mean_depth_code_mm,
+                  seconds=carve_s + render_s, sc=res.sc_simulated, readers=readers, sc_path=sc_path, rms=rms))
+        if full and material == "lambertian-0.87":
+            print("  robustness of the optimized carve (path renders, converged bounces):", flush=True)
+            for tilt in TILTS_DEG:
+                for noise_seed in NOISE_SEEDS:
+                    _s, _sc, _rms, who = _final_check(res, tilt_deg=tilt, noise_sigma=NOISE_SIGMA, seed=noise_seed)
+                    print(f"    tilt {tilt:4.0f} deg, noise {NOISE_SIGMA:g} seed {noise_seed}: "
+                          f"{len(who)} decoders ({', '.join(who) or 'none'})", flush=True)
+        print(f"  optimized: depth loop {res.timings_s['depths']:.1f} s ({len(res.depth.iterations)} iterations), "
+              f"final render + decode {render_s:.1f} s", flush=True)
+    return rows
+
+
+if __name__ == "__main__":  # pragma: no cover
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--full", action="store_true", help="also the ideal matte material (minutes)")
+    run(full=parser.parse_args().full)

@@ -1,0 +1,404 @@
+"""The whole carve, in memory: payload + mesh + placement + material -> carved mesh and its numbers.
+
+:func:`carve` runs the stages of DESIGN.md's flow and reads or writes no file:
+
+1. ``qr``: :func:`carve.qr.encode` the payload (version, level, mask as asked);
+2. ``surface``: :func:`carve.surface.project_grid` the module grid onto the mesh along ``d``
+   (refuses a region off the mesh, hidden, too steep or too thin);
+3. ``modules``: :func:`carve.modules.optimize` with the neighbourhood proxy of per-module
+   darkness (mask, padding, then flips of black data/EC modules within the error budget);
+4. ``depths``: :func:`carve.depth.optimize_depths` (or one uniform depth), the material's
+   irradiance model in the loop, judged by the named target (:mod:`carve.targets`);
+5. the carved mesh from :func:`carve.pockets.surface_pockets` (watertight, one body).
+
+The result is a :class:`CarveResult`, met or not: a target that cannot be met is a result
+with ``meets_target`` False, the failing modules and advice, not an exception. Exceptions
+(:class:`sim.errors.ShadowQRError` subclasses) are for input that cannot be processed: an
+open mesh, a region off the mesh, a payload too long, a shape too thin.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import trimesh
+
+from carve.depth import (
+    DEFAULT_MAX_ITERATIONS,
+    DEFAULT_N_RAYS,
+    DEFAULT_SEED,
+    MIN_DEPTH_MM,
+    DepthIteration,
+    DepthResult,
+    optimize_depths,
+    uniform_depths,
+)
+from carve.modules import ModuleResult, NeighbourhoodModel, optimize
+from carve.placement import Placement
+from carve.pockets import grid_corner_depths
+from carve.qr import QRSymbol, encode
+from carve.surface import MIN_WALL_MM, SurfaceSamples, project_grid
+from carve.targets import DEFAULT_TARGET, Target, get_target
+from sim.camera import Camera
+from sim.errors import InputError, MeshError
+from sim.material import DEFAULT_MATERIAL, Material, get_material
+from sim.validation import check_mesh
+
+__all__ = [
+    "DEFAULT_ECC",
+    "RENDER_PX_PER_MODULE",
+    "CAMERA_STANDOFF_MM",
+    "CarveResult",
+    "check_closed",
+    "carve",
+    "camera_along",
+    "predicted_image",
+]
+
+DEFAULT_ECC = "M"
+#: Pixels a module in the final render (the issue asks at least 8).
+RENDER_PX_PER_MODULE = 8
+#: The orthographic camera stands this far (mm) in front of the nearest vertex along -d.
+CAMERA_STANDOFF_MM = 10.0
+
+
+@dataclass(frozen=True, eq=False)
+class CarveResult:
+    """A carve and what it predicts.
+
+    Attributes
+    ----------
+    symbol : QRSymbol
+        The error-free symbol carved (after the mask and padding steps of module
+        optimization): what decoders should read, its ``matrix`` before flips.
+    modules : ModuleResult or None
+        Module optimization (None when it was turned off).
+    matrix : (n, n) bool
+        The modules carved (True = pocket): ``symbol.matrix`` less the flipped modules.
+    placement : Placement
+    surface : SurfaceSamples
+        The grid projected on the uncarved mesh.
+    material : Material
+    target : Target
+    depth : DepthResult
+        Depths, carved mesh, predicted gray and its check.
+    mesh : trimesh.Trimesh
+        The carved mesh (watertight, one body).
+    removed_volume_mm3 : float
+        Volume of the input less that of the carved mesh.
+    layer_height : float or None, mm
+    uniform : float or None, mm
+        The uniform depth asked for, if any.
+    timings_s : dict of str to float
+        Seconds per stage ('qr', 'surface', 'modules', 'depths', 'total').
+    """
+
+    symbol: QRSymbol
+    modules: ModuleResult | None
+    matrix: np.ndarray = field(repr=False)
+    placement: Placement
+    surface: SurfaceSamples = field(repr=False)
+    material: Material
+    target: Target
+    depth: DepthResult = field(repr=False)
+    mesh: trimesh.Trimesh = field(repr=False)
+    removed_volume_mm3: float
+    layer_height: float | None
+    uniform: float | None
+    timings_s: dict = field(default_factory=dict)
+
+    # --- numbers of the report -----------------------------------------------------------
+
+    @property
+    def depths(self) -> np.ndarray:
+        """(n, n) float, mm: pocket depth along ``d`` per symbol module (0 = uncarved)."""
+        return self.depth.depths
+
+    @property
+    def carved(self) -> np.ndarray:
+        """(n, n) bool: modules with a pocket."""
+        return self.depths > 0
+
+    @property
+    def mean_depth_mm(self) -> float:
+        """Mean depth along ``d`` over the area of the black (carved) modules."""
+        c = self.carved
+        return float(self.depths[c].mean()) if c.any() else 0.0
+
+    @property
+    def mean_depth_code_mm(self) -> float:
+        """Mean depth over the whole code area, white modules counting 0."""
+        return float(self.depths.mean())
+
+    @property
+    def max_depth_mm(self) -> float:
+        return float(self.depths.max())
+
+    @property
+    def flipped_modules(self) -> int:
+        """Black data/EC modules module optimization turned white."""
+        return 0 if self.modules is None else int(len(self.modules.flipped))
+
+    @property
+    def meets_target(self) -> bool:
+        return self.depth.meets_target
+
+    @property
+    def sc_simulated(self) -> float:
+        """Symbol contrast of the predicted samples, in the target's units."""
+        return self.depth.check.sc
+
+    @property
+    def predicted_gray(self) -> np.ndarray:
+        """(n, n, s, s) float: the optimizer's predicted linear gray at the samples."""
+        return self.depth.state.gray
+
+    @property
+    def failing_modules(self) -> np.ndarray:
+        """(k, 2) int: (row, column) of the modules that miss the target."""
+        return self.depth.check.failing
+
+    def advice(self) -> tuple[str, ...]:
+        """What would help when the target is not met (empty when it is)."""
+        if self.meets_target:
+            return ()
+        out = []
+        check = self.depth.check
+        fails = self.failing_modules
+        func = self.symbol.function_mask
+        if len(fails):
+            n_func = int(sum(func[r, c] for r, c in fails))
+            listed = ", ".join(f"({r}, {c})" for r, c in fails[:8]) + (" ..." if len(fails) > 8 else "")
+            out.append(
+                f"{len(fails)} modules miss the {self.target.name} target ({n_func} in function patterns): "
+                f"row, column {listed}"
+            )
+        n_max = int(self.depth.at_max.sum())
+        if n_max:
+            out.append(
+                f"{n_max} of them are already at their maximal depth (material thickness along the view "
+                f"direction less the {self.surface.min_wall:g} mm wall): use larger modules (--module-size), "
+                "a higher ECC level (--ecc, lets module optimization flip more modules white), a thicker "
+                "region or a thinner wall"
+            )
+        if self.uniform is not None:
+            out.append("uniform depth: a deeper --uniform, or leave it out to optimize the depths")
+        if not check.sc_ok:
+            out.append(
+                f"symbol contrast {check.sc:.3f} is below {self.target.min_sc:g}: deeper pockets or "
+                "larger modules"
+            )
+        if len(out) == (1 if len(fails) else 0) and not n_max:
+            out.append("more iterations of the depth loop, or larger modules, may help")
+        return tuple(out)
+
+
+def check_closed(mesh: trimesh.Trimesh) -> None:
+    """Refuse a mesh that is not a closed volume, offering the repair.
+
+    Raises
+    ------
+    MeshError
+        Not watertight, inconsistently wound, or enclosing no positive volume.
+    """
+    check_mesh(mesh)
+    repair = (
+        "repair it first: merge vertices (mesh.merge_vertices()), fill holes "
+        "(trimesh.repair.fill_holes), fix winding (trimesh.repair.fix_winding, fix_normals), "
+        "or in a mesh tool (e.g. Meshmixer, PrusaSlicer's repair)"
+    )
+    if not mesh.is_watertight:
+        open_edges = len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1))
+        raise MeshError(f"the mesh is not a closed volume ({open_edges} open edges), so pockets cannot be cut: {repair}")
+    if not mesh.is_winding_consistent:
+        raise MeshError(f"the mesh's faces are not consistently wound: {repair}")
+    if not mesh.volume > 0:
+        raise MeshError(f"the mesh's normals point inward (volume {mesh.volume:.3g} mm^3): {repair}")
+
+
+def carve(
+    mesh: trimesh.Trimesh,
+    payload: str | bytes,
+    placement: Placement,
+    *,
+    material: Material | str = DEFAULT_MATERIAL,
+    target: str | Target = DEFAULT_TARGET,
+    version: int | None = None,
+    ecc: str = DEFAULT_ECC,
+    mask: int | None = None,
+    layer_height: float | None = None,
+    uniform: float | None = None,
+    optimize_modules: bool = True,
+    min_wall: float = MIN_WALL_MM,
+    min_depth: float = MIN_DEPTH_MM,
+    max_iterations: int = DEFAULT_MAX_ITERATIONS,
+    n_rays: int = DEFAULT_N_RAYS,
+    seed: int = DEFAULT_SEED,
+    progress: Callable[[DepthIteration], None] | None = None,
+) -> CarveResult:
+    """Carve a QR code of ``payload`` into ``mesh`` at ``placement``.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, mm
+        A closed volume (watertight, consistently wound, outward normals). Not modified.
+    payload : str or bytes
+    placement : Placement
+        Where the code goes and the view direction ``d`` (:func:`carve.placement.placement_for`).
+    material : Material or str
+        Its irradiance model and response curve predict the gray (default
+        ``pla-white-measured``).
+    target : str or Target
+        ``'paper'`` (default) or ``'iso-c'``.
+    version : int, optional
+        QR version (smallest that fits if None).
+    ecc : {'L', 'M', 'Q', 'H'}
+    mask : int, optional
+        Data mask (module optimization picks the best one unless it is off).
+    layer_height : float, mm, optional
+        Depths on whole layers.
+    uniform : float, mm, optional
+        Carve every black module at this depth instead of optimizing.
+    optimize_modules : bool
+        Run module optimization (mask, padding, flips) first.
+    min_wall : float, mm
+        Material kept behind every pocket floor along ``d``.
+    min_depth : float, mm
+        Shallowest pocket.
+    max_iterations, n_rays, seed
+        Of the depth loop (:func:`carve.depth.optimize_depths`).
+    progress : callable, optional
+        Called with each iteration of the depth loop.
+
+    Returns
+    -------
+    CarveResult
+
+    Raises
+    ------
+    MeshError
+        Not a closed volume (the message offers the repair).
+    PlacementError
+        The region leaves the mesh, is hidden or too steep, or the shape is too thin there.
+    PayloadError
+        The payload does not fit the version and level.
+    InputError
+        Other bad arguments.
+    """
+    t0 = time.perf_counter()
+    timings: dict[str, float] = {}
+    check_closed(mesh)
+    if not isinstance(placement, Placement):
+        raise InputError(f"placement must be a carve.placement.Placement, got {type(placement).__name__}")
+    mat = get_material(material) if isinstance(material, str) else material
+    if not isinstance(mat, Material):
+        raise InputError(f"material must be a Material or a built-in name, got {type(material).__name__}")
+    tgt = get_target(target)
+
+    t = time.perf_counter()
+    symbol = encode(payload, version=version, ecc=ecc, mask=mask)
+    timings["qr"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    surface = project_grid(mesh, placement, symbol.size, min_wall=min_wall)
+    corners = grid_corner_depths(mesh, placement, symbol.size)
+    timings["surface"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    modules = None
+    matrix = np.asarray(symbol.matrix, dtype=bool)
+    if optimize_modules:
+        modules = optimize(symbol, NeighbourhoodModel(), seed=seed)
+        symbol = modules.symbol
+        matrix = np.asarray(modules.matrix, dtype=bool)
+    timings["modules"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    if uniform is not None:
+        depth = uniform_depths(
+            mesh, surface, matrix, symbol.function_mask, uniform, material=mat, target=tgt,
+            layer_height=layer_height, n_rays=n_rays, seed=seed, corner_depths=corners,
+        )
+    else:
+        depth = optimize_depths(
+            mesh, surface, matrix, symbol.function_mask, material=mat, target=tgt,
+            layer_height=layer_height, min_depth=min_depth, max_iterations=max_iterations,
+            n_rays=n_rays, seed=seed, corner_depths=corners, progress=progress,
+        )
+    timings["depths"] = time.perf_counter() - t
+    carved = depth.mesh
+    removed = float(mesh.volume - carved.volume)
+    timings["total"] = time.perf_counter() - t0
+    return CarveResult(
+        symbol=symbol,
+        modules=modules,
+        matrix=matrix,
+        placement=placement,
+        surface=surface,
+        material=mat,
+        target=tgt,
+        depth=depth,
+        mesh=carved,
+        removed_volume_mm3=removed,
+        layer_height=None if layer_height is None else float(layer_height),
+        uniform=None if uniform is None else float(uniform),
+        timings_s=timings,
+    )
+
+
+def camera_along(
+    result: CarveResult, *, px_per_module: int = RENDER_PX_PER_MODULE, tilt_deg: float = 0.0
+) -> tuple[Camera, tuple[float, float]]:
+    """The orthographic camera that looks along ``d`` at the code, image up = placement up.
+
+    Parameters
+    ----------
+    result : CarveResult
+    px_per_module : int >= 1
+    tilt_deg : float, degrees
+
+    Returns
+    -------
+    camera : Camera
+        Square image of the symbol and its quiet zone, ``px_per_module`` pixels a module.
+    origin_px : (float, float)
+        (x, y) pixel of the symbol's top-left corner (quiet zone excluded), for
+        :func:`sim.measures.measure_image`.
+    """
+    p = result.placement
+    n, q = result.symbol.size, p.quiet_zone
+    total = n + 2 * q
+    lead = float(np.max((p.center - np.asarray(result.mesh.vertices)) @ p.d))
+    camera = Camera.view_along(
+        p.center, p.d, distance=max(lead, 0.0) + CAMERA_STANDOFF_MM, up=p.v, tilt_deg=tilt_deg,
+        resolution=(total * px_per_module, total * px_per_module), width_mm=total * p.module_size,
+    )
+    return camera, (float(q * px_per_module), float(q * px_per_module))
+
+
+def predicted_image(result: CarveResult, *, px_per_sample: int = 2) -> np.ndarray:
+    """The optimizer's predicted image: one block of pixels per sample, linear gray.
+
+    The quiet zone is drawn at the material's gray of an open surface (E = 1).
+
+    Parameters
+    ----------
+    result : CarveResult
+    px_per_sample : int >= 1
+
+    Returns
+    -------
+    (H, W) float, linear gray in [0, 1], row 0 at the top (as the camera along ``d`` sees it)
+    """
+    gray = np.asarray(result.predicted_gray)
+    n, _, s, _ = gray.shape
+    q = result.placement.quiet_zone
+    img = gray.transpose(0, 2, 1, 3).reshape(n * s, n * s)
+    white = float(np.clip(result.material.gray(1.0), 0.0, 1.0))
+    full = np.full(((n + 2 * q) * s, (n + 2 * q) * s), white)
+    full[q * s : (q + n) * s, q * s : (q + n) * s] = img
+    k = int(px_per_sample)
+    return np.kron(full, np.ones((k, k)))

@@ -1,0 +1,699 @@
+"""Depth optimization: per-module pocket depths, as shallow as the named target allows.
+
+Each carved (black) module gets one depth along the view direction ``d``; its pocket
+floor is the surface moved by that depth along ``d`` (:func:`carve.pockets.surface_pockets`),
+so the floor follows the surface. Per-module depths rather than the paper's per-sample
+ones: a module's gray is judged by its (Gaussian-weighted) mean, so one depth a module
+is the variable the target sees, a pocket with a flat floor prints cleanly, and the walls
+between neighbouring pockets stay vertical steps on the integer module grid.
+
+The loop (:func:`optimize_depths`) simulates the carved geometry itself: every iteration
+cuts the pockets (manifold3d, tens of ms), casts the ``s x s`` sample rays of every symbol
+module along ``d`` onto the carved mesh, and computes the irradiance there through the
+material's own model (:func:`sim.irradiance` with the material's bounces: AO for
+``pla-white-measured``, converged inter-reflection for ``lambertian-0.87``) with one fixed
+set of ray directions (``seed``), so the predicted gray is a deterministic function of the
+depths and the loop converges instead of chasing noise. Each module keeps a bracket: the
+deepest depth at which it failed and the shallowest at which it passed; it moves by a
+secant step on its own depth-vs-gray relation (multiplicative steps until it has a bracket),
+failing modules deeper, passing ones shallower, never past the module's maximal depth
+(thickness along ``d`` less the wall), and, with a layer height, on whole layers only. The
+cheapest state that met the target is the answer.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import trimesh
+
+from carve.pockets import grid_corner_depths, surface_pockets
+from carve.surface import SurfaceSamples
+from carve.targets import DEFAULT_TARGET, Target, TargetCheck, evaluate_target, get_target, to_target_units
+from sim.color import srgb_decode
+from sim.errors import InputError, PlacementError
+from sim.irradiance import irradiance
+from sim.material import Material
+from sim.rays import engine_for
+
+__all__ = [
+    "DEFAULT_N_RAYS",
+    "DEFAULT_SEED",
+    "DEFAULT_MAX_ITERATIONS",
+    "MIN_DEPTH_MM",
+    "DEPTH_TOLERANCE_MM",
+    "GOAL_MARGIN",
+    "GROWTH",
+    "SHRINK",
+    "MAX_STEP_UP",
+    "MAX_STEP_DOWN",
+    "LAYER_EPS_MM",
+    "REPAIR_ITERATIONS",
+    "REPAIR_GROWTH",
+    "DepthState",
+    "DepthIteration",
+    "DepthResult",
+    "snap_to_layers",
+    "pocket_view_factor",
+    "isolated_module_depth",
+    "module_max_depths",
+    "simulate_gray",
+    "evaluate_depths",
+    "optimize_depths",
+    "uniform_depths",
+]
+
+#: Ray directions per sample point in the loop (one fixed stratified set).
+DEFAULT_N_RAYS = 64
+#: Seed of that direction set.
+DEFAULT_SEED = 0
+#: Simulations of the carved geometry at most.
+DEFAULT_MAX_ITERATIONS = 18
+#: Shallowest pocket cut (mm): below it a printer leaves no real pocket.
+MIN_DEPTH_MM = 0.2
+#: A module's bracket this narrow (mm) is converged (or one layer, if larger).
+DEPTH_TOLERANCE_MM = 0.05
+#: Aim this far (target units) inside the module's goal, against the coupling of neighbours.
+GOAL_MARGIN = 0.006
+#: Multiplicative step of a failing module before it has a slope, and of a passing one.
+GROWTH = 1.6
+SHRINK = 0.75
+#: Largest and smallest factor of one secant step (deeper / shallower).
+MAX_STEP_UP = 3.0
+MAX_STEP_DOWN = 0.5
+#: The last iterations of the loop only deepen failing modules (no shrinking).
+REPAIR_ITERATIONS = 4
+#: Least factor by which a failing module deepens in those iterations.
+REPAIR_GROWTH = 1.15
+#: Depths within this of a whole layer count as on it.
+LAYER_EPS_MM = 1e-6
+
+
+def snap_to_layers(depths, layer_height: float | None) -> np.ndarray:
+    """Depths rounded up to whole layers (0 stays 0): 1.37 mm at 0.2 mm layers is 1.4 mm.
+
+    Parameters
+    ----------
+    depths : (...) float, mm, >= 0
+    layer_height : float > 0 or None (no snapping)
+
+    Returns
+    -------
+    (...) float64, mm
+    """
+    d = np.asarray(depths, dtype=np.float64)
+    if layer_height is None:
+        return d.copy()
+    h = _check_layer(layer_height)
+    return np.where(d > 0, np.ceil(d / h - LAYER_EPS_MM / h) * h, 0.0)
+
+
+def _check_layer(layer_height) -> float:
+    try:
+        h = float(layer_height)
+    except (TypeError, ValueError):
+        raise InputError(f"layer_height must be a number of mm > 0, got {layer_height!r}") from None
+    if not (math.isfinite(h) and h > 0):
+        raise InputError(f"layer_height must be a number of mm > 0 (e.g. 0.2), got {layer_height!r}")
+    return h
+
+
+def pocket_view_factor(width: float, depth) -> np.ndarray:
+    """AO at the centre of the floor of a square pocket (DESIGN.md's view factor).
+
+    ``F = (2/pi) * 2 * [X / sqrt(1 + X^2)] * atan(X / sqrt(1 + X^2))``, ``X = width / (2 depth)``.
+
+    Parameters
+    ----------
+    width : float, mm, > 0
+    depth : (...) float, mm, > 0
+
+    Returns
+    -------
+    (...) float in (0, 1)
+    """
+    x = width / (2.0 * np.asarray(depth, dtype=np.float64))
+    r = x / np.sqrt(1.0 + x * x)
+    return (4.0 / np.pi) * r * np.arctan(r)
+
+
+def isolated_module_depth(ao, width: float) -> np.ndarray:
+    """Depth (mm) whose floor-centre AO in an isolated square pocket of ``width`` is ``ao``.
+
+    The inverse of :func:`pocket_view_factor` in the depth (bisection in log depth).
+
+    Parameters
+    ----------
+    ao : (...) float in (0, 1)
+    width : float, mm, > 0
+
+    Returns
+    -------
+    (...) float64, mm
+    """
+    target = np.clip(np.asarray(ao, dtype=np.float64), 1e-6, 1.0 - 1e-6)
+    lo = np.full(target.shape, 1e-4 * width)
+    hi = np.full(target.shape, 1e4 * width)
+    for _ in range(80):
+        mid = np.sqrt(lo * hi)
+        darker = pocket_view_factor(width, mid) < target  # too deep
+        hi = np.where(darker, mid, hi)
+        lo = np.where(darker, lo, mid)
+    return np.sqrt(lo * hi)
+
+
+def module_max_depths(surface: SurfaceSamples, layer_height: float | None = None) -> np.ndarray:
+    """(n, n) float, mm: deepest pocket allowed per module (its shallowest sample's max depth),
+    rounded down to whole layers when ``layer_height`` is given."""
+    md = np.nanmin(np.asarray(surface.max_depth, dtype=np.float64), axis=(2, 3))
+    md = np.nan_to_num(md, nan=0.0)
+    if layer_height is not None:
+        h = _check_layer(layer_height)
+        md = np.floor(md / h + LAYER_EPS_MM / h) * h
+    return md
+
+
+@dataclass(frozen=True, eq=False)
+class DepthState:
+    """One evaluated set of depths.
+
+    Attributes
+    ----------
+    depths : (n, n) float, mm
+        Pocket depth per symbol module along ``d`` (0 = uncarved).
+    mesh : trimesh.Trimesh
+        The carved mesh.
+    gray : (n, n, s, s) float, linear gray
+        Predicted gray at every sample of the carved geometry.
+    irradiance : (n, n, s, s) float
+        Predicted irradiance there, relative to open sky.
+    check : TargetCheck
+    seconds : float
+    """
+
+    depths: np.ndarray
+    mesh: trimesh.Trimesh
+    gray: np.ndarray
+    irradiance: np.ndarray
+    check: TargetCheck
+    seconds: float
+
+
+@dataclass(frozen=True)
+class DepthIteration:
+    """One step of the loop, for reports and progress bars.
+
+    Attributes
+    ----------
+    index : int
+    mean_depth_mm : float
+        Mean over the carved modules.
+    n_failing : int
+        Modules that miss their rule.
+    sc : float
+        Symbol contrast, target units.
+    meets : bool
+    seconds : float
+    """
+
+    index: int
+    mean_depth_mm: float
+    n_failing: int
+    sc: float
+    meets: bool
+    seconds: float
+
+
+@dataclass(frozen=True, eq=False)
+class DepthResult:
+    """What the depth stage made (the best state found).
+
+    Attributes
+    ----------
+    state : DepthState
+        The chosen depths, carved mesh, predicted gray and their check.
+    max_depths : (n, n) float, mm
+        The deepest each module was allowed.
+    at_max : (n, n) bool
+        Modules that fail at their maximal depth: deeper pockets cannot help them.
+    iterations : tuple of DepthIteration
+    converged : bool
+        The loop stopped because nothing changed (not at the iteration cap).
+    method : {'optimized', 'uniform'}
+    clipped : int
+        Modules whose uniform depth had to be cut to their maximal depth.
+    """
+
+    state: DepthState
+    max_depths: np.ndarray
+    at_max: np.ndarray
+    iterations: tuple[DepthIteration, ...]
+    converged: bool
+    method: str
+    clipped: int = 0
+
+    @property
+    def depths(self) -> np.ndarray:
+        return self.state.depths
+
+    @property
+    def mesh(self) -> trimesh.Trimesh:
+        return self.state.mesh
+
+    @property
+    def check(self) -> TargetCheck:
+        return self.state.check
+
+    @property
+    def meets_target(self) -> bool:
+        return self.state.check.meets
+
+
+def _frozen(arr) -> np.ndarray:
+    arr = np.ascontiguousarray(arr)
+    arr.setflags(write=False)
+    return arr
+
+
+def _sample_origins(surface: SurfaceSamples, mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """Origins (N, 3) on a plane in front of ``mesh`` and the direction ``d`` of the sample rays."""
+    p = surface.placement
+    d = p.d
+    lead = float(np.max((p.center - np.asarray(mesh.vertices)) @ d))
+    start = max(lead, 0.0) + 1.0
+    x, y = p.sample_xy(surface.modules)
+    return p.to_world(x, y, -start).reshape(-1, 3), d
+
+
+def simulate_gray(
+    carved: trimesh.Trimesh,
+    surface: SurfaceSamples,
+    material: Material,
+    *,
+    n_rays: int = DEFAULT_N_RAYS,
+    seed: int = DEFAULT_SEED,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted gray at the symbol's samples on a carved mesh, looking along ``d``.
+
+    Every sample ray of the placement's grid is cast along ``d`` onto ``carved`` (pocket
+    floors where a module is carved, the surface elsewhere) and the irradiance there
+    follows the material's model (:func:`sim.irradiance` with ``material.bounces``).
+
+    Parameters
+    ----------
+    carved : trimesh.Trimesh, mm
+    surface : SurfaceSamples
+        The projection of the grid onto the uncarved mesh (gives the placement and ``n``).
+    material : Material
+    n_rays : int >= 1
+    seed : int >= 0
+
+    Returns
+    -------
+    gray : (n, n, s, s) float, linear in [0, 1]
+    irradiance : (n, n, s, s) float, relative to open sky
+    """
+    n, s = surface.modules, surface.samples
+    origins, d = _sample_origins(surface, carved)
+    hits = engine_for(carved).first_hit(origins, np.broadcast_to(d, origins.shape))
+    if not hits.hit.all():
+        raise PlacementError(
+            f"{int((~hits.hit).sum())} sample rays miss the carved mesh: the pockets cut through it; "
+            "use a thicker region or a larger minimum wall"
+        )
+    normals = hits.normals
+    normals = np.where((normals @ d)[:, None] > 0, -normals, normals)
+    E = irradiance(
+        carved, hits.points, normals, albedo=material.albedo, bounces=material.bounces, n_rays=n_rays, seed=seed
+    )
+    gray = np.clip(material.gray(E), 0.0, 1.0)
+    return gray.reshape(n, n, s, s), E.reshape(n, n, s, s)
+
+
+def evaluate_depths(
+    mesh: trimesh.Trimesh,
+    surface: SurfaceSamples,
+    depths,
+    matrix,
+    function_mask,
+    material: Material,
+    target: str | Target = DEFAULT_TARGET,
+    *,
+    corner_depths: np.ndarray | None = None,
+    n_rays: int = DEFAULT_N_RAYS,
+    seed: int = DEFAULT_SEED,
+) -> DepthState:
+    """Carve ``depths`` into ``mesh``, simulate the samples and judge them against ``target``.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, mm (uncarved, closed)
+    surface : SurfaceSamples
+    depths : (n, n) float, mm
+    matrix, function_mask : (n, n) bool
+        Modules meant black; function-pattern modules.
+    material : Material
+    target : str or Target
+    corner_depths : (n + 1, n + 1) float, optional
+        :func:`carve.pockets.grid_corner_depths` of ``mesh`` (computed when missing).
+    n_rays, seed : as :func:`simulate_gray`
+
+    Returns
+    -------
+    DepthState
+    """
+    start = time.perf_counter()
+    depths = np.asarray(depths, dtype=np.float64)
+    carved = surface_pockets(mesh, surface.placement, depths, corner_depths=corner_depths)
+    gray, E = simulate_gray(carved, surface, material, n_rays=n_rays, seed=seed)
+    check = evaluate_target(gray, matrix, function_mask, target)
+    return DepthState(
+        depths=_frozen(depths.copy()),
+        mesh=carved,
+        gray=_frozen(gray),
+        irradiance=_frozen(E),
+        check=check,
+        seconds=time.perf_counter() - start,
+    )
+
+
+def _iteration(index: int, state: DepthState, black: np.ndarray) -> DepthIteration:
+    carved = black & (state.depths > 0)
+    return DepthIteration(
+        index=index,
+        mean_depth_mm=float(state.depths[carved].mean()) if carved.any() else 0.0,
+        n_failing=int((~state.check.module_ok).sum()),
+        sc=state.check.sc,
+        meets=state.check.meets,
+        seconds=state.seconds,
+    )
+
+
+def _initial_depths(
+    material: Material, target: Target, function_mask: np.ndarray, module_size: float
+) -> np.ndarray:
+    """Per-module starting depth: the isolated square pocket that meets the module's goal."""
+    white = float(to_target_units(material.gray(1.0), target))
+    out = np.full(function_mask.shape, 1.0)
+    for kind, drop in ((True, target.function_drop), (False, target.data_drop)):
+        if drop is None:
+            # iso-c: a black module must reach about GT - 0.15 SC with SC >= 0.4
+            goal = white - 0.5 * target.min_sc - 0.5 * (target.min_modulation or 0.0) * target.min_sc
+        else:
+            goal = white - drop
+        goal = min(max(goal, 1e-3), white)
+        linear = float(srgb_decode(goal)) if target.encoding == "srgb" else goal
+        E = float(material.irradiance(linear, clip=True))
+        out[function_mask == kind] = float(isolated_module_depth(max(E, 1e-4), module_size))
+    return out
+
+
+def _design_goal(check: TargetCheck, black: np.ndarray) -> np.ndarray:
+    """(n, n) float: the goal each black module is steered to (inf for white modules).
+
+    For targets with per-module drops below white (``paper``) it is the target's own goal.
+    A modulation target (``iso-c``) moves every goal with the global threshold, which the
+    darkest module sets, and the loop would chase it; there the goal is the stable
+    ``white - min_sc``: every black module that dark gives SC >= min_sc and, with all of
+    them near it, modulations near 1. The target itself still judges the result.
+    """
+    t = check.target
+    goal = np.where(black, check.goal, np.inf)
+    if t.min_modulation is not None:
+        goal = np.where(black, check.white - t.min_sc, np.inf)
+        if t.function_drop is not None or t.data_drop is not None:
+            goal = np.minimum(goal, np.where(black, check.goal, np.inf))
+    return goal
+
+
+def _model_step(
+    state: DepthState, aim: np.ndarray, black: np.ndarray, material: Material, target: Target, module_size: float
+) -> np.ndarray:
+    """Depths from the view-factor model scaled to what the simulation shows.
+
+    A module whose mean irradiance is ``E`` at depth ``t`` is taken as an isolated square
+    pocket with its view factor scaled by ``k = E / F(t)`` (neighbours, bounced light); the
+    step is the depth where ``k F`` reaches the irradiance of the aimed gray. nan where no
+    step can be had.
+    """
+    from sim.measures import module_means_from_samples
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        E = module_means_from_samples(np.asarray(state.irradiance))
+        depth = np.where(black, state.depths, np.nan)
+        k = E / pocket_view_factor(module_size, np.where(depth > 0, depth, np.nan))
+        aim_c = np.clip(np.where(black, aim, np.nan), 1e-4, 1.0)
+        if target.encoding == "srgb":
+            lin = srgb_decode(np.nan_to_num(aim_c, nan=1.0))
+        else:
+            lin = np.nan_to_num(aim_c, nan=1.0)
+        E_aim = np.asarray(material.irradiance(lin, clip=True), dtype=np.float64)
+        want = E_aim / k
+        ok = black & np.isfinite(want) & (want > 1e-6) & (want < 1.0 - 1e-6)
+    out = np.full(depth.shape, np.nan)
+    if ok.any():
+        out[ok] = isolated_module_depth(want[ok], module_size)
+    return out
+
+
+def optimize_depths(
+    mesh: trimesh.Trimesh,
+    surface: SurfaceSamples,
+    matrix,
+    function_mask,
+    *,
+    material: Material,
+    target: str | Target = DEFAULT_TARGET,
+    layer_height: float | None = None,
+    min_depth: float = MIN_DEPTH_MM,
+    max_iterations: int = DEFAULT_MAX_ITERATIONS,
+    n_rays: int = DEFAULT_N_RAYS,
+    seed: int = DEFAULT_SEED,
+    initial=None,
+    corner_depths: np.ndarray | None = None,
+    progress: Callable[[DepthIteration], None] | None = None,
+) -> DepthResult:
+    """The shallowest per-module depths that make the carved code meet ``target``.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, mm
+        The uncarved, closed mesh.
+    surface : SurfaceSamples
+        :func:`carve.surface.project_grid` of the placement on ``mesh``.
+    matrix : (n, n) bool
+        Modules to carve (after module optimization).
+    function_mask : (n, n) bool
+    material : Material
+        Its irradiance model and curve predict the gray.
+    target : str or Target
+    layer_height : float, mm, optional
+        Depths on whole layers only (rounded up; maximal depths rounded down).
+    min_depth : float, mm, >= 0
+        Shallowest pocket (rounded up to a layer).
+    max_iterations : int >= 1
+        Simulations at most.
+    n_rays, seed : ray directions of the fixed set.
+    initial : (n, n) float, mm, optional
+        Starting depths (default: per module, the isolated square pocket meeting its goal).
+    corner_depths : (n + 1, n + 1) float, optional
+        :func:`carve.pockets.grid_corner_depths` (computed when missing).
+    progress : callable, optional
+        Called with each :class:`DepthIteration`.
+
+    Returns
+    -------
+    DepthResult
+        The cheapest state that met the target, or, if none did, the one with the fewest
+        failing modules (``meets_target`` False, ``at_max`` says which cannot be helped).
+    """
+    t = get_target(target)
+    material = _check_material(material)
+    black = np.asarray(matrix, dtype=bool)
+    func = np.asarray(function_mask, dtype=bool)
+    n = surface.modules
+    if black.shape != (n, n) or func.shape != (n, n):
+        raise InputError(f"matrix and function_mask must be ({n}, {n}) for this surface, got {black.shape}, {func.shape}")
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
+        raise InputError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
+    if not (np.isfinite(min_depth) and min_depth >= 0):
+        raise InputError(f"min_depth must be a number of mm >= 0, got {min_depth!r}")
+    if corner_depths is None:
+        corner_depths = grid_corner_depths(mesh, surface.placement, n)
+    layer = None if layer_height is None else _check_layer(layer_height)
+    max_d = module_max_depths(surface, layer)
+    lowest = float(snap_to_layers(max(min_depth, layer or 0.0, 1e-3), layer))
+    tol = max(DEPTH_TOLERANCE_MM, layer or 0.0)
+    if np.any(black & (max_d < lowest)):
+        bad = np.argwhere(black & (max_d < lowest))[0]
+        raise PlacementError(
+            f"too thin here: module (row {bad[0]}, column {bad[1]}) allows only {max_d[tuple(bad)]:.2f} mm "
+            f"of pocket (at least {lowest:g} mm needed): pick a thicker region or a thinner wall"
+        )
+
+    if initial is None:
+        depth = _initial_depths(material, t, func, surface.placement.module_size)
+    else:
+        depth = np.asarray(initial, dtype=np.float64)
+        if depth.shape != (n, n):
+            raise InputError(f"initial depths must be ({n}, {n}), got {depth.shape}")
+    depth = np.where(black, np.clip(snap_to_layers(depth, layer), lowest, max_d), 0.0)
+
+    lo = np.zeros((n, n))
+    g_lo = np.full((n, n), np.nan)
+    hi = np.full((n, n), np.inf)
+    g_hi = np.full((n, n), np.nan)
+    prev_d = np.full((n, n), np.nan)
+    prev_g = np.full((n, n), np.nan)
+    extra = 0.0  # goals tightened by this much while SC falls short
+    best: DepthState | None = None
+    fallback: DepthState | None = None
+    history: list[DepthIteration] = []
+    converged = False
+
+    def eval_state(d):
+        return evaluate_depths(
+            mesh, surface, d, black, func, material, t, corner_depths=corner_depths, n_rays=n_rays, seed=seed
+        )
+
+    for index in range(max_iterations):
+        state = eval_state(depth)
+        it = _iteration(index, state, black)
+        history.append(it)
+        if progress is not None:
+            progress(it)
+        check = state.check
+        if check.meets and (best is None or state.depths.sum() < best.depths.sum() - 1e-9):
+            best = state
+        if fallback is None or it.n_failing < _iteration(0, fallback, black).n_failing or (
+            it.n_failing == _iteration(0, fallback, black).n_failing and check.sc > fallback.check.sc
+        ):
+            fallback = state
+        means = check.module_means
+        design = _design_goal(check, black)
+        if not check.sc_ok and np.all(means[black] <= design[black] - extra):
+            # every module meets its goal but SC falls short: tighten the goals of all
+            extra += (t.min_sc - check.sc) + GOAL_MARGIN
+            hi[:] = np.inf
+            g_hi[:] = np.nan
+        goal = design - extra
+        passing = black & (means <= goal)
+        failing = black & ~passing
+        # brackets: deepest failing, shallowest passing depth; reset when they contradict
+        upd = failing & (depth > lo)
+        lo = np.where(upd, depth, lo)
+        g_lo = np.where(upd, means, g_lo)
+        bad_hi = failing & (hi <= depth)
+        hi = np.where(bad_hi, np.inf, hi)
+        upd = passing & (depth < hi)
+        hi = np.where(upd, depth, hi)
+        g_hi = np.where(upd, means, g_hi)
+        bad_lo = passing & (lo >= depth)
+        lo = np.where(bad_lo, 0.0, lo)
+
+        aim = goal - GOAL_MARGIN
+        with np.errstate(invalid="ignore", divide="ignore"):
+            slope = (means - prev_g) / (depth - prev_d)
+            secant = depth + (aim - means) / slope
+            usable = np.isfinite(secant) & (slope < 0)
+            bracket = np.isfinite(hi) & (lo > 0)
+            frac = np.clip((g_lo - aim) / (g_lo - g_hi), 0.15, 0.85)
+            frac = np.where(np.isfinite(frac), frac, 0.5)
+        model = _model_step(state, aim, black, material, t, surface.placement.module_size)
+        new = depth.copy()
+        # failing without a passing depth yet: deeper
+        grow = failing & ~bracket
+        up = np.where(usable, secant, np.where(np.isfinite(model), model, depth * GROWTH))
+        new = np.where(grow, np.clip(up, depth * 1.1, depth * MAX_STEP_UP), new)
+        # passing without a failing depth yet: shallower
+        shrink = passing & ~bracket
+        down = np.where(usable, secant, np.where(np.isfinite(model), model, depth * SHRINK))
+        new = np.where(shrink, np.clip(down, depth * MAX_STEP_DOWN, depth * 0.92), new)
+        # bracketed: secant inside the bracket, or done
+        closed = bracket & (hi - lo <= tol + 1e-9)
+        inside = lo + frac * (hi - lo)
+        new = np.where(bracket & ~closed, inside, new)
+        new = np.where(closed, hi, new)
+        if index >= max_iterations - REPAIR_ITERATIONS - 1:
+            # the last iterations only deepen what fails, so that the loop ends on a met target
+            new = np.where(passing, depth, np.maximum(new, depth * REPAIR_GROWTH))
+        new = np.where(black, np.clip(snap_to_layers(new, layer), lowest, max_d), 0.0)
+        # snapped onto the passing end of a bracket: done
+        new = np.where(bracket & (new >= hi), hi, new)
+        prev_d, prev_g = depth, means
+        settled = passing & (closed | (depth <= lowest + 1e-9))
+        stuck = failing & (depth >= max_d - 1e-9)
+        if np.allclose(new, depth, atol=1e-9, rtol=0.0) or (check.meets and np.all((settled | stuck)[black])):
+            converged = True
+            break
+        depth = new
+
+    chosen = best if best is not None else fallback
+    # failing at the maximal depth: only a larger module, more ECC or thicker material helps
+    chosen_fail = black & ~chosen.check.module_ok
+    at_max = chosen_fail & (chosen.depths >= max_d - 1e-9)
+    return DepthResult(
+        state=chosen,
+        max_depths=_frozen(max_d),
+        at_max=_frozen(at_max),
+        iterations=tuple(history),
+        converged=converged,
+        method="optimized",
+    )
+
+
+def _check_material(material: Material) -> Material:
+    """``material``, checked to be a :class:`sim.material.Material`."""
+    if not isinstance(material, Material):
+        raise InputError(f"material must be a sim.material.Material, got {type(material).__name__}")
+    return material
+
+
+def uniform_depths(
+    mesh: trimesh.Trimesh,
+    surface: SurfaceSamples,
+    matrix,
+    function_mask,
+    depth: float,
+    *,
+    material: Material,
+    target: str | Target = DEFAULT_TARGET,
+    layer_height: float | None = None,
+    n_rays: int = DEFAULT_N_RAYS,
+    seed: int = DEFAULT_SEED,
+    corner_depths: np.ndarray | None = None,
+) -> DepthResult:
+    """Every carved module at one depth (for comparisons), judged like an optimized carve.
+
+    A module whose maximal depth is smaller is cut at its maximal depth (counted in
+    ``clipped``). Parameters as :func:`optimize_depths`; ``depth`` in mm, > 0.
+    """
+    if not (isinstance(depth, (int, float, np.floating)) and math.isfinite(depth) and depth > 0):
+        raise InputError(f"uniform depth must be a number of mm > 0, got {depth!r}")
+    black = np.asarray(matrix, dtype=bool)
+    layer = None if layer_height is None else _check_layer(layer_height)
+    max_d = module_max_depths(surface, layer)
+    want = float(snap_to_layers(float(depth), layer))
+    depths = np.where(black, np.minimum(want, max_d), 0.0)
+    if np.any(black & (depths <= 0)):
+        raise PlacementError(
+            "too thin here: some modules allow no pocket at all; pick a thicker region or a thinner wall"
+        )
+    state = evaluate_depths(
+        mesh, surface, depths, black, function_mask, _check_material(material), target,
+        corner_depths=corner_depths, n_rays=n_rays, seed=seed,
+    )
+    fail = black & ~state.check.module_ok
+    return DepthResult(
+        state=state,
+        max_depths=_frozen(max_d),
+        at_max=_frozen(fail & (depths >= max_d - 1e-9)),
+        iterations=(_iteration(0, state, black),),
+        converged=True,
+        method="uniform",
+        clipped=int((black & (max_d < want)).sum()),
+    )

@@ -1,0 +1,301 @@
+"""Named readability targets: what the simulated gray of a carved code must reach.
+
+A target judges per-module grays of one symbol (DESIGN.md, Conventions):
+
+- ``paper`` (the default), on camera-encoded gray (the sRGB encoding of linear gray, as
+  the paper measured photos): every black function-pattern module's mean at most
+  ``white - 0.2``, every black data/EC module's mean at most ``white - 0.12``, and
+  SC >= 0.2. ``white`` is the white level of the symbol: the mean of the 10 % lightest
+  sample values (the light tail of SC, so a curved, partly occluded surface sets its
+  own white).
+- ``iso-c``, on linear reflectance as ISO/IEC 15415 measures: SC >= 0.40 and every
+  module's modulation MOD = 2 |R - GT| / SC >= 0.30 on the right side of the global
+  threshold GT (black modules below it, white modules above): grade C on those two.
+
+Module means are the Gaussian-weighted means of :func:`sim.measures.module_means_from_samples`
+(sigma one sample pitch); white (uncarved) modules are judged only where the target
+says so (``iso-c``). :func:`evaluate_target` returns a :class:`TargetCheck`, a result
+(false-valued when the target is not met), never an exception for a failing code.
+
+Examples
+--------
+>>> import numpy as np
+>>> gray = np.full((2, 2, 3, 3), 0.8)
+>>> gray[0, 0] = 0.2                       # one dark module
+>>> matrix = np.array([[True, False], [False, False]])
+>>> check = evaluate_target(gray, matrix, np.zeros((2, 2), bool), "iso-c")
+>>> bool(check), round(check.sc, 3)
+(True, 0.6)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from sim.color import srgb_encode
+from sim.errors import InputError
+from sim.measures import SC_FRACTION, module_means_from_samples, symbol_contrast
+from sim.validation import validate_method
+
+__all__ = [
+    "DEFAULT_TARGET",
+    "ENCODINGS",
+    "TARGETS",
+    "Target",
+    "TargetCheck",
+    "get_target",
+    "to_target_units",
+    "evaluate_target",
+]
+
+#: Target used when none is named: the paper's, on camera-encoded gray.
+DEFAULT_TARGET = "paper"
+#: How a target reads gray: ``srgb`` = sRGB-encoded (camera gray), ``linear`` = reflectance.
+ENCODINGS = ("srgb", "linear")
+
+
+@dataclass(frozen=True)
+class Target:
+    """A named readability target.
+
+    Attributes
+    ----------
+    name : str
+    encoding : {'srgb', 'linear'}
+        Gray the target is measured on.
+    function_drop : float or None
+        Black function-pattern modules must be at most ``white - function_drop``
+        (target units); None: no such rule.
+    data_drop : float or None
+        The same for black data/EC modules.
+    min_sc : float
+        Least symbol contrast of the samples (target units).
+    min_modulation : float or None
+        Least modulation of every module, on the right side of GT; None: no such rule.
+    description : str
+    """
+
+    name: str
+    encoding: str
+    function_drop: float | None
+    data_drop: float | None
+    min_sc: float
+    min_modulation: float | None
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        validate_method(self.encoding, ENCODINGS, "target encoding")
+        for field_name in ("function_drop", "data_drop", "min_modulation"):
+            value = getattr(self, field_name)
+            if value is not None and not (np.isfinite(value) and value >= 0):
+                raise InputError(f"target {field_name} must be None or a number >= 0, got {value!r}")
+        if not (np.isfinite(self.min_sc) and self.min_sc >= 0):
+            raise InputError(f"target min_sc must be a number >= 0, got {self.min_sc!r}")
+
+
+#: The built-in targets by name.
+TARGETS: Mapping[str, Target] = {
+    "paper": Target(
+        name="paper",
+        encoding="srgb",
+        function_drop=0.20,
+        data_drop=0.12,
+        min_sc=0.20,
+        min_modulation=None,
+        description=(
+            "The paper's Eq. 7-9 on camera-encoded gray: black function modules <= white - 0.2, "
+            "black data modules <= white - 0.12, SC >= 0.2."
+        ),
+    ),
+    "iso-c": Target(
+        name="iso-c",
+        encoding="linear",
+        function_drop=None,
+        data_drop=None,
+        min_sc=0.40,
+        min_modulation=0.30,
+        description="ISO/IEC 15415 grade C on linear reflectance: SC >= 0.40, every module's MOD >= 0.30.",
+    ),
+}
+
+
+def get_target(target: str | Target) -> Target:
+    """The :class:`Target` named ``target`` (a Target is returned as it is).
+
+    Raises
+    ------
+    InputError
+        Unknown name; the message lists the built-in targets.
+    """
+    if isinstance(target, Target):
+        return target
+    if not isinstance(target, str):
+        raise InputError(f"target must be a name ({', '.join(TARGETS)}) or a Target, got {type(target).__name__}")
+    return TARGETS[validate_method(target, TARGETS, "target")]
+
+
+def to_target_units(gray: ArrayLike, target: str | Target) -> np.ndarray:
+    """Linear gray in the units a target is measured on.
+
+    Parameters
+    ----------
+    gray : (...) float, linear gray (clipped to [0, 1] first)
+    target : str or Target
+
+    Returns
+    -------
+    (...) float64: sRGB-encoded for ``srgb`` targets, linear otherwise.
+    """
+    t = get_target(target)
+    arr = np.clip(np.asarray(gray, dtype=np.float64), 0.0, 1.0)
+    return np.asarray(srgb_encode(arr), dtype=np.float64) if t.encoding == "srgb" else arr
+
+
+@dataclass(frozen=True, eq=False)
+class TargetCheck:
+    """How one symbol's simulated grays fare against a target (false-valued when not met).
+
+    Attributes
+    ----------
+    target : Target
+    values : (n, n, s, s) float, target units
+        The sample values judged (sRGB-encoded or linear, as the target says).
+    module_means : (n, n) float, target units
+        Gaussian-weighted module means R.
+    white : float, target units
+        White level: mean of the ``SC_FRACTION`` lightest values.
+    sc : float, target units
+        Symbol contrast of the values.
+    threshold : float, target units
+        Global threshold GT (midpoint of the lightest and darkest module mean).
+    modulation : (n, n) float
+        MOD of every module.
+    goal : (n, n) float, target units
+        Largest mean a black module may have (nan for white modules).
+    floor : (n, n) float, target units
+        Smallest mean a white module may have (-inf where the target sets none; nan for black).
+    module_ok : (n, n) bool
+        The module meets its rule.
+    sc_ok : bool
+    """
+
+    target: Target
+    values: np.ndarray
+    module_means: np.ndarray
+    white: float
+    sc: float
+    threshold: float
+    modulation: np.ndarray
+    goal: np.ndarray
+    floor: np.ndarray
+    module_ok: np.ndarray
+    sc_ok: bool
+
+    @property
+    def meets(self) -> bool:
+        """SC and every module meet the target."""
+        return bool(self.sc_ok and self.module_ok.all())
+
+    def __bool__(self) -> bool:
+        return self.meets
+
+    @property
+    def failing(self) -> np.ndarray:
+        """(k, 2) int: (row, column) of the modules that miss their rule."""
+        return np.argwhere(~self.module_ok)
+
+    @property
+    def margin(self) -> np.ndarray:
+        """(n, n) float, target units: ``goal - mean`` for black modules, ``mean - floor`` for
+        white ones; >= 0 where the module passes (inf for a white module without a rule)."""
+        with np.errstate(invalid="ignore"):
+            return np.where(np.isnan(self.goal), self.module_means - self.floor, self.goal - self.module_means)
+
+
+def _frozen(arr: np.ndarray) -> np.ndarray:
+    arr = np.ascontiguousarray(arr)
+    arr.setflags(write=False)
+    return arr
+
+
+def evaluate_target(
+    gray: ArrayLike,
+    matrix: ArrayLike,
+    function_mask: ArrayLike,
+    target: str | Target = DEFAULT_TARGET,
+) -> TargetCheck:
+    """Judge per-sample linear grays of a symbol against a named target.
+
+    Parameters
+    ----------
+    gray : (n, n, s, s) float, linear gray in [0, 1]
+        Simulated (or measured) gray at ``s x s`` samples of every symbol module (quiet
+        zone excluded), indexed [row, column, sub-row, sub-column].
+    matrix : (n, n) bool
+        True for modules meant to read black (carved).
+    function_mask : (n, n) bool
+        True for finder, separator, timing, alignment, format and version modules.
+    target : str or Target
+        ``'paper'`` or ``'iso-c'`` (:data:`TARGETS`).
+
+    Returns
+    -------
+    TargetCheck
+        True-valued when the target is met.
+
+    Raises
+    ------
+    InputError
+        Shapes that do not match, non-finite gray, or an unknown target.
+    """
+    t = get_target(target)
+    g = np.asarray(gray, dtype=np.float64)
+    if g.ndim != 4 or g.shape[0] != g.shape[1] or g.size == 0:
+        raise InputError(f"gray must have shape (n, n, s, s), got {g.shape}")
+    if not np.all(np.isfinite(g)):
+        raise InputError("gray contains nan or inf values")
+    black = np.asarray(matrix, dtype=bool)
+    func = np.asarray(function_mask, dtype=bool)
+    if black.shape != g.shape[:2] or func.shape != g.shape[:2]:
+        raise InputError(
+            f"matrix {black.shape} and function_mask {func.shape} must match the (n, n) of gray {g.shape}"
+        )
+    values = to_target_units(g, t)
+    means = module_means_from_samples(values)
+    flat = values.ravel()
+    k = max(1, int(round(SC_FRACTION * flat.size)))
+    white = float(np.partition(flat, flat.size - k)[flat.size - k :].mean())
+    sc = symbol_contrast(values)
+    gt = float(0.5 * (means.max() + means.min()))
+    mod = 2.0 * np.abs(means - gt) / sc if sc > 0 else np.zeros_like(means)
+
+    goal = np.full(means.shape, np.inf)
+    floor = np.full(means.shape, -np.inf)
+    if t.function_drop is not None:
+        goal = np.where(func, np.minimum(goal, white - t.function_drop), goal)
+    if t.data_drop is not None:
+        goal = np.where(~func, np.minimum(goal, white - t.data_drop), goal)
+    if t.min_modulation is not None:
+        half = 0.5 * t.min_modulation * sc
+        goal = np.minimum(goal, gt - half)
+        floor = np.maximum(floor, gt + half)
+    goal = np.where(black, goal, np.nan)
+    floor = np.where(black, np.nan, floor)
+    module_ok = np.where(black, means <= goal, means >= floor)
+    return TargetCheck(
+        target=t,
+        values=_frozen(values),
+        module_means=_frozen(means),
+        white=white,
+        sc=float(sc),
+        threshold=gt,
+        modulation=_frozen(mod),
+        goal=_frozen(goal),
+        floor=_frozen(floor),
+        module_ok=_frozen(module_ok),
+        sc_ok=bool(sc >= t.min_sc - 1e-12),
+    )

@@ -1,0 +1,65 @@
+"""Carve a production batch: one code per row of a payload CSV, resumable, on a pool or Dask.
+
+``shadowqr batch PAYLOADS.csv --mesh MESH --placement placement.json --out DIR`` carves
+every row's payload (CSV columns ``payload`` and optional ``id``) into MESH at the
+placement, renders and validates each carve, and writes DIR/ID/{carved.stl, render.png,
+validation.json, report.json} and DIR/summary.csv. Rows already done (their report.json
+exists) are skipped. Exit 0 when every row met its target and decoded, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from protocols.batch import RENDER_ENGINES, BatchSettings, read_payloads, run_batch
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from carve.targets import DEFAULT_TARGET, TARGETS
+    from sim.material import DEFAULT_MATERIAL
+
+    parser.add_argument("payloads", metavar="PAYLOADS.csv", help="CSV with a payload column (and an optional id)")
+    parser.add_argument("--mesh", required=True, help="mesh to carve (STL, 3MF, OBJ, PLY, OFF), mm")
+    parser.add_argument("--placement", required=True, help="placement.json (as `shadowqr carve` writes it)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder (resumed)")
+    parser.add_argument("--dask", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
+    parser.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes (default: CPUs)")
+    parser.add_argument("--scale", type=float, default=1.0, help="file units to mm (default 1)")
+    parser.add_argument("--profile", default=DEFAULT_MATERIAL, help=f"material profile (default {DEFAULT_MATERIAL})")
+    parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS), help="readability target")
+    parser.add_argument("--version", type=int, default=None, help="QR version (default: smallest that fits)")
+    parser.add_argument("--ecc", default="M", choices=("L", "M", "Q", "H"), help="error correction (default M)")
+    parser.add_argument("--uniform", type=float, default=None, help="carve every black module this deep (mm)")
+    parser.add_argument("--rays", type=int, default=64, help="rays a sample in the depth loop (default 64)")
+    parser.add_argument("--engine", choices=RENDER_ENGINES, default="path", help="engine of the check render")
+    parser.add_argument("--spp", type=int, default=64, help="samples per pixel of the check render (default 64)")
+    parser.add_argument("--px-per-module", type=int, default=8, help="pixels a module of the check render")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    payloads = read_payloads(args.payloads)
+    settings = BatchSettings(mesh=args.mesh, placement=args.placement, scale=args.scale, profile=args.profile,
+                             target=args.target, version=args.version, ecc=args.ecc, uniform=args.uniform,
+                             n_rays=args.rays, engine=args.engine, spp=args.spp, px_per_module=args.px_per_module,
+                             seed=args.seed)
+    result = run_batch(payloads, settings, args.out, workers=args.workers, dask_address=args.dask,
+                       progress=not args.no_progress)
+    if args.json:
+        sys.stdout.write(json.dumps({"out": result.out, "run": result.n_run, "skipped": result.n_skipped,
+                                     "all_met": result.all_met, "rows": list(result.rows)}, indent=2) + "\n")
+    else:
+        for r in result.rows:
+            state = r["status"] if r["status"] != "done" else (
+                ("met" if str(r["meets_target"]).lower() == "true" else "target NOT met") + ", "
+                + ("decoded" if str(r["decoded"]).lower() == "true" else "NOT decoded"))
+            sys.stdout.write(f"{r['id']}: {state}" + (f" ({r['message']})" if r["message"] else "") + "\n")
+        sys.stdout.write(f"{len(result.rows)} rows ({result.n_run} carved, {result.n_skipped} already done); "
+                         f"summary {result.summary_csv}\n")
+    return 0 if result.all_met else 1

@@ -1,0 +1,323 @@
+"""Carve a QR code into a mesh as self-shadowing pockets, as shallow as the target allows.
+
+``shadowqr carve MESH --data TEXT --out DIR`` loads the mesh (STL/3MF/OBJ/PLY/OFF, mm; use
+``--scale`` for other units), places the code (``--at X,Y,Z`` on the surface, or a sensible
+region it names), encodes and optimizes the modules, optimizes the pocket depths to the
+target with the profile's irradiance model in the loop, cuts the pockets (manifold3d),
+then renders the carve with the ``path`` engine looking along the view direction and
+decodes the render with every available decoder.
+
+DIR gets ``carved.stl``, ``carved.3mf``, ``placement.json``, ``report.json``,
+``simulated.png`` (the optimizer's predicted image) and ``render.png`` (the path render,
+sRGB 8-bit). The input is never overwritten; outputs are written atomically.
+
+Exit 0 when the target is met and the render decodes; 1 when the carve was written but
+the target was not met or no decoder read the render (marked in report.json); 2 when the
+input cannot be processed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+#: report.json schema version.
+SCHEMA_VERSION = 1
+#: Samples per pixel of the final path render.
+RENDER_SPP = 64
+#: Gaussian blur (px) of the final render before decoding and measuring: a camera's optics,
+#: and it evens out the Monte Carlo noise of a path render at a few dozen samples a pixel.
+RENDER_BLUR_PX = 1.0
+#: Fallback view directions tried without --at, in order: looking down, then along the other axes.
+AUTO_DIRECTIONS = ((0, 0, -1), (0, -1, 0), (0, 1, 0), (-1, 0, 0), (1, 0, 0), (0, 0, 1))
+
+__all__ = ["add_arguments", "run", "auto_placement", "build_report", "SCHEMA_VERSION", "RENDER_SPP", "RENDER_BLUR_PX", "final_render"]
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    try:
+        parts = [float(p) for p in text.split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) != 3 or not all(np.isfinite(parts)):
+        raise argparse.ArgumentTypeError(f"expected three numbers X,Y,Z, got {text!r}")
+    return tuple(parts)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from carve.placement import DEFAULT_MODULE_SIZE
+    from carve.targets import DEFAULT_TARGET, TARGETS
+    from sim.material import DEFAULT_MATERIAL
+
+    parser.add_argument("mesh", type=Path, help="mesh file to carve (STL, 3MF, OBJ, PLY, OFF), mm")
+    parser.add_argument("--data", required=True, help="text to encode")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--at", type=_triple, default=None, metavar="X,Y,Z", help="code centre on the surface (mm)")
+    parser.add_argument("--direction", type=_triple, default=None, metavar="DX,DY,DZ",
+                        help="view direction into the surface (default: against the surface normal)")
+    parser.add_argument("--up", type=_triple, default=None, metavar="UX,UY,UZ", help="image up vector")
+    parser.add_argument("--scale", type=float, default=1.0, help="factor from the file's units to mm (1000 for metres)")
+    parser.add_argument("--module-size", type=float, default=DEFAULT_MODULE_SIZE, help="module size, mm (default 1.2)")
+    parser.add_argument("--version", type=int, default=None, help="QR version 1-40 (default: smallest that fits)")
+    parser.add_argument("--ecc", default="M", choices=("L", "M", "Q", "H"), help="error correction (default M)")
+    parser.add_argument("--profile", default=DEFAULT_MATERIAL,
+                        help=f"material profile: built-in name or .toml file (default {DEFAULT_MATERIAL})")
+    parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS), help="readability target")
+    parser.add_argument("--layer-height", type=float, default=None, help="snap depths up to whole layers (mm)")
+    parser.add_argument("--uniform", type=float, default=None, help="carve every black module this deep (mm)")
+    parser.add_argument("--no-module-optimization", action="store_true", help="carve the code as encoded")
+    parser.add_argument("--samples", type=int, default=5, help="samples a module side in the depth loop (default 5)")
+    parser.add_argument("--rays", type=int, default=64, help="ray directions a sample in the depth loop (default 64)")
+    parser.add_argument("--px-per-module", type=int, default=8, help="pixels a module of render.png (>= 8)")
+    parser.add_argument("--spp", type=int, default=RENDER_SPP, help="samples per pixel of the path render")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
+    parser.add_argument("--json", action="store_true", help="print the report as JSON")
+
+
+def _material(profile: str):
+    """A Material from a profile name or file (calib), or from sim's built-ins."""
+    try:
+        from calib.profile import resolve_profile
+    except ImportError:  # calib not installed: built-in materials only
+        from sim.material import get_material
+
+        return get_material(profile)
+    return resolve_profile(profile)
+
+
+def auto_placement(mesh, *, module_size: float, samples: int = 5):
+    """A placement without --at: the top of the bounding box centre, looking along -Z.
+
+    The ray through the bounding-box centre along each of :data:`AUTO_DIRECTIONS` in turn
+    gives a surface point; the first whose region can be carved is used.
+
+    Returns
+    -------
+    placement : Placement
+    where : str
+        A sentence naming the region chosen.
+    """
+    from carve.placement import placement_for
+    from sim.errors import PlacementError
+    from sim.rays import engine_for
+
+    centre = np.asarray(mesh.bounds).mean(axis=0)
+    extent = float(np.linalg.norm(np.ptp(np.asarray(mesh.bounds), axis=0)))
+    engine = engine_for(mesh)
+    for d in AUTO_DIRECTIONS:
+        d = np.asarray(d, dtype=np.float64)
+        hit = engine.first_hit((centre - d * extent)[None], d[None])
+        if not hit.hit[0]:
+            continue
+        point = hit.points[0]
+        try:
+            placement = placement_for(mesh, point, direction=d, module_size=module_size, samples=samples)
+        except PlacementError:
+            continue
+        axis = {(0, 0, -1): "top (+Z)", (0, -1, 0): "+Y side", (0, 1, 0): "-Y side",
+                (-1, 0, 0): "+X side", (1, 0, 0): "-X side", (0, 0, 1): "bottom (-Z)"}[tuple(int(c) for c in d)]
+        where = (f"no --at given: the code goes on the {axis} of the mesh at "
+                 f"({point[0]:.2f}, {point[1]:.2f}, {point[2]:.2f}), looking along {tuple(int(c) for c in d)}")
+        return placement, where
+    raise PlacementError("no --at given and no side of the bounding box centre hits the mesh; give --at X,Y,Z")
+
+
+def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path, timings) -> dict:
+    """The content of report.json (see the issue's list of fields)."""
+    from sim.measures import measure_samples
+
+    grades = measure_samples(np.asarray(result.predicted_gray))
+    check = result.depth.check
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "payload": payload,
+        "version": result.symbol.version,
+        "ecc": result.symbol.ecc,
+        "mask": result.symbol.mask,
+        "modules": result.symbol.size,
+        "module_size_mm": result.placement.module_size,
+        "profile": profile,
+        "material": result.material.name,
+        "target": result.target.name,
+        "method": result.depth.method,
+        "layer_height_mm": result.layer_height,
+        "uniform_mm": result.uniform,
+        "flipped_modules": result.flipped_modules,
+        "carved_modules": int(result.carved.sum()),
+        "mean_depth_mm": result.mean_depth_mm,
+        "mean_depth_code_mm": result.mean_depth_code_mm,
+        "max_depth_mm": result.max_depth_mm,
+        "removed_volume_mm3": result.removed_volume_mm3,
+        "sc_simulated": check.sc,
+        "sc_simulated_linear": grades.sc,
+        "sc_path": sc_path,
+        "rms_path": rms_path,
+        "grade_simulated": {
+            "sc": grades.sc_grade,
+            "modulation": grades.modulation_grade,
+            "min_modulation": grades.min_modulation,
+            "grade": grades.grade,
+        },
+        "meets_target": bool(result.meets_target),
+        "failing_modules": [[int(r), int(c)] for r, c in result.failing_modules],
+        "advice": list(result.advice()),
+        "iterations": len(result.depth.iterations),
+        "converged": bool(result.depth.converged),
+        "decoded_by": {name: bool(r.text == payload) for name, r in decoded.items()},
+        "render": {"engine": render.engine, "spp": render.samples, "bounces": render.bounces,
+                   "pixels": list(render.gray.shape), "blur_sigma_px": render.settings.get("blur_sigma_px")},
+        "mesh": {"watertight": bool(result.mesh.is_watertight), "bodies": int(result.mesh.body_count),
+                 "volume_mm3": float(result.mesh.volume)},
+        "timings_s": {k: round(float(v), 4) for k, v in timings.items()},
+    }
+
+
+def final_render(
+    result,
+    *,
+    px_per_module: int,
+    spp: int,
+    seed: int,
+    blur_sigma_px: float = RENDER_BLUR_PX,
+    tilt_deg: float = 0.0,
+    noise_sigma: float = 0.0,
+):
+    """The path render along ``d`` (optionally tilted, with sensor noise), its SC and RMS.
+
+    Returns
+    -------
+    image : sim.render.Render
+    sc_path : float
+        Symbol contrast of the render's symbol pixels, in the target's units.
+    rms_path : float
+        RMS of the render's module means against the predicted ones (linear gray); only
+        meaningful untilted.
+    """
+    from carve.carving import camera_along
+    from carve.targets import to_target_units
+    from sim.measures import module_means_from_image, module_means_from_samples, symbol_contrast, symbol_pixels
+    from sim.render import render
+
+    camera, origin = camera_along(result, px_per_module=px_per_module, tilt_deg=tilt_deg)
+    image = render(result.mesh, camera, engine="path", material=result.material, spp=spp, seed=seed,
+                   background=0.0, blur_sigma_px=blur_sigma_px, noise_sigma=noise_sigma)
+    n = result.symbol.size
+    values = to_target_units(image.gray, result.target)
+    sc_path = float(symbol_contrast(symbol_pixels(values, origin, px_per_module, (n, n))))
+    means_path = module_means_from_image(image.gray, origin, px_per_module, (n, n),
+                                         samples_per_module=result.placement.samples)
+    means_pred = module_means_from_samples(np.asarray(result.predicted_gray))
+    rms = float(np.sqrt(np.mean((means_path - means_pred) ** 2)))
+    return image, sc_path, rms
+
+
+def run(args: argparse.Namespace) -> int:
+    import cv2
+
+    from carve.carving import carve, predicted_image
+    from carve.export import export_mesh
+    from carve.files import atomic_write_bytes, atomic_write_json, check_not_input
+    from carve.mesh import load_mesh
+    from carve.placement import placement_for, write_placement
+    from protocols.decoders import decode_all
+    from sim.color import to_uint8_srgb
+    from sim.errors import InputError
+    from sim.validation import check_positive_int
+
+    t0 = time.perf_counter()
+    px = check_positive_int(args.px_per_module, "--px-per-module")
+    if px < 8:
+        raise InputError(f"--px-per-module must be at least 8 (the final render needs it), got {px}")
+    spp = check_positive_int(args.spp, "--spp")
+    samples = check_positive_int(args.samples, "--samples")
+    rays = check_positive_int(args.rays, "--rays")
+    if not (np.isfinite(args.module_size) and args.module_size > 0):
+        raise InputError(f"--module-size must be > 0 mm, got {args.module_size}")
+    out = Path(args.out)
+    inputs = [args.mesh]
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} is a file; give a folder")
+    for name in ("carved.stl", "carved.3mf", "placement.json", "report.json", "simulated.png", "render.png"):
+        check_not_input(out / name, inputs)
+    material = _material(args.profile)
+    t = time.perf_counter()
+    mesh = load_mesh(args.mesh, scale=args.scale)
+    load_s = time.perf_counter() - t
+
+    progress = None
+    if not args.json and sys.stderr.isatty():
+        def progress(it):  # noqa: D401 - a one-line progress bar on stderr
+            sys.stderr.write(f"\r  depth loop {it.index + 1}: mean {it.mean_depth_mm:.2f} mm, "
+                             f"{it.n_failing} failing, SC {it.sc:.3f}   ")
+            sys.stderr.flush()
+
+    def do(placement):
+        return carve(
+            mesh, args.data, placement, material=material, target=args.target, version=args.version,
+            ecc=args.ecc, layer_height=args.layer_height, uniform=args.uniform,
+            optimize_modules=not args.no_module_optimization, n_rays=rays, seed=args.seed, progress=progress,
+        )
+
+    where = None
+    if args.at is not None:
+        placement = placement_for(mesh, args.at, direction=args.direction, up=args.up,
+                                  module_size=args.module_size, samples=samples)
+        result = do(placement)
+    else:
+        placement, where = auto_placement(mesh, module_size=args.module_size, samples=samples)
+        if args.direction is not None or args.up is not None:
+            placement = placement_for(mesh, placement.point, direction=args.direction, up=args.up,
+                                      module_size=args.module_size, samples=samples)
+        result = do(placement)
+    if progress is not None:
+        sys.stderr.write("\n")
+
+    t = time.perf_counter()
+    image, sc_path, rms = final_render(result, px_per_module=px, spp=spp, seed=args.seed)
+    render_s = time.perf_counter() - t
+    photo = image.to_uint8()
+    t = time.perf_counter()
+    decoded = decode_all(photo)
+    decode_s = time.perf_counter() - t
+    read = {name: r.text == args.data for name, r in decoded.items()}
+
+    out.mkdir(parents=True, exist_ok=True)
+    export_mesh(result.mesh, out / "carved.stl", inputs=inputs)
+    export_mesh(result.mesh, out / "carved.3mf", inputs=inputs)
+    write_placement(result.placement, out / "placement.json", inputs=inputs)
+    ok, png = cv2.imencode(".png", photo)
+    atomic_write_bytes(out / "render.png", png.tobytes())
+    ok, png = cv2.imencode(".png", to_uint8_srgb(predicted_image(result)))
+    atomic_write_bytes(out / "simulated.png", png.tobytes())
+    timings = dict(result.timings_s)
+    timings.update({"load": load_s, "render": render_s, "decode": decode_s, "total": time.perf_counter() - t0})
+    report = build_report(result, payload=args.data, profile=str(args.profile), render=image, decoded=decoded,
+                          sc_path=sc_path, rms_path=rms, timings=timings)
+    if where is not None:
+        report["placement_chosen"] = where
+    atomic_write_json(out / "report.json", report)
+
+    met = result.meets_target and any(read.values())
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        if where:
+            print(where)
+        readers = ", ".join(n for n, ok_ in read.items() if ok_) or "none"
+        print(f"carved a {result.symbol.version}-{result.symbol.ecc} code ({result.depth.method} depths, "
+              f"target {result.target.name} {'met' if result.meets_target else 'NOT met'}): "
+              f"mean depth {result.mean_depth_mm:.2f} mm (code area {result.mean_depth_code_mm:.2f} mm), "
+              f"max {result.max_depth_mm:.2f} mm, {result.flipped_modules} modules flipped")
+        print(f"SC simulated {result.sc_simulated:.3f}, path {sc_path:.3f}; read by: {readers}")
+        print(f"wrote {out}/: carved.stl carved.3mf placement.json report.json simulated.png render.png "
+              f"({timings['total']:.1f} s)")
+    if not result.meets_target:
+        sys.stderr.write("shadowqr carve: the target was not met: " + "; ".join(result.advice()) + "\n")
+    elif not any(read.values()):
+        sys.stderr.write("shadowqr carve: no decoder read the path render\n")
+    return 0 if met else 1

@@ -1,0 +1,869 @@
+"""Decode-rate studies: a TOML protocol, a resumable runner, CSV, plots and an HTML report.
+
+A study decodes many images of a code under controlled conditions and reports the
+success rate of each decoder against each factor, as the paper's Fig. 11 does with
+phones (50 scans per condition). A protocol file (TOML) names:
+
+``[study]``
+    ``name``; ``trials`` per cell; ``seed``; ``decoders`` (default every available one);
+    ``validator`` (true: also count the validator with its retries, as a line of its
+    own); ``design``: ``"grid"`` (every combination of the levels) or
+    ``"one-at-a-time"`` (the first level of every factor is the baseline; each other
+    level is varied alone, as Fig. 11 varies one condition at a time).
+``[source]``
+    ``kind = "render"``: a carved mesh rendered for every trial, either ``mesh = "FILE"``
+    (relative to the protocol file; with ``expected``, ``module_mm``, ``size_modules``
+    and ``center``, the code's centre on the mesh, default the top of the bounding box)
+    or ``[source.plate]``: a flat plate generated here with uniform pockets
+    (``payload``, ``version``, ``ecc``, ``depth_mm``, ``module_mm``); ``engine``
+    (``"ao"`` or ``"path"``), ``material``, ``n_rays``, ``spp``, ``supersample``,
+    ``background``.
+    ``kind = "photos"``: ``folder`` and ``manifest`` (CSV: a ``file`` column, an
+    ``expected`` column unless ``expected`` is given here, and one column per
+    condition, which become the factors); every manifest row is one trial.
+``[factors]``
+    Levels of each factor (:data:`FACTORS`): ``ambient``, ``light_irradiance`` (0: no
+    directional light), ``light_elevation_deg``, ``light_azimuth_deg``, ``tilt_deg``
+    (0-60), ``px_per_module``, ``noise_sigma``, ``blur_sigma_px`` and, for generated
+    plates, ``module_mm`` and ``depth_mm``. An unknown factor is an error.
+
+:func:`run_study` runs every trial not yet in ``trials.csv`` (re-running resumes), on a
+local process pool (``workers``) or on a Dask cluster (``dask_address``, through
+``distributed.Client``), with a progress bar (the runner, :func:`run_tasks`, is shared
+with production batches, :mod:`protocols.batch`), and writes ``trials.csv`` (one row per
+trial and decoder), ``summary.csv`` (success rate with Wilson 95 % intervals per
+factor level and decoder), one plot per factor with more than one level
+(``plots/FACTOR.png``) and ``report.html``. Every output is written atomically. Each
+trial's seed follows from the study seed and the trial's conditions, so a trial gives
+the same image wherever and whenever it runs.
+
+Examples
+--------
+>>> round(wilson_interval(45, 50)[0], 3), round(wilson_interval(45, 50)[1], 3)
+(0.786, 0.957)
+"""
+
+from __future__ import annotations
+
+import csv
+import html
+import io
+import itertools
+import json
+import math
+import time
+import zlib
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from carve.files import atomic_write_bytes, atomic_write_text
+from sim.errors import BackendUnavailable, InputError
+from sim.validation import check_positive_int, validate_method
+
+__all__ = [
+    "FACTORS",
+    "RENDER_FACTORS",
+    "PLATE_FACTORS",
+    "DESIGNS",
+    "SOURCE_KINDS",
+    "VALIDATOR_LINE",
+    "TRIAL_COLUMNS",
+    "Protocol",
+    "TrialSpec",
+    "StudyResult",
+    "load_protocol",
+    "parse_protocol",
+    "trial_specs",
+    "run_trial",
+    "render_trial_image",
+    "run_study",
+    "run_tasks",
+    "summarize",
+    "wilson_interval",
+]
+
+#: Factors of rendered studies and their default level (the baseline of a render).
+RENDER_FACTORS: dict[str, float] = {
+    "ambient": 1.0,
+    "light_irradiance": 0.0,
+    "light_elevation_deg": 45.0,
+    "light_azimuth_deg": 0.0,
+    "tilt_deg": 0.0,
+    "px_per_module": 6.0,
+    "noise_sigma": 0.0,
+    "blur_sigma_px": 0.0,
+}
+#: Factors only a generated plate has (they change the mesh).
+PLATE_FACTORS: dict[str, float] = {"module_mm": 1.2, "depth_mm": 3.0}
+#: Every factor name a protocol may list.
+FACTORS = tuple(RENDER_FACTORS) + tuple(PLATE_FACTORS)
+#: Largest camera tilt a study may ask, degrees.
+MAX_TILT_DEG = 60.0
+#: Ways of combining factor levels into cells.
+DESIGNS = ("grid", "one-at-a-time")
+SOURCE_KINDS = ("render", "photos")
+#: Name of the validator's line (every decoder, then the retries) in tables and plots.
+VALIDATOR_LINE = "validator"
+#: Columns of trials.csv before the factor columns.
+TRIAL_COLUMNS = ("trial_id", "cell", "trial", "seed", "decoder", "read", "correct", "attempt", "seconds", "text")
+#: z of the two-sided 95 % Wilson interval.
+WILSON_Z = 1.959963984540054
+#: Defaults of a generated plate and of renders.
+DEFAULT_PLATE = {"payload": "SHADOWQR", "version": 1, "ecc": "M", "quiet_zone": 4}
+DEFAULT_RENDER = {"engine": "ao", "material": "lambertian-0.87", "n_rays": 32, "spp": 32, "supersample": 1,
+                  "background": 0.5}
+#: Quiet-zone modules around the symbol that the camera's view keeps in the image.
+VIEW_MARGIN_MODULES = 5
+#: Seconds to wait for a Dask scheduler before giving up.
+DASK_CONNECT_TIMEOUT_S = 10
+#: Seconds between atomic rewrites of trials.csv while a study runs.
+CHECKPOINT_SECONDS = 2.0
+
+
+# ----------------------------------------------------------------------------- protocol
+@dataclass(frozen=True)
+class Protocol:
+    """A parsed study protocol (see the module docstring for the file format).
+
+    Attributes
+    ----------
+    name : str
+    trials : int >= 1
+        Trials per cell (rendered studies).
+    seed : int
+    decoders : tuple of str
+    validator : bool
+    design : {'grid', 'one-at-a-time'}
+    source : dict
+        The checked ``[source]`` table, paths made absolute.
+    factors : dict of str to tuple
+        Factor -> levels, in file order.
+    path : str or None
+        The protocol file.
+    """
+
+    name: str
+    trials: int
+    seed: int
+    decoders: tuple[str, ...]
+    validator: bool
+    design: str
+    source: dict = field(repr=False)
+    factors: dict = field(repr=False)
+    path: str | None = None
+
+
+def load_protocol(path: str | Path) -> Protocol:
+    """Read and check a protocol TOML file.
+
+    Raises
+    ------
+    InputError
+        Missing or malformed file, unknown keys, factors or levels out of range.
+    """
+    import tomllib
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"protocol {path} does not exist; pass a study protocol TOML file")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"protocol {path} is not valid TOML: {exc}") from None
+    return parse_protocol(data, base=path.parent, path=str(path))
+
+
+def _check_keys(table: Mapping, allowed: Iterable[str], where: str) -> None:
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise InputError(f"unknown key(s) {', '.join(map(repr, unknown))} in [{where}]; allowed: {', '.join(allowed)}")
+
+
+def _levels(name: str, values: Any) -> tuple:
+    if not isinstance(values, list) or not values:
+        raise InputError(f"factor {name!r} needs a non-empty list of levels, e.g. {name} = [0, 30]")
+    out = []
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise InputError(f"factor {name!r} has a level {v!r} that is not a finite number")
+        out.append(float(v))
+    if name == "tilt_deg" and any(not 0 <= v <= MAX_TILT_DEG for v in out):
+        raise InputError(f"tilt_deg levels must lie in [0, {MAX_TILT_DEG:g}] degrees, got {out}")
+    if name in ("px_per_module", "module_mm", "depth_mm") and any(v <= 0 for v in out):
+        raise InputError(f"{name} levels must be > 0, got {out}")
+    if name in ("ambient", "light_irradiance", "noise_sigma", "blur_sigma_px") and any(v < 0 for v in out):
+        raise InputError(f"{name} levels must be >= 0, got {out}")
+    return tuple(out)
+
+
+def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = None) -> Protocol:
+    """Check a protocol given as a mapping (the parsed TOML).
+
+    Parameters
+    ----------
+    data : mapping
+        Tables ``study``, ``source`` and ``factors``.
+    base : path
+        Folder relative paths in ``source`` are resolved against.
+    path : str, optional
+        The file it came from, for reports.
+
+    Returns
+    -------
+    Protocol
+
+    Raises
+    ------
+    InputError
+        Unknown tables, keys or factors, bad levels, missing mesh, folder or manifest.
+    """
+    from protocols.decoders import DECODERS, available_decoders
+
+    _check_keys(data, ("study", "source", "factors"), "top level")
+    study = dict(data.get("study", {}))
+    _check_keys(study, ("name", "trials", "seed", "decoders", "validator", "design"), "study")
+    name = str(study.get("name", Path(path).stem if path else "study"))
+    trials = check_positive_int(study.get("trials", 1), "study.trials")
+    seed = study.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InputError(f"study.seed must be an integer >= 0, got {seed!r}")
+    decoders = study.get("decoders")
+    if decoders is None:
+        decoders = list(available_decoders())
+    if isinstance(decoders, str) or not isinstance(decoders, list) or not decoders:
+        raise InputError('study.decoders must be a non-empty list of names, e.g. ["zxing-cpp", "zbar"]')
+    for d in decoders:
+        validate_method(d, DECODERS, "decoder")
+    design = validate_method(study.get("design", "grid"), DESIGNS, "study design")
+    validator = bool(study.get("validator", False))
+
+    source = dict(data.get("source", {}))
+    if "kind" not in source:
+        raise InputError('[source] needs kind = "render" or kind = "photos"')
+    kind = validate_method(source["kind"], SOURCE_KINDS, "source kind")
+    base = Path(base)
+    factors_in = dict(data.get("factors", {}))
+    if kind == "render":
+        allowed = ("kind", "mesh", "plate", "expected", "module_mm", "size_modules", "center", *DEFAULT_RENDER)
+        _check_keys(source, allowed, "source")
+        if ("mesh" in source) == ("plate" in source):
+            raise InputError("[source] of kind 'render' needs exactly one of mesh = \"FILE\" and a [source.plate] table")
+        from sim.material import MATERIALS
+        from sim.render import RENDER_ENGINES
+
+        src = {**DEFAULT_RENDER, **{k: v for k, v in source.items() if k in DEFAULT_RENDER}}
+        validate_method(src["engine"], RENDER_ENGINES, "render engine")
+        validate_method(src["material"], MATERIALS, "material")
+        for key in ("n_rays", "spp", "supersample"):
+            src[key] = check_positive_int(src[key], f"source.{key}")
+        src["kind"] = "render"
+        if "plate" in source:
+            plate = dict(source["plate"])
+            _check_keys(plate, (*DEFAULT_PLATE, *PLATE_FACTORS), "source.plate")
+            plate = {**DEFAULT_PLATE, **PLATE_FACTORS, **plate}
+            from carve.qr import encode
+
+            sym = encode(plate["payload"], version=plate["version"], ecc=plate["ecc"])  # PayloadError if too long
+            plate["version"] = sym.version
+            src["plate"] = plate
+            src["expected"] = str(plate["payload"])
+        else:
+            mesh = (base / source["mesh"]).resolve()
+            if not mesh.is_file():
+                raise InputError(f"source mesh {mesh} does not exist; give a path relative to the protocol file")
+            for key in ("expected", "module_mm", "size_modules"):
+                if key not in source:
+                    raise InputError(f"[source] with a mesh needs {key} (the code's text, module size mm, modules a side)")
+            src.update(mesh=str(mesh), expected=str(source["expected"]), module_mm=float(source["module_mm"]),
+                       size_modules=int(source["size_modules"]), center=source.get("center"))
+        allowed_factors = FACTORS if "plate" in source else tuple(RENDER_FACTORS)
+        unknown = sorted(set(factors_in) - set(allowed_factors))
+        if unknown:
+            raise InputError(f"unknown factor(s) {', '.join(map(repr, unknown))}; a rendered study has: "
+                             f"{', '.join(allowed_factors)}")
+        factors = {k: _levels(k, v) for k, v in factors_in.items()}
+    else:
+        _check_keys(source, ("kind", "folder", "manifest", "expected"), "source")
+        folder = (base / str(source.get("folder", "."))).resolve()
+        if not folder.is_dir():
+            raise InputError(f"photo folder {folder} does not exist")
+        if "manifest" not in source:
+            raise InputError("[source] of kind 'photos' needs manifest = \"FILE.csv\" (columns file, expected, conditions)")
+        manifest = (base / str(source["manifest"])).resolve()
+        rows = _read_manifest(manifest, folder, source.get("expected"))
+        if factors_in:
+            raise InputError("a photo study takes its factors from the manifest's columns; remove [factors]")
+        columns = [c for c in rows[0] if c not in ("file", "expected")]
+        factors = {c: tuple(dict.fromkeys(r[c] for r in rows)) for c in columns}
+        src = {"kind": "photos", "folder": str(folder), "manifest": str(manifest), "rows": rows}
+    return Protocol(name=name, trials=trials, seed=int(seed), decoders=tuple(decoders), validator=validator,
+                    design=design, source=src, factors=factors, path=path)
+
+
+def _read_manifest(manifest: Path, folder: Path, expected: str | None) -> list[dict]:
+    """Rows of a photo manifest, checked: files exist, expected text known."""
+    if not manifest.is_file():
+        raise InputError(f"manifest {manifest} does not exist")
+    with manifest.open(newline="", encoding="utf-8") as fh:
+        rows = [dict(r) for r in csv.DictReader(fh)]
+    if not rows:
+        images = [p for p in folder.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".tif", ".tiff")]
+        what = "the folder holds no images either" if not images else f"the folder holds {len(images)} images"
+        raise InputError(f"manifest {manifest} lists no photos ({what}); add a row per photo: file,expected,...")
+    if "file" not in rows[0]:
+        raise InputError(f"manifest {manifest} needs a 'file' column, got columns {list(rows[0])}")
+    if expected is None and "expected" not in rows[0]:
+        raise InputError(f"manifest {manifest} needs an 'expected' column, or set expected = \"TEXT\" in [source]")
+    missing = [r["file"] for r in rows if not (folder / r["file"]).is_file()]
+    if missing:
+        shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+        raise InputError(f"manifest {manifest} names {len(missing)} missing file(s) in {folder}: {shown}")
+    for r in rows:
+        if expected is not None and not r.get("expected"):
+            r["expected"] = expected
+    return rows
+
+
+# ----------------------------------------------------------------------------- trials
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial: an image to make (or load) and decode; picklable for process pools and Dask.
+
+    Attributes
+    ----------
+    trial_id : str
+        Stable key: the conditions and the trial index (what resuming matches on).
+    cell : str
+        The conditions alone.
+    trial : int
+    seed : int
+        Seed of the render's ray sets and noise.
+    levels : dict
+        Factor -> level of this trial.
+    source : dict
+        The protocol's source (render settings or the photo row).
+    decoders : tuple of str
+    validator : bool
+    """
+
+    trial_id: str
+    cell: str
+    trial: int
+    seed: int
+    levels: dict
+    source: dict
+    decoders: tuple
+    validator: bool
+
+
+def _cell_key(levels: Mapping) -> str:
+    return "|".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in levels.items())
+
+
+def _cells(protocol: Protocol) -> list[dict]:
+    names = list(protocol.factors)
+    if not names:
+        return [{}]
+    if protocol.design == "grid":
+        return [dict(zip(names, combo)) for combo in itertools.product(*protocol.factors.values())]
+    baseline = {k: v[0] for k, v in protocol.factors.items()}
+    cells = [dict(baseline)]
+    for k, levels in protocol.factors.items():
+        for level in levels[1:]:
+            cells.append({**baseline, k: level})
+    return cells
+
+
+def trial_specs(protocol: Protocol) -> list[TrialSpec]:
+    """Every trial of a protocol, in a stable order.
+
+    Returns
+    -------
+    list of TrialSpec
+        Rendered: cells x ``trials``. Photos: one per manifest row.
+    """
+    src = {k: v for k, v in protocol.source.items() if k != "rows"}
+    out = []
+    if protocol.source["kind"] == "photos":
+        for i, row in enumerate(protocol.source["rows"]):
+            levels = {k: row[k] for k in protocol.factors}
+            cell = _cell_key(levels)
+            tid = f"{row['file']}|{cell}"
+            out.append(TrialSpec(tid, cell, i, 0, levels, {**src, "file": row["file"], "expected": row["expected"]},
+                                 protocol.decoders, protocol.validator))
+        return out
+    for levels in _cells(protocol):
+        cell = _cell_key(levels)
+        for t in range(protocol.trials):
+            tid = f"{cell}|trial={t}" if cell else f"trial={t}"
+            seed = (protocol.seed * 1_000_003 + zlib.crc32(tid.encode())) % (2**31)
+            out.append(TrialSpec(tid, cell, t, seed, levels, src, protocol.decoders, protocol.validator))
+    return out
+
+
+@lru_cache(maxsize=8)
+def _plate_mesh(payload: str, version: int, ecc: str, quiet_zone: int, module_mm: float, depth_mm: float):
+    """A flat plate with the symbol's dark modules carved ``depth_mm`` deep (cached per process)."""
+    from carve.pockets import module_pocket_plate
+    from carve.qr import encode
+
+    sym = encode(payload, version=version, ecc=ecc)
+    depths = np.where(sym.matrix, depth_mm, 0.0)
+    mesh = module_pocket_plate(depths, module_mm, quiet_zone=quiet_zone)
+    n = sym.size
+    centre = ((n / 2 + quiet_zone) * module_mm, (n / 2 + quiet_zone) * module_mm, float(mesh.bounds[1, 2]))
+    return mesh, centre, n
+
+
+@lru_cache(maxsize=4)
+def _mesh_file(path: str):
+    from carve.mesh import load_mesh
+
+    return load_mesh(path)
+
+
+def render_trial_image(spec: TrialSpec) -> tuple[np.ndarray, str]:
+    """The sRGB 8-bit image of a rendered trial and its expected text.
+
+    The camera is orthographic, looks down -Z at the code's centre, tilted by
+    ``tilt_deg``, with ``px_per_module`` pixels a module and the symbol plus
+    :data:`VIEW_MARGIN_MODULES` modules a side in view.
+
+    Returns
+    -------
+    image : (H, W) uint8, sRGB-encoded
+    expected : str
+    """
+    from sim.camera import Camera
+    from sim.render import DirectionalLight, render
+
+    src, lv = spec.source, {**RENDER_FACTORS, **spec.levels}
+    if "plate" in src:
+        p = {**src["plate"], **{k: spec.levels[k] for k in PLATE_FACTORS if k in spec.levels}}
+        mesh, centre, n = _plate_mesh(str(p["payload"]), int(p["version"]), str(p["ecc"]), int(p["quiet_zone"]),
+                                      float(p["module_mm"]), float(p["depth_mm"]))
+        module_mm = float(p["module_mm"])
+    else:
+        mesh = _mesh_file(src["mesh"])
+        n, module_mm = int(src["size_modules"]), float(src["module_mm"])
+        centre = src.get("center") or (*mesh.bounds.mean(axis=0)[:2], float(mesh.bounds[1, 2]))
+    modules_in_view = n + 2 * VIEW_MARGIN_MODULES
+    px = int(math.ceil(modules_in_view * lv["px_per_module"]))
+    extent = float(np.linalg.norm(mesh.extents))
+    camera = Camera.view_along(centre, (0.0, 0.0, -1.0), distance=2.0 * extent + 10.0, tilt_deg=lv["tilt_deg"],
+                               width_mm=modules_in_view * module_mm, resolution=(px, px))
+    light = None
+    if lv["light_irradiance"] > 0:
+        el, az = math.radians(lv["light_elevation_deg"]), math.radians(lv["light_azimuth_deg"])
+        light = DirectionalLight((math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)),
+                                 irradiance=lv["light_irradiance"])
+    result = render(mesh, camera, engine=src["engine"], material=src["material"], ambient=lv["ambient"], light=light,
+                    supersample=src["supersample"], n_rays=src["n_rays"], spp=src["spp"],
+                    noise_sigma=lv["noise_sigma"], blur_sigma_px=lv["blur_sigma_px"],
+                    background=float(src["background"]), seed=spec.seed)
+    return result.to_uint8(), src["expected"]
+
+
+def run_trial(spec: TrialSpec) -> list[dict]:
+    """Make (or load) one trial's image and decode it with every decoder of the study.
+
+    Returns
+    -------
+    list of dict
+        One row per decoder (and one for the validator when asked), with the
+        :data:`TRIAL_COLUMNS` and one column per factor; ``attempt`` is ``original``
+        for a decoder alone, ``DECODER/RETRY`` for the validator's successful attempt.
+    """
+    from protocols.decoders import decode_all
+    from protocols.validate import load_image, validate
+
+    if spec.source["kind"] == "photos":
+        image = load_image(Path(spec.source["folder"]) / spec.source["file"])
+        expected = spec.source["expected"]
+    else:
+        image, expected = render_trial_image(spec)
+    base = {"trial_id": spec.trial_id, "cell": spec.cell, "trial": spec.trial, "seed": spec.seed, **spec.levels}
+    rows = []
+    for name, r in decode_all(image, spec.decoders).items():
+        rows.append({**base, "decoder": name, "read": r.text is not None, "correct": r.text == expected,
+                     "attempt": "original", "seconds": round(r.seconds, 5), "text": r.text or ""})
+    if spec.validator:
+        t0 = time.perf_counter()
+        v = validate(image, expected=expected, decoders=spec.decoders, measure=False)
+        rows.append({**base, "decoder": VALIDATOR_LINE, "read": v.text is not None, "correct": bool(v),
+                     "attempt": f"{v.read_by.decoder}/{v.read_by.method}" if v else "",
+                     "seconds": round(time.perf_counter() - t0, 5), "text": v.text or ""})
+    return rows
+
+
+# ----------------------------------------------------------------------------- runner
+def run_tasks(
+    func: Callable[[Any], Any],
+    tasks: Sequence[Any],
+    *,
+    workers: int | None = None,
+    dask_address: str | None = None,
+    progress: bool = True,
+    desc: str = "",
+    unit: str = "task",
+    on_result: Callable[[Any], None] | None = None,
+) -> None:
+    """Run ``func`` on every task, locally or on Dask, handing each result to ``on_result``.
+
+    Results arrive as tasks finish (not in order). The shared runner of studies and
+    batches.
+
+    Parameters
+    ----------
+    func : callable
+        A module-level function (picklable) of one task.
+    tasks : sequence
+        Picklable tasks.
+    workers : int >= 1, optional
+        Local worker processes (spawned); default the CPU count; 1 runs here, in order.
+    dask_address : str, optional
+        A Dask scheduler address; tasks are mapped with ``distributed.Client.map``.
+    progress : bool
+        A tqdm progress bar on stderr.
+    desc, unit : str
+        Progress bar label and unit.
+    on_result : callable, optional
+        Called in this process with each result.
+    """
+    import os
+
+    from tqdm import tqdm
+
+    if not tasks:
+        return
+    handle = on_result or (lambda result: None)
+    bar = tqdm(total=len(tasks), desc=desc, unit=unit, disable=not progress)
+    try:
+        if dask_address is not None:
+            try:
+                from distributed import Client, as_completed
+            except ImportError as exc:
+                raise BackendUnavailable(f"Dask is not installed here ({exc}); `pip install distributed`") from None
+            try:
+                client = Client(dask_address, timeout=DASK_CONNECT_TIMEOUT_S)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise InputError(f"cannot reach the Dask scheduler at {dask_address!r} ({type(exc).__name__}: {exc}); "
+                                 "check the address (tcp://host:port) and that `dask scheduler` runs there") from None
+            with client:
+                futures = client.map(func, list(tasks), pure=False)
+                for fut in as_completed(futures):
+                    handle(fut.result())
+                    bar.update()
+            return
+        n_workers = (os.cpu_count() or 1) if workers is None else check_positive_int(workers, "workers")
+        if n_workers == 1 or len(tasks) == 1:
+            for task in tasks:
+                handle(func(task))
+                bar.update()
+            return
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed as done_first
+
+        # spawn, not fork: this process may hold embree's and OpenCV's threads
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(n_workers, len(tasks)), mp_context=context) as pool:
+            futures = [pool.submit(func, t) for t in tasks]
+            for fut in done_first(futures):
+                handle(fut.result())
+                bar.update()
+    finally:
+        bar.close()
+
+
+# ----------------------------------------------------------------------------- summary
+def wilson_interval(successes: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion.
+
+    Parameters
+    ----------
+    successes, n : int
+        Successes out of ``n`` trials (n >= 1).
+    z : float
+        Normal quantile (default two-sided 95 %).
+
+    Returns
+    -------
+    (low, high) : floats in [0, 1]
+    """
+    if n < 1 or not 0 <= successes <= n:
+        raise InputError(f"need 0 <= successes <= n and n >= 1, got {successes} of {n}")
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _as_bool(value: Any) -> bool:
+    return value is True or str(value).lower() == "true"
+
+
+def summarize(rows: list[dict], factors: Iterable[str], decoders: Iterable[str] | None = None) -> list[dict]:
+    """Success rates per decoder, overall and per level of each factor.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Trial rows (:func:`run_trial`, or read back from trials.csv).
+    factors : iterable of str
+        Factor columns.
+    decoders : iterable of str, optional
+        Order of the decoders in the output; default their order of appearance.
+
+    Returns
+    -------
+    list of dict
+        Keys factor ('all' for overall), level, decoder, n, correct, rate, ci_low, ci_high.
+    """
+    out = []
+    seen = list(dict.fromkeys(r["decoder"] for r in rows))
+    decoders = [d for d in (decoders or ()) if d in seen] + [d for d in seen if d not in (decoders or ())]
+    groups: dict[tuple, list[int]] = {}
+    for r in rows:
+        ok = int(_as_bool(r["correct"]))
+        keys = [("all", "")] + [(f, str(r[f])) for f in factors]
+        for f, level in keys:
+            g = groups.setdefault((f, level, r["decoder"]), [0, 0])
+            g[0] += ok
+            g[1] += 1
+    for (f, level, decoder), (k, n) in sorted(
+        groups.items(), key=lambda kv: (kv[0][0] != "all", kv[0][0], _sort_level(kv[0][1]), decoders.index(kv[0][2]))
+    ):
+        lo, hi = wilson_interval(k, n)
+        out.append({"factor": f, "level": level, "decoder": decoder, "n": n, "correct": k,
+                    "rate": round(k / n, 4), "ci_low": round(lo, 4), "ci_high": round(hi, 4)})
+    return out
+
+
+def _sort_level(level: str):
+    try:
+        return (0, float(level), "")
+    except ValueError:
+        return (1, 0.0, level)
+
+
+# ----------------------------------------------------------------------------- outputs
+def _csv_text(rows: list[dict], columns: list[str]) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()
+
+
+def _read_trials(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    with path.open(newline="", encoding="utf-8") as fh:
+        return [dict(r) for r in csv.DictReader(fh)]
+
+
+def _plot(summary: list[dict], factor: str, title: str) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in summary if r["factor"] == factor]
+    decoders = list(dict.fromkeys(r["decoder"] for r in rows))
+    fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=100)
+    numeric = all(_sort_level(r["level"])[0] == 0 for r in rows)
+    levels = sorted(dict.fromkeys(r["level"] for r in rows), key=_sort_level)
+    for i, d in enumerate(decoders):
+        pts = {r["level"]: r for r in rows if r["decoder"] == d}
+        xs = [float(lv) if numeric else levels.index(lv) for lv in levels if lv in pts]
+        ys = [pts[lv]["rate"] for lv in levels if lv in pts]
+        lo = [pts[lv]["rate"] - pts[lv]["ci_low"] for lv in levels if lv in pts]
+        hi = [pts[lv]["ci_high"] - pts[lv]["rate"] for lv in levels if lv in pts]
+        ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, label=d,
+                    linestyle="--" if d == VALIDATOR_LINE else "-")
+    if not numeric:
+        ax.set_xticks(range(len(levels)), levels)
+    ax.set_xlabel(factor)
+    ax.set_ylabel("success rate (95 % Wilson interval)")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _report_html(protocol: Protocol, summary: list[dict], plots: dict[str, str], n_trials: int, seconds: float) -> str:
+    esc = html.escape
+    overall = [r for r in summary if r["factor"] == "all"]
+    lines = [
+        "<!doctype html>", "<html><head><meta charset='utf-8'>",
+        f"<title>{esc(protocol.name)}: decode-rate study</title>",
+        "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto}table{border-collapse:collapse}"
+        "td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}th{background:#eee}</style></head><body>",
+        f"<h1>{esc(protocol.name)}</h1>",
+        f"<p>Protocol {esc(protocol.path or '(not from a file)')}; source: {esc(protocol.source['kind'])}; design {esc(protocol.design)}; "
+        f"{n_trials} trials; seed {protocol.seed}; this run {seconds:.1f} s.</p>",
+        "<h2>Success rate per decoder</h2><table><tr><th>decoder</th><th>n</th><th>correct</th><th>rate</th>"
+        "<th>95 % CI</th></tr>",
+    ]
+    for r in overall:
+        lines.append(f"<tr><td>{esc(r['decoder'])}</td><td>{r['n']}</td><td>{r['correct']}</td><td>{r['rate']:.3f}</td>"
+                     f"<td>{r['ci_low']:.3f}-{r['ci_high']:.3f}</td></tr>")
+    lines.append("</table>")
+    for factor, rel in plots.items():
+        lines.append(f"<h2>{esc(factor)}</h2><img src='{esc(rel)}' alt='success rate against {esc(factor)}'>")
+    lines.append("<h2>All rates</h2><table><tr><th>factor</th><th>level</th><th>decoder</th><th>n</th><th>rate</th>"
+                 "<th>95 % CI</th></tr>")
+    for r in summary:
+        if r["factor"] == "all":
+            continue
+        lines.append(f"<tr><td>{esc(r['factor'])}</td><td>{esc(r['level'])}</td><td>{esc(r['decoder'])}</td>"
+                     f"<td>{r['n']}</td><td>{r['rate']:.3f}</td><td>{r['ci_low']:.3f}-{r['ci_high']:.3f}</td></tr>")
+    lines.append("</table></body></html>")
+    return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """What :func:`run_study` did and wrote.
+
+    Attributes
+    ----------
+    out : str
+        Output folder.
+    trials_csv, summary_csv, report_html : str
+        Paths written.
+    plots : tuple of str
+        One PNG per factor with more than one level.
+    n_trials : int
+        Trials in the protocol.
+    n_run, n_skipped : int
+        Trials run now, and trials found already done in trials.csv (resume).
+    seconds : float
+    summary : tuple of dict
+        The rows of summary.csv.
+    """
+
+    out: str
+    trials_csv: str
+    summary_csv: str
+    report_html: str
+    plots: tuple
+    n_trials: int
+    n_run: int
+    n_skipped: int
+    seconds: float
+    summary: tuple = field(repr=False, default=())
+
+    def rate(self, decoder: str, factor: str = "all", level: Any = "") -> float:
+        """Success rate of ``decoder`` (overall, or at one level of a factor)."""
+        key = "" if factor == "all" else (f"{level:g}" if isinstance(level, float) else str(level))
+        for r in self.summary:
+            if r["factor"] == factor and r["decoder"] == decoder and (factor == "all" or r["level"] in (key, str(level))):
+                return float(r["rate"])
+        raise InputError(f"no rate for decoder {decoder!r} at {factor}={level!r}")
+
+
+def _level_text(v: Any) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def run_study(
+    protocol: Protocol,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    dask_address: str | None = None,
+    progress: bool = True,
+) -> StudyResult:
+    """Run every trial of a protocol not yet done, then write the CSVs, plots and report.
+
+    Parameters
+    ----------
+    protocol : Protocol
+    out : path
+        Output folder (created); its trials.csv, if any, is resumed.
+    workers : int >= 1, optional
+        Local worker processes; default the CPU count; 1 runs in this process.
+        Ignored with ``dask_address``.
+    dask_address : str, optional
+        A Dask scheduler (``tcp://host:port``, or the address of a LocalCluster):
+        trials are mapped over its workers with ``distributed.Client``.
+    progress : bool
+        Show a tqdm progress bar (on stderr).
+
+    Returns
+    -------
+    StudyResult
+    """
+    start = time.perf_counter()
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} is a file; give a folder for the study's outputs")
+    out.mkdir(parents=True, exist_ok=True)
+    trials_path = out / "trials.csv"
+    specs = trial_specs(protocol)
+    factor_cols = list(protocol.factors)
+    columns = [*TRIAL_COLUMNS[:4], *factor_cols, *TRIAL_COLUMNS[4:]]
+    rows = _read_trials(trials_path)
+    if rows and set(columns) - set(rows[0]):
+        raise InputError(f"{trials_path} has columns {list(rows[0])}, not this protocol's {columns}; "
+                         "use another --out folder or remove it")
+    lines_per_trial = len(protocol.decoders) + int(protocol.validator)
+    counts: dict[str, int] = {}
+    for r in rows:
+        counts[r["trial_id"]] = counts.get(r["trial_id"], 0) + 1
+    done = {tid for tid, c in counts.items() if c >= lines_per_trial}
+    rows = [r for r in rows if r["trial_id"] in done]  # a trial cut short is run again
+    todo = [s for s in specs if s.trial_id not in done]
+    skipped = len(specs) - len(todo)
+
+    last_write = time.perf_counter()
+
+    def checkpoint(force: bool = False) -> None:
+        nonlocal last_write
+        if force or time.perf_counter() - last_write > CHECKPOINT_SECONDS:
+            atomic_write_text(trials_path, _csv_text(rows, columns))
+            last_write = time.perf_counter()
+
+    def collect(result: list[dict]) -> None:
+        for r in result:
+            rows.append({k: _level_text(v) if k in factor_cols else v for k, v in r.items()})
+        checkpoint()
+
+    try:
+        run_tasks(run_trial, todo, workers=workers, dask_address=dask_address, progress=progress,
+                  desc=protocol.name, unit="trial", on_result=collect)
+    finally:
+        checkpoint(force=True)  # what finished is kept, even on an interrupt
+
+    order = {s.trial_id: i for i, s in enumerate(specs)}
+    lines = [*protocol.decoders, VALIDATOR_LINE]
+    rank = {d: i for i, d in enumerate(lines)}
+    rows.sort(key=lambda r: (order.get(r["trial_id"], len(order)), rank.get(r["decoder"], len(rank))))
+    atomic_write_text(trials_path, _csv_text(rows, columns))
+    summary = summarize(rows, factor_cols, lines)
+    summary_path = atomic_write_text(out / "summary.csv", _csv_text(summary, list(summary[0]) if summary else ["factor"]))
+    plots = {}
+    for f in factor_cols:
+        if len(protocol.factors[f]) > 1:
+            rel = f"plots/{f}.png"
+            atomic_write_bytes(out / rel, _plot(summary, f, f"{protocol.name}: success rate against {f}"))
+            plots[f] = rel
+    seconds = time.perf_counter() - start
+    report = atomic_write_text(out / "report.html", _report_html(protocol, summary, plots, len(specs), seconds))
+    atomic_write_text(out / "study.json", json.dumps({"name": protocol.name, "protocol": protocol.path,
+                                                      "trials": len(specs), "run": len(todo), "skipped": skipped,
+                                                      "seconds": round(seconds, 3)}, indent=2) + "\n")
+    return StudyResult(out=str(out), trials_csv=str(trials_path), summary_csv=str(summary_path),
+                       report_html=str(report), plots=tuple(str(out / p) for p in plots.values()),
+                       n_trials=len(specs), n_run=len(todo), n_skipped=skipped, seconds=seconds,
+                       summary=tuple(summary))

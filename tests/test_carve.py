@@ -1,0 +1,172 @@
+"""carve.carving and `shadowqr carve`: the whole chain, ending with real decodes of path renders."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from carve.carving import carve, check_closed
+from carve.mesh import load_mesh
+from carve.placement import placement_for, read_placement
+from carve.pockets import pocketed_plate
+from protocols.cli import main
+from protocols.commands.carve import final_render
+from protocols.decoders import decode_all
+from sim.errors import MeshError, PayloadError, PlacementError
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+PAYLOAD = "shadowqr"
+#: Small and quick: Version 1, 3 x 3 samples a module, 32 ray directions, 32 spp renders.
+FAST = dict(version=1, n_rays=32)
+SAMPLES = 3
+SPP = 32
+PX = 8
+#: Removed volume against the sum of module area x depth on a plate (hair-thin connectors
+#: join pockets that meet only diagonally).
+VOLUME_RTOL = 1e-5
+OUTPUTS = ("carved.stl", "carved.3mf", "placement.json", "report.json", "simulated.png", "render.png")
+REPORT_FIELDS = (
+    "schema_version", "payload", "version", "ecc", "mask", "module_size_mm", "profile", "target",
+    "flipped_modules", "mean_depth_mm", "mean_depth_code_mm", "max_depth_mm", "removed_volume_mm3",
+    "sc_simulated", "sc_path", "grade_simulated", "meets_target", "decoded_by", "timings_s",
+)
+
+
+def _readers(result, spp=SPP):
+    image, sc_path, rms = final_render(result, px_per_module=PX, spp=spp, seed=0)
+    decoded = decode_all(image.to_uint8())
+    return [name for name, r in decoded.items() if r.text == PAYLOAD], sc_path, rms
+
+
+@pytest.fixture
+def plate_file(tmp_path):
+    path = tmp_path / "plate.stl"
+    pocketed_plate(40.0, 40.0, 8.0).export(path)
+    return path
+
+
+def test_flat_plate_cli_writes_everything_and_decodes(plate_file, tmp_path, capsys):
+    before = plate_file.read_bytes()
+    out = tmp_path / "out"
+    code = main([
+        "carve", str(plate_file), "--data", PAYLOAD, "--out", str(out), "--version", "1",
+        "--profile", "lambertian-0.87", "--target", "iso-c", "--samples", str(SAMPLES), "--rays", "32",
+        "--spp", str(SPP),
+    ])
+    stdout = capsys.readouterr().out
+    assert code == 0, stdout
+    assert "top (+Z)" in stdout  # without --at it says where the code went
+    assert all((out / name).is_file() for name in OUTPUTS)
+    assert plate_file.read_bytes() == before
+    report = json.loads((out / "report.json").read_text())
+    assert all(key in report for key in REPORT_FIELDS)
+    assert report["meets_target"] and any(report["decoded_by"].values())
+    assert report["payload"] == PAYLOAD and report["version"] == 1 and report["target"] == "iso-c"
+    carved = load_mesh(out / "carved.stl")
+    assert carved.is_watertight and carved.body_count == 1
+    mesh_in = load_mesh(plate_file)
+    assert mesh_in.volume - carved.volume == pytest.approx(report["removed_volume_mm3"], rel=1e-6)
+    assert read_placement(out / "placement.json").direction == (0.0, 0.0, -1.0)
+    assert report["mean_depth_code_mm"] < report["mean_depth_mm"] <= report["max_depth_mm"]
+
+
+def test_plate_removed_volume_is_the_pockets():
+    plate = pocketed_plate(40.0, 40.0, 8.0)
+    placement = placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES)
+    result = carve(plate, PAYLOAD, placement, material="lambertian-0.87", uniform=2.0, **FAST)
+    expected = float((result.depths * placement.module_size**2).sum())
+    assert result.removed_volume_mm3 == pytest.approx(expected, rel=VOLUME_RTOL)
+    assert np.all(result.depths[result.matrix] == 2.0)
+
+
+def _sphere():
+    return trimesh.creation.icosphere(subdivisions=5, radius=35.0)
+
+
+def _cylinder():
+    mesh = trimesh.creation.cylinder(radius=30.0, height=60.0, sections=256)
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, (0, 1, 0)))
+    return mesh
+
+
+@pytest.mark.parametrize("make", [_sphere, _cylinder], ids=["sphere", "cylinder"])
+def test_curved_caps_carve_and_decode(make):
+    mesh = make()
+    placement = placement_for(mesh, (0.0, 0.0, float(mesh.bounds[1, 2])), samples=SAMPLES)
+    result = carve(mesh, PAYLOAD, placement, material="lambertian-0.87", target="paper", **FAST)
+    assert result.meets_target
+    assert result.mesh.is_watertight and result.mesh.body_count == 1
+    readers, _sc, _rms = _readers(result)
+    assert readers, "no decoder read the path render"
+
+
+def test_thin_shell_gets_shallower_pockets_and_says_so():
+    # an upturned cup: the top wall is 4 mm thick, so pockets may go 3 mm deep (1 mm wall);
+    # a few finder modules would need more: the result says so, and still decodes
+    import manifold3d
+
+    from carve.mesh import from_manifold
+
+    wall = 4.0
+    outer = manifold3d.Manifold.cube((44.0, 44.0, 20.0))
+    inner = manifold3d.Manifold.cube((44.0 - 2 * wall, 44.0 - 2 * wall, 20.0)).translate((wall, wall, -wall))
+    shell = from_manifold(outer - inner)
+    placement = placement_for(shell, (22.0, 22.0, 20.0), samples=SAMPLES)
+    result = carve(shell, PAYLOAD, placement, material="lambertian-0.87", target="paper", **FAST)
+    assert np.all(result.depths <= wall - 1.0 + 1e-9)
+    assert not result.meets_target and result.depth.at_max.any()
+    assert any("thicker region" in line for line in result.advice())
+    assert result.mesh.is_watertight and result.mesh.body_count == 1
+    readers, _sc, _rms = _readers(result)
+    assert readers, "no decoder read the path render"
+
+
+def test_uniform_too_shallow_is_written_and_exits_1(plate_file, tmp_path, capsys):
+    out = tmp_path / "shallow"
+    code = main([
+        "carve", str(plate_file), "--data", PAYLOAD, "--out", str(out), "--version", "1",
+        "--at", "20,20,8", "--uniform", "0.4", "--samples", str(SAMPLES), "--rays", "16", "--spp", "4",
+    ])
+    captured = capsys.readouterr()
+    assert code == 1
+    assert "not met" in captured.err
+    report = json.loads((out / "report.json").read_text())
+    assert report["meets_target"] is False and report["uniform_mm"] == 0.4 and report["advice"]
+
+
+def test_open_mesh_is_refused(tmp_path, capsys):
+    bunny = SHARED / "meshes" / "stanford-bunny.obj"
+    if not bunny.is_file():
+        pytest.skip(f"{bunny} is absent")
+    mesh = load_mesh(bunny)
+    if mesh.is_watertight:
+        pytest.skip("this copy of the bunny is closed")
+    with pytest.raises(MeshError, match="merge vertices"):
+        check_closed(mesh)
+    code = main(["carve", str(bunny), "--data", PAYLOAD, "--out", str(tmp_path / "b"), "--scale", "1000"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "repair" in err
+
+
+def test_region_off_the_mesh_payload_too_long_and_too_thin():
+    plate = pocketed_plate(40.0, 40.0, 8.0)
+    with pytest.raises(PlacementError, match="leaves the mesh"):
+        carve(plate, PAYLOAD, placement_for(plate, (5.0, 5.0, 8.0), samples=SAMPLES), **FAST)
+    with pytest.raises(PayloadError):
+        carve(plate, "x" * 40, placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES), **FAST)
+    thin = pocketed_plate(40.0, 40.0, 1.4)
+    with pytest.raises(PlacementError, match="too thin"):
+        carve(thin, PAYLOAD, placement_for(thin, (20.0, 20.0, 1.4), samples=SAMPLES), **FAST)
+
+
+def test_output_over_the_input_is_refused(tmp_path, capsys):
+    mesh_path = tmp_path / "carved.stl"
+    pocketed_plate(40.0, 40.0, 8.0).export(mesh_path)
+    before = mesh_path.read_bytes()
+    code = main(["carve", str(mesh_path), "--data", PAYLOAD, "--out", str(tmp_path)])
+    assert code == 2 and "input" in capsys.readouterr().err
+    assert mesh_path.read_bytes() == before

@@ -1,0 +1,116 @@
+"""carve.depth: layer snapping, the view-factor oracle, and the depth loop on a flat plate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from carve.depth import (
+    isolated_module_depth,
+    module_max_depths,
+    optimize_depths,
+    pocket_view_factor,
+    snap_to_layers,
+    uniform_depths,
+)
+from carve.modules import NeighbourhoodModel, optimize
+from carve.placement import placement_for
+from carve.pockets import pocketed_plate
+from carve.qr import encode
+from carve.surface import project_grid
+from sim.errors import InputError
+from sim.material import get_material
+
+#: Small and quick: Version 1, 3 x 3 samples a module, 32 ray directions.
+SAMPLES = 3
+N_RAYS = 32
+#: Rounding slack of whole-layer depths.
+LAYER_TOL = 1e-9
+
+
+def test_snap_to_layers_rounds_up_to_whole_layers():
+    depths = np.array([0.0, 1.37, 1.4, 0.01, 2.0000000001])
+    assert np.allclose(snap_to_layers(depths, 0.2), [0.0, 1.4, 1.4, 0.2, 2.0])
+    assert np.allclose(snap_to_layers(depths, None), depths)
+    with pytest.raises(InputError):
+        snap_to_layers(depths, 0.0)
+
+
+def test_view_factor_oracle_and_its_inverse():
+    # X = w / 2t = 1: F = (4/pi) (1/sqrt 2) atan(1/sqrt 2)
+    expected = 4 / np.pi / np.sqrt(2) * np.arctan(1 / np.sqrt(2))
+    assert pocket_view_factor(2.0, 1.0) == pytest.approx(expected, rel=1e-12)
+    depths = np.array([0.3, 1.0, 3.0, 10.0])
+    ao = pocket_view_factor(1.2, depths)
+    assert np.all(np.diff(ao) < 0)
+    assert np.allclose(isolated_module_depth(ao, 1.2), depths, rtol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def plate_case():
+    symbol = encode("shadowqr", version=1, ecc="M")
+    modules = optimize(symbol, NeighbourhoodModel())
+    n = symbol.size
+    thickness = 8.0
+    plate = pocketed_plate(40.0, 40.0, thickness)
+    placement = placement_for(plate, (20.0, 20.0, thickness), samples=SAMPLES)
+    surface = project_grid(plate, placement, n)
+    return plate, surface, modules.matrix, modules.symbol.function_mask
+
+
+@pytest.fixture(scope="module")
+def optimized(plate_case):
+    plate, surface, matrix, func = plate_case
+    return optimize_depths(
+        plate, surface, matrix, func, material=get_material("lambertian-0.87"), target="paper", n_rays=N_RAYS
+    )
+
+
+def test_optimized_depths_meet_the_target_shallower_than_uniform(plate_case, optimized):
+    plate, surface, matrix, func = plate_case
+    material = get_material("lambertian-0.87")
+    assert optimized.meets_target
+    depths = optimized.depths
+    assert np.all(depths[~matrix] == 0) and np.all(depths[matrix] > 0)
+    assert np.all(depths <= optimized.max_depths + LAYER_TOL)
+    mean = float(depths[matrix].mean())
+    # uniform carving at the optimized mean misses the target; it takes the deepest module's
+    # depth everywhere to meet it
+    at_mean = uniform_depths(plate, surface, matrix, func, mean, material=material, n_rays=N_RAYS)
+    assert not at_mean.meets_target
+    at_max = uniform_depths(plate, surface, matrix, func, float(depths.max()), material=material, n_rays=N_RAYS)
+    assert at_max.meets_target
+    assert mean < 0.8 * float(depths.max())
+    # the carved mesh of the result is the one the check was made on
+    assert optimized.mesh.is_watertight and optimized.mesh.body_count == 1
+
+
+def test_layer_height_gives_whole_layers_and_still_meets(plate_case):
+    _plate, surface, matrix, func = plate_case
+    layer = 0.2
+    # white PLA's flat curve wants finder centres near AO 0.04: about 10 mm deep
+    thick = pocketed_plate(40.0, 40.0, 16.0)
+    thick_surface = project_grid(thick, placement_for(thick, (20.0, 20.0, 16.0), samples=SAMPLES), surface.modules)
+    result = optimize_depths(
+        thick, thick_surface, matrix, func, material=get_material("pla-white-measured"), target="paper",
+        layer_height=layer, n_rays=N_RAYS,
+    )
+    d = result.depths[matrix]
+    assert result.meets_target
+    assert np.allclose(d / layer, np.round(d / layer), atol=1e-6)
+    assert np.all(result.max_depths / layer - np.round(result.max_depths / layer) < 1e-6)
+
+
+def test_target_out_of_reach_reports_modules_at_their_maximal_depth(plate_case):
+    plate, surface, matrix, func = plate_case
+    thin = pocketed_plate(40.0, 40.0, 2.5)
+    placement = placement_for(thin, (20.0, 20.0, 2.5), samples=SAMPLES)
+    thin_surface = project_grid(thin, placement, surface.modules)
+    assert np.allclose(module_max_depths(thin_surface), 1.5)
+    result = optimize_depths(
+        thin, thin_surface, matrix, func, material=get_material("pla-white-measured"), target="paper",
+        n_rays=N_RAYS, max_iterations=4,
+    )
+    assert not result.meets_target
+    assert result.at_max.any()
+    assert np.all(result.depths <= 1.5 + LAYER_TOL)

@@ -1,0 +1,111 @@
+"""carve.targets: the named readability targets on per-sample grays."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from carve.targets import TARGETS, Target, evaluate_target, get_target, to_target_units
+from sim.color import srgb_decode, srgb_encode
+from sim.errors import InputError
+
+N, S = 4, 3
+#: Values built to sit this far (target units) on either side of a rule.
+STEP = 0.01
+#: Float slack when a value is reconstructed through sRGB encode/decode.
+ENC_TOL = 1e-9
+
+
+def _grid(white_linear: float) -> np.ndarray:
+    return np.full((N, N, S, S), white_linear)
+
+
+def _masks():
+    matrix = np.zeros((N, N), bool)
+    func = np.zeros((N, N), bool)
+    matrix[0, 0] = matrix[1, 1] = matrix[2, 2] = True
+    func[0, 0] = True  # (0, 0) a function module, (1, 1) and (2, 2) data modules
+    return matrix, func
+
+
+def _set_encoded(gray, module, encoded):
+    gray[module] = float(srgb_decode(encoded))
+
+
+def test_builtin_targets_have_the_design_numbers():
+    paper, iso = TARGETS["paper"], TARGETS["iso-c"]
+    assert (paper.encoding, paper.function_drop, paper.data_drop, paper.min_sc) == ("srgb", 0.20, 0.12, 0.20)
+    assert (iso.encoding, iso.min_sc, iso.min_modulation) == ("linear", 0.40, 0.30)
+    assert get_target("paper") is paper and get_target(paper) is paper
+
+
+def test_paper_function_and_data_thresholds_below_white():
+    matrix, func = _masks()
+    white_enc = 0.9
+    gray = _grid(float(srgb_decode(white_enc)))
+    _set_encoded(gray, (0, 0), white_enc - 0.2 - STEP)  # function: passes
+    _set_encoded(gray, (1, 1), white_enc - 0.12 - STEP)  # data: passes
+    _set_encoded(gray, (2, 2), white_enc - 0.12 + STEP)  # data: fails by STEP
+    check = evaluate_target(gray, matrix, func, "paper")
+    assert check.white == pytest.approx(white_enc, abs=ENC_TOL)
+    assert check.module_ok[0, 0] and check.module_ok[1, 1] and not check.module_ok[2, 2]
+    assert check.failing.tolist() == [[2, 2]]
+    assert check.margin[2, 2] == pytest.approx(-STEP, abs=1e-6)
+    assert not check.meets and not bool(check)
+    # a function module needs the larger drop: at white - 0.12 - STEP it fails
+    _set_encoded(gray, (0, 0), white_enc - 0.12 - STEP)
+    _set_encoded(gray, (2, 2), white_enc - 0.12 - STEP)
+    check = evaluate_target(gray, matrix, func, "paper")
+    assert check.failing.tolist() == [[0, 0]]
+
+
+def test_paper_needs_symbol_contrast():
+    matrix, func = _masks()
+    gray = _grid(float(srgb_decode(0.9)))
+    for m in ((0, 0), (1, 1), (2, 2)):
+        _set_encoded(gray, m, 0.9 - 0.21)
+    check = evaluate_target(gray, matrix, func, "paper")
+    # SC is taken on the samples: the 10 % darkest are these modules' samples, 0.21 down
+    assert check.module_ok.all()
+    assert check.sc == pytest.approx(0.21, abs=1e-6) and check.sc_ok
+    strict = Target("strict", "srgb", 0.2, 0.12, min_sc=0.3, min_modulation=None)
+    assert not evaluate_target(gray, matrix, func, strict).sc_ok
+
+
+def test_iso_c_modulation_on_both_sides_of_the_threshold():
+    matrix, func = _masks()
+    gray = _grid(0.8)
+    for m in ((0, 0), (1, 1), (2, 2)):
+        gray[m] = 0.2
+    check = evaluate_target(gray, matrix, func, "iso-c")
+    assert check.meets and check.sc == pytest.approx(0.6)
+    assert check.threshold == pytest.approx(0.5)
+    # a black module just above GT - 0.15 SC fails; a white module just below GT + 0.15 SC fails
+    gray[2, 2] = 0.5 - 0.15 * 0.6 + STEP
+    gray[3, 3] = 0.5 + 0.15 * 0.6 - STEP
+    check = evaluate_target(gray, matrix, func, "iso-c")
+    assert sorted(check.failing.tolist()) == [[2, 2], [3, 3]]
+
+
+def test_iso_c_is_on_linear_gray_paper_on_encoded():
+    gray = np.array([0.0, 0.18, 1.0])
+    assert np.allclose(to_target_units(gray, "iso-c"), gray)
+    assert np.allclose(to_target_units(gray, "paper"), srgb_encode(gray))
+
+
+@pytest.mark.parametrize(
+    "gray, matrix",
+    [
+        (np.zeros((4, 4, 3)), np.zeros((4, 4), bool)),  # not 4-D
+        (np.zeros((4, 4, 3, 3)), np.zeros((3, 3), bool)),  # matrix shape
+        (np.full((4, 4, 3, 3), np.nan), np.zeros((4, 4), bool)),  # nan
+    ],
+)
+def test_bad_input_is_refused(gray, matrix):
+    with pytest.raises(InputError):
+        evaluate_target(gray, matrix, np.zeros(matrix.shape, bool), "paper")
+
+
+def test_unknown_target_names_the_choices():
+    with pytest.raises(InputError, match="paper"):
+        get_target("iso-a")
