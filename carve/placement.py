@@ -27,7 +27,7 @@ import trimesh
 
 from carve.files import atomic_write_json, check_not_input
 from sim.errors import PlacementError
-from sim.validation import check_mesh
+from sim.validation import UNIT_TOLERANCE, as_direction, as_vector, check_mesh
 
 __all__ = [
     "DEFAULT_MODULE_SIZE",
@@ -63,7 +63,7 @@ UP_SWITCH_COS = 0.9
 _NORMAL_AGREEMENT_COS = 0.5
 
 #: Vectors within this of unit length (or of perpendicular) are taken as they are.
-_UNIT_TOL = 1e-12
+_UNIT_TOL = UNIT_TOLERANCE
 
 PLACEMENT_FORMAT = "shadowqr-placement"
 PLACEMENT_SCHEMA_VERSION = 1
@@ -81,24 +81,12 @@ _JSON_KEYS = (
 
 def _vector(value, name: str) -> tuple[float, float, float]:
     """``value`` as a finite 3-tuple of floats, or PlacementError naming ``name``."""
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise PlacementError(f"{name} must be three numbers (x, y, z), got {value!r}") from None
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise PlacementError(f"{name} must be three finite numbers (x, y, z), got {value!r}")
-    return (float(arr[0]), float(arr[1]), float(arr[2]))
+    return tuple(float(c) for c in as_vector(value, name, PlacementError))
 
 
 def _unit(value, name: str) -> tuple[float, float, float]:
-    vec = np.array(_vector(value, name))
-    length = float(np.linalg.norm(vec))
-    if length < 1e-12:
-        raise PlacementError(f"{name} is a zero vector; give a direction such as 0,0,-1")
-    # leave unit vectors untouched so that normalising is idempotent (exact JSON round trips)
-    if abs(length - 1.0) > _UNIT_TOL:
-        vec = vec / length
-    return (float(vec[0]), float(vec[1]), float(vec[2]))
+    """``value`` normalised (unit vectors kept exactly: JSON round trips), as a 3-tuple."""
+    return tuple(float(c) for c in as_direction(value, name, PlacementError))
 
 
 def default_up(direction) -> np.ndarray:

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.errors import InputError
-from sim.validation import as_points, check_positive_int, validate_method
+from sim.validation import as_direction, as_points, as_vector, check_positive_int, validate_method
 
 __all__ = [
     "Camera",
@@ -51,23 +51,6 @@ FALLBACK_UP = (0.0, 1.0, 0.0)
 _PARALLEL_COS = 1.0 - 1e-9
 
 
-def _vector(value, name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.shape != (3,):
-        raise InputError(f"{name} must be three numbers (x, y, z), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name} must be finite, got {arr.tolist()}")
-    return arr
-
-
-def _unit(value, name: str) -> np.ndarray:
-    arr = _vector(value, name)
-    length = float(np.linalg.norm(arr))
-    if length < 1e-12:
-        raise InputError(f"{name} is a zero vector; give a direction such as (0, 0, -1)")
-    return arr / length
-
-
 def _resolution(resolution) -> tuple[int, int]:
     try:
         width_px, height_px = resolution
@@ -78,7 +61,7 @@ def _resolution(resolution) -> tuple[int, int]:
 
 def _frame(forward: np.ndarray, up_hint) -> tuple[np.ndarray, np.ndarray]:
     """Return (forward, up) orthonormal, with ``up`` the hint made perpendicular to forward."""
-    hint = _unit(DEFAULT_UP if up_hint is None else up_hint, "up")
+    hint = as_direction(DEFAULT_UP if up_hint is None else up_hint, "up")
     if abs(float(hint @ forward)) > _PARALLEL_COS:
         if up_hint is not None:
             raise InputError("up is parallel to the view direction; give an up that is not")
@@ -100,7 +83,7 @@ def rotate_about_axis(vectors, axis, angle_deg: float) -> np.ndarray:
     -------
     (3,) or (n, 3) float, the rotated vectors.
     """
-    k = _unit(axis, "axis")
+    k = as_direction(axis, "axis")
     v = np.asarray(vectors, dtype=np.float64)
     a = math.radians(angle_deg)
     return v * math.cos(a) + np.cross(k, v) * math.sin(a) + np.outer(v @ k, k).reshape(v.shape) * (1 - math.cos(a))
@@ -145,9 +128,9 @@ class Camera:
     def __post_init__(self):
         validate_method(self.projection, PROJECTIONS, "projection")
         width_px, height_px = _resolution((self.width_px, self.height_px))
-        eye = _vector(self.eye, "eye")
-        forward = _unit(self.forward, "forward")
-        up_in = _unit(self.up, "up")
+        eye = as_vector(self.eye, "eye")
+        forward = as_direction(self.forward, "forward")
+        up_in = as_direction(self.up, "up")
         if abs(float(up_in @ forward)) > _PARALLEL_COS:
             raise InputError("up is parallel to forward; give an up that is not")
         forward, up = _frame(forward, up_in)
@@ -194,11 +177,11 @@ class Camera:
         fov_deg : float, degrees
             Vertical field of view of a perspective camera.
         """
-        eye = _vector(eye, "eye")
-        target = _vector(target, "target")
+        eye = as_vector(eye, "eye")
+        target = as_vector(target, "target")
         if np.linalg.norm(target - eye) < 1e-12:
             raise InputError("eye and target coincide; place the eye away from the target")
-        forward, up_vec = _frame(_unit(target - eye, "target - eye"), up)
+        forward, up_vec = _frame(as_direction(target - eye, "target - eye"), up)
         return cls._make(eye, forward, up_vec, resolution, width_mm, fov_deg)
 
     @classmethod
@@ -244,8 +227,8 @@ class Camera:
         resolution, width_mm, fov_deg
             As :meth:`look_at`.
         """
-        target = _vector(target, "target")
-        forward, up_vec = _frame(_unit(direction, "direction"), up)
+        target = as_vector(target, "target")
+        forward, up_vec = _frame(as_direction(direction, "direction"), up)
         if not (math.isfinite(distance) and distance > 0):
             raise InputError(f"distance must be > 0 mm, got {distance!r}")
         for name, value in (("tilt_deg", tilt_deg), ("azimuth_deg", azimuth_deg)):
@@ -256,7 +239,7 @@ class Camera:
             a = math.radians(azimuth_deg)
             axis = math.cos(a) * right + math.sin(a) * up_vec
         else:
-            axis = _vector(tilt_axis, "tilt_axis")
+            axis = as_vector(tilt_axis, "tilt_axis")
             axis = axis - (axis @ forward) * forward
             if np.linalg.norm(axis) < 1e-9:
                 raise InputError("tilt_axis is parallel to the view direction; give one perpendicular to it")

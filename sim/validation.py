@@ -8,7 +8,18 @@ import numpy as np
 
 from sim.errors import InputError, MeshError
 
-__all__ = ["as_points", "as_unit_vectors", "check_mesh", "validate_method", "check_positive_int"]
+__all__ = [
+    "as_points",
+    "as_unit_vectors",
+    "as_vector",
+    "as_direction",
+    "check_mesh",
+    "validate_method",
+    "check_positive_int",
+]
+
+#: A direction whose length is within this of 1 is kept as given (exact round trips).
+UNIT_TOLERANCE = 1e-12
 
 
 def as_points(points, name: str = "points") -> np.ndarray:
@@ -31,6 +42,30 @@ def as_unit_vectors(vectors, n: int | None = None, name: str = "normals") -> np.
         bad = int(np.argmin(length))
         raise InputError(f"{name}[{bad}] is a zero vector; every {name[:-1]} needs a direction")
     return arr / length[:, None]
+
+
+def as_vector(value, name: str, error: type[InputError] = InputError) -> np.ndarray:
+    """``value`` as a finite (3,) float64 array, or ``error`` naming the argument."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise error(f"{name} must be three numbers (x, y, z), got {value!r}") from None
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise error(f"{name} must be three finite numbers (x, y, z), got {value!r}")
+    return arr
+
+
+def as_direction(value, name: str, error: type[InputError] = InputError) -> np.ndarray:
+    """``value`` as a unit (3,) float64 vector; a zero vector is ``error`` naming the argument.
+
+    A vector already of unit length (within ``UNIT_TOLERANCE``) is returned unchanged, so
+    that normalising is idempotent.
+    """
+    arr = as_vector(value, name, error)
+    length = float(np.linalg.norm(arr))
+    if length < 1e-12:
+        raise error(f"{name} is a zero vector; give a direction such as (0, 0, -1)")
+    return arr if abs(length - 1.0) <= UNIT_TOLERANCE else arr / length
 
 
 def check_mesh(mesh):
