@@ -68,8 +68,9 @@ def to_manifold(mesh: trimesh.Trimesh):
 
     m = manifold3d.Manifold(
         manifold3d.Mesh64(
-            vert_properties=np.ascontiguousarray(mesh.vertices, dtype=np.float64),
-            tri_verts=np.ascontiguousarray(mesh.faces, dtype=np.uint32),
+            # copies: the bindings refuse read-only arrays (trimesh's cached ones are)
+            vert_properties=np.array(mesh.vertices, dtype=np.float64, order="C"),
+            tri_verts=np.array(mesh.faces, dtype=np.uint32, order="C"),
         )
     )
     status = m.status()

@@ -115,7 +115,10 @@ def module_pocket_plate(
     QR matrix) occupies ``x in [(col + q) s, (col + q + 1) s]``,
     ``y in [(h - row - 1 + q) s, (h - row + q) s]`` with ``s = module_size``, ``q = quiet_zone``.
     Pockets are built on the integer module grid and scaled afterwards (boxes placed at
-    float positions leave zero-volume slivers where neighbours meet).
+    float positions leave zero-volume slivers where neighbours meet). Where two pockets
+    meet only diagonally, a connector column ``2 * CONNECTOR_HALF_WIDTH_MODULES`` modules
+    wide joins them down to ``CONNECTOR_EXTRA_DEPTH_MM`` below the shallower floor, so that
+    the mesh stays watertight after a file merges its vertices by position (STL).
 
     Parameters
     ----------
@@ -159,6 +162,16 @@ def module_pocket_plate(
         )
         for r, c in zip(rows, cols)
     ]
+    # pockets meeting only diagonally pinch the solid to an edge of four faces once a file
+    # merges vertices by position: join them with a hair-thin column, as surface_pockets does
+    e = CONNECTOR_HALF_WIDTH_MODULES
+    for i, j, depth in _pinches(depths):
+        reach = depth + CONNECTOR_EXTRA_DEPTH_MM
+        cutters.append(
+            manifold3d.Manifold.cube((2 * e, 2 * e, reach + 1.0)).translate(
+                (j + q - e, h - i + q - e, thickness - reach)
+            )
+        )
     if cutters:
         body = body - manifold3d.Manifold.batch_boolean(cutters, manifold3d.OpType.Add)
     return from_manifold(body.scale((module_size, module_size, 1.0)))
@@ -215,14 +228,6 @@ def grid_corner_depths(mesh: trimesh.Trimesh, placement, modules: int) -> np.nda
                 "code away from the edge of the surface, or use smaller modules or a lower version"
             )
     return depth
-
-
-def _writable(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """``mesh``, or a copy of it whose arrays are writable (manifold3d's bindings refuse
-    read-only arrays, and :func:`carve.mesh.from_manifold` returns read-only vertices)."""
-    if np.asarray(mesh.vertices).flags.writeable and np.asarray(mesh.faces).flags.writeable:
-        return mesh
-    return trimesh.Trimesh(vertices=np.array(mesh.vertices), faces=np.array(mesh.faces), process=False)
 
 
 def _pinches(depths: np.ndarray) -> list[tuple[int, int, float]]:
@@ -348,7 +353,7 @@ def surface_pockets(
     if not np.all(np.isfinite(depths)) or np.any(depths < 0):
         raise InputError("depths must be finite and >= 0 mm")
     n = depths.shape[0]
-    body = to_manifold(_writable(mesh))
+    body = to_manifold(mesh)
     if not np.any(depths > 0):
         return from_manifold(body)
     if corner_depths is None:

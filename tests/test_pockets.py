@@ -7,10 +7,20 @@ import pytest
 import trimesh
 
 from carve.mesh import load_mesh, to_manifold
-from carve.pockets import Pocket, module_pocket_plate, pocketed_plate
+from carve.export import export_mesh
+from carve.pockets import (
+    CONNECTOR_EXTRA_DEPTH_MM,
+    CONNECTOR_HALF_WIDTH_MODULES,
+    Pocket,
+    _pinches,
+    module_pocket_plate,
+    pocketed_plate,
+)
 from sim.errors import InputError, MeshError
 
 VOLUME_RTOL = 1e-9
+#: STL stores float32 vertices
+STL_VOLUME_RTOL = 1e-5
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 
 
@@ -23,16 +33,34 @@ def test_pocketed_plate_removes_exact_volume():
     np.testing.assert_allclose(mesh.bounds, [[0, 0, 0], [10, 10, 3]])
 
 
-def test_module_plate_adjacent_modules_leave_no_slivers():
+def _connector_volume(depths, module_size):
+    """Volume (mm^3) the pinch connectors remove beyond the pockets: per corner quadrant,
+    the column below that cell's own floor."""
+    side = CONNECTOR_HALF_WIDTH_MODULES * module_size
+    total = 0.0
+    for i, j, depth in _pinches(depths):
+        reach = depth + CONNECTOR_EXTRA_DEPTH_MM
+        for cell in depths[i - 1 : i + 1, j - 1 : j + 1].ravel():
+            total += side * side * max(0.0, reach - cell)
+    return total
+
+
+def test_module_plate_adjacent_modules_leave_no_slivers(tmp_path):
     rng = np.random.default_rng(0)
     depths = np.where(rng.random((21, 21)) < 0.5, rng.uniform(0.2, 2.0, (21, 21)), 0.0)
+    assert _pinches(depths), "the pattern must hold diagonal contacts for this test"
     mesh = module_pocket_plate(depths, 1.2, quiet_zone=4, thickness=3.0)
     assert mesh.is_watertight
     assert mesh.body_count == 1
     side = (21 + 8) * 1.2
-    expected = side * side * 3.0 - depths.sum() * 1.2 * 1.2
+    expected = side * side * 3.0 - depths.sum() * 1.2 * 1.2 - _connector_volume(depths, 1.2)
     assert mesh.volume == pytest.approx(expected, rel=VOLUME_RTOL)
     np.testing.assert_allclose(mesh.bounds, [[0, 0, 0], [side, side, 3.0]], atol=1e-9)
+    # a file merges vertices by position: diagonal contacts must not pinch the solid there
+    export_mesh(mesh, tmp_path / "plate.stl")
+    reread = load_mesh(tmp_path / "plate.stl")
+    assert reread.is_watertight
+    assert reread.volume == pytest.approx(expected, rel=STL_VOLUME_RTOL)
 
 
 def test_module_plate_orientation_row_zero_on_top():
