@@ -422,7 +422,6 @@ def max_payload_length(version: int, ecc: str, mode: str) -> int:
 
 def _capacity_message(payload, segments, version: int | None, ecc: str) -> str:
     import segno.consts as consts
-    import segno.encoder as enc
 
     level = _SEGNO_LEVEL[ecc]
     need = segments.bit_length_with_overhead(1 if version is None else version, False)

@@ -821,7 +821,6 @@ def estimate_version(
 @lru_cache(maxsize=None)
 def _known_modules(version: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rows, cols, light) of every function module whose value does not depend on level and mask."""
-    n = 4 * version + 17
     known = function_pattern_mask(version).copy()
     known[8, :] = False  # format information (and the dark module) depend on level and mask
     known[:, 8] = False

@@ -7,7 +7,6 @@ import string
 import numpy as np
 import pytest
 
-from carve import qr
 from carve.qr import (
     ECC_LEVELS,
     alignment_positions,

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from protocols.commands.options import vector3
+
 #: report.json schema version.
 SCHEMA_VERSION = 1
 #: Samples per pixel of the final path render.
@@ -39,16 +41,6 @@ AUTO_DIRECTIONS = ((0, 0, -1), (0, -1, 0), (0, 1, 0), (-1, 0, 0), (1, 0, 0), (0,
 __all__ = ["add_arguments", "run", "auto_placement", "build_report", "SCHEMA_VERSION", "RENDER_SPP", "RENDER_BLUR_PX", "final_render"]
 
 
-def _triple(text: str) -> tuple[float, float, float]:
-    try:
-        parts = [float(p) for p in text.split(",")]
-    except ValueError:
-        parts = []
-    if len(parts) != 3 or not all(np.isfinite(parts)):
-        raise argparse.ArgumentTypeError(f"expected three numbers X,Y,Z, got {text!r}")
-    return tuple(parts)
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from carve.placement import DEFAULT_MODULE_SIZE
     from carve.targets import DEFAULT_TARGET, TARGETS
@@ -57,10 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("mesh", type=Path, help="mesh file to carve (STL, 3MF, OBJ, PLY, OFF), mm")
     parser.add_argument("--data", required=True, help="text to encode")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
-    parser.add_argument("--at", type=_triple, default=None, metavar="X,Y,Z", help="code centre on the surface (mm)")
-    parser.add_argument("--direction", type=_triple, default=None, metavar="DX,DY,DZ",
+    parser.add_argument("--at", type=vector3, default=None, metavar="X,Y,Z", help="code centre on the surface (mm)")
+    parser.add_argument("--direction", type=vector3, default=None, metavar="DX,DY,DZ",
                         help="view direction into the surface (default: against the surface normal)")
-    parser.add_argument("--up", type=_triple, default=None, metavar="UX,UY,UZ", help="image up vector")
+    parser.add_argument("--up", type=vector3, default=None, metavar="UX,UY,UZ", help="image up vector")
     parser.add_argument("--scale", type=float, default=1.0, help="factor from the file's units to mm (1000 for metres)")
     parser.add_argument("--module-size", type=float, default=DEFAULT_MODULE_SIZE, help="module size, mm (default 1.2)")
     parser.add_argument("--version", type=int, default=None, help="QR version 1-40 (default: smallest that fits)")

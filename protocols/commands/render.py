@@ -17,6 +17,7 @@ import numpy as np
 
 from carve.files import atomic_write_bytes, check_not_input
 from carve.mesh import load_mesh
+from protocols.commands.options import vector3
 from sim.camera import Camera
 from sim.errors import InputError
 from sim.material import DEFAULT_MATERIAL, MATERIALS
@@ -39,16 +40,6 @@ DEFAULT_VIEW_DIR = (0.0, 0.0, -1.0)
 DEFAULT_SIZE = (320, 320)
 #: Extra room around the mesh when the view is fitted to it (fraction of its extent).
 FIT_MARGIN = 0.05
-
-
-def _triple(text: str) -> tuple[float, float, float]:
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected x,y,z numbers, got {text!r}") from None
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"expected three finite numbers x,y,z, got {text!r}")
-    return values
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -91,9 +82,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bounces", type=_bounces, default=BOUNCES_FROM_MATERIAL,
                         help="inter-reflections: 'material' (default), 'converged' or an integer")
     view = parser.add_argument_group("camera")
-    view.add_argument("--view-dir", type=_triple, default=DEFAULT_VIEW_DIR, metavar="X,Y,Z",
+    view.add_argument("--view-dir", type=vector3, default=DEFAULT_VIEW_DIR, metavar="X,Y,Z",
                       help="viewing direction before tilt (default 0,0,-1: looking down)")
-    view.add_argument("--target", type=_triple, default=None, metavar="X,Y,Z",
+    view.add_argument("--target", type=vector3, default=None, metavar="X,Y,Z",
                       help="point at the image centre (default: the mesh's bounding-box centre)")
     view.add_argument("--distance", type=float, default=None,
                       help="eye to target, mm (default: outside the mesh, fitted for perspective); "
@@ -110,7 +101,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help=f"image size in pixels (default {DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})")
     light = parser.add_argument_group("light")
     light.add_argument("--ambient", type=float, default=1.0, help="uniform sky radiance (default 1)")
-    light.add_argument("--light-dir", type=_triple, default=None, metavar="X,Y,Z",
+    light.add_argument("--light-dir", type=vector3, default=None, metavar="X,Y,Z",
                        help="directional light, direction towards it")
     light.add_argument("--light-irradiance", type=float, default=None,
                        help="its irradiance relative to the sky (default 1 with --light-dir)")
