@@ -57,6 +57,7 @@ __all__ = [
     "OpenCVArucoDecoder",
     "WeChatDecoder",
     "DECODERS",
+    "decoder_names",
     "DEFAULT_DECODER",
     "CORNER_ORDER",
     "ZBAR_INSTALL_HINT",
@@ -498,6 +499,22 @@ def decode(image: Any, decoder: str = DEFAULT_DECODER) -> DecodeResult:
     return get_decoder(decoder).decode(image)
 
 
+def decoder_names(decoders: Iterable[str] | None = None) -> tuple[str, ...]:
+    """The decoder names to run, in registry order: the available ones for None.
+
+    Raises
+    ------
+    InputError
+        An unknown name, or a single string where a list of names is needed.
+    """
+    if decoders is None:
+        return available_decoders()
+    if isinstance(decoders, str):
+        raise InputError(f"decoders must be a list of names, e.g. [{decoders!r}], not a single string")
+    chosen = {get_decoder(name).name for name in decoders}
+    return tuple(name for name in DECODERS if name in chosen)
+
+
 def decode_all(image: Any, decoders: Iterable[str] | None = None) -> dict[str, DecodeResult]:
     """Decode ``image`` with several decoders.
 
@@ -520,12 +537,6 @@ def decode_all(image: Any, decoders: Iterable[str] | None = None) -> dict[str, D
     BackendUnavailable
         A decoder named explicitly is not installed here.
     """
-    if decoders is None:
-        names = available_decoders()
-    elif isinstance(decoders, str):
-        raise InputError(f"decoders must be a list of names, e.g. [{decoders!r}], not a single string")
-    else:
-        chosen = {get_decoder(name).name for name in decoders}
-        names = tuple(name for name in DECODERS if name in chosen)
+    names = decoder_names(decoders)
     checked = as_decoder_image(image)
     return {name: DECODERS[name]._decode_checked(checked) for name in names}

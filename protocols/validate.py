@@ -81,9 +81,8 @@ from protocols.decoders import (
     DECODERS,
     DecodeResult,
     as_decoder_image,
-    available_decoders,
     decode_all,
-    get_decoder,
+    decoder_names,
 )
 from sim.color import from_uint8_srgb, luminance, to_uint8_srgb
 from sim.errors import InputError, PayloadError, PhotoError
@@ -1281,13 +1280,7 @@ def validate(
     validate_method(gray, GRAY_SPACES, "gray space")
     if expected is not None and not isinstance(expected, str):
         raise InputError(f"expected must be text (str), got {type(expected).__name__}")
-    if decoders is None:
-        names = available_decoders()
-    elif isinstance(decoders, str):
-        raise InputError(f"decoders must be a list of names, e.g. [{decoders!r}], not a single string")
-    else:
-        chosen = {get_decoder(name).name for name in decoders}
-        names = tuple(name for name in DECODERS if name in chosen)
+    names = decoder_names(decoders)
     retries = tuple(retries or ())
     for method in retries:
         validate_method(method, RETRY_METHODS, "retry method")
