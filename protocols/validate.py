@@ -1196,29 +1196,34 @@ def codeword_grade(module_values: np.ndarray, version: int, ecc: str, grades=MOD
 def _symbol_reference(
     text: str | None, matrix_read: np.ndarray, version: int, ecc: str, mask: int
 ) -> tuple[np.ndarray | None, tuple[int, ...], str]:
-    """Reference matrix, errors per block and the method that gave them."""
+    """Reference matrix, errors per block and the method that gave them.
+
+    Reed-Solomon decoding of the codewords read comes first: it recovers the symbol as it
+    was made, padding and deliberate flips included (a carved code's padding is chosen by
+    the module optimizer, so re-encoding its text would count those codewords as errors).
+    The re-encoded expected text is the reference only where a block does not decode.
+    """
     blocks = block_layout(version, ecc)
     p = MISDECODE_PROTECTION.get((version, ecc), 0)
     read = read_codewords(matrix_read, version, ecc, mask)
-    if text is not None:
-        try:
-            ref: QRSymbol | None = encode(text, version=version, ecc=ecc, mask=mask)
-        except PayloadError:
-            ref = None
-        if ref is not None:
-            errors = tuple(int(np.count_nonzero(a != b)) for a, b in zip(read, ref.codewords))
-            if all(e <= blk.max_errors for e, blk in zip(errors, blocks)):
-                return ref.matrix, errors, "expected"
     corrected, errors = [], []
     for word, blk in zip(read, blocks):
         fixed, t = rs_correct(word, blk.n_ec, p)
         corrected.append(fixed)
         errors.append(t)
-    if any(c is None for c in corrected):
-        return None, tuple(errors), "rs-decode"
-    base = encode("0", version=version, ecc=ecc, mask=mask)
-    ref = with_codewords(base, [c[: blk.n_data] for c, blk in zip(corrected, blocks)])
-    return ref.matrix, tuple(errors), "rs-decode"
+    if all(c is not None for c in corrected):
+        base = encode("0", version=version, ecc=ecc, mask=mask)
+        ref = with_codewords(base, [c[: blk.n_data] for c, blk in zip(corrected, blocks)])
+        return ref.matrix, tuple(errors), "rs-decode"
+    if text is not None:
+        try:
+            expected: QRSymbol | None = encode(text, version=version, ecc=ecc, mask=mask)
+        except PayloadError:
+            expected = None
+        if expected is not None:
+            errors_expected = tuple(int(np.count_nonzero(a != b)) for a, b in zip(read, expected.codewords))
+            return expected.matrix, errors_expected, "expected"
+    return None, tuple(errors), "rs-decode"
 
 
 def _gray_for_measures(image: np.ndarray, space: str) -> np.ndarray:

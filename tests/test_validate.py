@@ -69,8 +69,21 @@ def test_clean_segno_code_grades_a_and_every_decoder_reads_it():
     assert (v.version, v.ecc, v.mask) == (qr.version, "M", qr.mask)
     assert v.grade == "A"
     assert (v.sc_grade, v.modulation_grade, v.reflectance_margin_grade, v.uec_grade, v.cell_contrast_grade) == ("A",) * 5
-    assert v.uec == pytest.approx(1.0) and v.uec_method == "expected"
+    assert v.uec == pytest.approx(1.0) and v.uec_method == "rs-decode"
     assert v.n_wrong_modules == 0
+
+
+def test_optimized_padding_is_not_counted_as_errors():
+    # carve.modules chooses the padding codewords: the symbol differs from a re-encoding of
+    # its text, yet nothing in it is misread
+    from carve.modules import NeighbourhoodModel, optimize
+
+    symbol = encode(PAYLOAD, version=4, ecc="M")
+    result = optimize(symbol, NeighbourhoodModel(), steps=("mask", "padding"))
+    assert not np.array_equal(result.matrix, encode(PAYLOAD, version=4, ecc="M", mask=result.symbol.mask).matrix)
+    v = validate(to_image(result.matrix, module_px=MODULE_PX, quiet_zone=QUIET_ZONE), expected=PAYLOAD)
+    assert v and v.n_wrong_modules == 0
+    assert v.uec == pytest.approx(1.0) and v.uec_method == "rs-decode"
 
 
 def test_hand_computed_contrast_and_cell_contrast():
