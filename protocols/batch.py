@@ -2,12 +2,15 @@
 
 :func:`run_batch` carves every row of a payload list into the same mesh at the same
 placement (:func:`carve.carving.carve`), renders each carve along the placement's view
-direction, validates the render with :func:`protocols.validate.validate` (retries,
-grades), and writes, per row, ``DIR/ROW_ID/carved.stl``, ``render.png``,
-``validation.json`` and ``report.json`` (written last: a row whose report.json exists is
-done, and re-running skips it), then ``DIR/summary.csv`` and ``DIR/summary.json`` with
-which rows met the target and decoded. Rows run on the runner of studies
-(:func:`protocols.study.run_tasks`): a local process pool, or a Dask cluster.
+direction and validates the render with :func:`protocols.validate.validate` (retries,
+grades) on a worker (:func:`compute_row`, which writes nothing), then writes in the
+process that runs the batch (:func:`write_row`; Dask workers need no access to the output
+folder), per row, ``DIR/ROW_ID/carved.stl``, ``render.png``, ``validation.json`` and
+``report.json`` (written last: a row whose report.json exists is done, and re-running
+skips it; a folder holding the carve of another payload, or one made with other
+settings, is an error rather than a silent mix), then ``DIR/summary.csv`` and
+``DIR/summary.json`` with which rows met the target and decoded. Rows run on the runner
+of studies (:func:`protocols.study.run_tasks`): a local process pool, or a Dask cluster.
 
 A payload that cannot be carved (too long for the version, say) is a row with
 ``status = "error"`` and its message, not the end of the batch.
@@ -26,11 +29,11 @@ import time
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
-from carve.files import atomic_write_bytes, atomic_write_json, atomic_write_text
+from carve.files import atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input
 from sim.errors import InputError, ShadowQRError
 from sim.validation import check_positive_int, validate_method
 
@@ -40,7 +43,10 @@ __all__ = [
     "BatchResult",
     "SUMMARY_COLUMNS",
     "RENDER_ENGINES",
+    "RowOutput",
     "read_payloads",
+    "compute_row",
+    "write_row",
     "carve_row",
     "run_batch",
 ]
@@ -167,12 +173,9 @@ def _placement(path: str):
 
 
 def _material(profile: str):
-    try:
-        from calib.profile import resolve_profile
-    except ImportError:  # calib absent: built-in materials only
-        from sim.material import get_material
+    """A Material from a built-in name or a profile file (calib resolves both)."""
+    from calib.profile import resolve_profile
 
-        return get_material(profile)
     return resolve_profile(profile)
 
 
@@ -185,16 +188,45 @@ def _png(image: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def carve_row(task: BatchTask) -> dict:
-    """Carve, render, validate and write one row; return its summary row.
+@dataclass(frozen=True, eq=False)
+class RowOutput:
+    """What one row's carve gives, before anything is written (picklable, sent back from a worker).
+
+    Attributes
+    ----------
+    row : dict
+        The :data:`SUMMARY_COLUMNS`; ``status`` is ``"done"`` or ``"error"``.
+    out : str
+        The row's output folder.
+    report : dict
+        The content of report.json.
+    mesh : trimesh.Trimesh or None, mm
+        The carved mesh (None for an error row).
+    render_png : bytes or None
+        The check render, PNG, sRGB 8-bit gray.
+    validation : dict or None
+        :meth:`protocols.validate.Validation.to_dict` of the render.
+    """
+
+    row: dict
+    out: str
+    report: dict
+    mesh: Any = None
+    render_png: bytes | None = None
+    validation: dict | None = None
+
+
+def compute_row(task: BatchTask) -> RowOutput:
+    """Carve, render and validate one row, writing nothing (what a pool or Dask worker runs).
+
+    The files are written by :func:`write_row` in the process that runs the batch, so a
+    Dask cluster's workers need no access to the output folder.
 
     Returns
     -------
-    dict
-        The :data:`SUMMARY_COLUMNS`; ``status`` is ``"done"`` or ``"error"``.
+    RowOutput
     """
     from carve.carving import camera_along, carve
-    from carve.export import export_mesh
     from protocols.validate import validate
     from sim.render import render
 
@@ -216,18 +248,13 @@ def carve_row(task: BatchTask) -> dict:
                      source=str(out / "render.png"))
     except ShadowQRError as exc:
         row.update(status="error", message=str(exc), seconds=round(time.perf_counter() - start, 3))
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "report.json", {"row": row})
-        return row
-    out.mkdir(parents=True, exist_ok=True)
-    export_mesh(result.mesh, out / "carved.stl", inputs=[s.mesh, s.placement])
-    atomic_write_bytes(out / "render.png", _png(photo))
-    atomic_write_json(out / "validation.json", v.to_dict())
+        return RowOutput(row=row, out=task.out, report={"row": row, "settings": asdict(s)})
     row.update(meets_target=bool(result.meets_target), decoded=bool(v),
                read_by="" if v.read_by is None else f"{v.read_by.decoder}/{v.read_by.method}", grade=v.grade,
                version=result.symbol.version, ecc=result.symbol.ecc, mean_depth_mm=round(result.mean_depth_mm, 4),
                sc_simulated=round(float(result.sc_simulated), 4),
                message="; ".join(result.advice()), seconds=round(time.perf_counter() - start, 3))
+    validation = v.to_dict()
     report = {
         "row": row,
         "carve": {"version": result.symbol.version, "ecc": result.symbol.ecc, "mask": result.symbol.mask,
@@ -238,11 +265,45 @@ def carve_row(task: BatchTask) -> dict:
                   "removed_volume_mm3": float(result.removed_volume_mm3), "advice": list(result.advice()),
                   "timings_s": {k: round(float(t), 4) for k, t in result.timings_s.items()}},
         "render": {"engine": s.engine, "samples": s.spp, "px_per_module": s.px_per_module, "encoding": "sRGB 8-bit gray"},
-        "validation": v.to_dict(),
+        "validation": validation,
         "settings": asdict(s),
     }
-    atomic_write_json(out / "report.json", report)  # last: marks the row done
-    return row
+    return RowOutput(row=row, out=task.out, report=report, mesh=result.mesh, render_png=_png(photo),
+                     validation=validation)
+
+
+def write_row(output: RowOutput, inputs: Sequence[str | Path] = ()) -> dict:
+    """Write one row's files atomically, report.json last (it marks the row done); return its row.
+
+    Parameters
+    ----------
+    output : RowOutput
+    inputs : paths
+        Files the batch read (mesh, placement): never written over.
+    """
+    from carve.export import export_mesh
+
+    out = Path(output.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if output.mesh is not None:
+        export_mesh(output.mesh, out / "carved.stl", inputs=inputs)
+    if output.render_png is not None:
+        atomic_write_bytes(out / "render.png", output.render_png)
+    if output.validation is not None:
+        atomic_write_json(out / "validation.json", output.validation)
+    atomic_write_json(out / "report.json", output.report)  # last: marks the row done
+    return output.row
+
+
+def carve_row(task: BatchTask) -> dict:
+    """Carve, render, validate and write one row here; return its summary row.
+
+    Returns
+    -------
+    dict
+        The :data:`SUMMARY_COLUMNS`; ``status`` is ``"done"`` or ``"error"``.
+    """
+    return write_row(compute_row(task), inputs=[task.settings.mesh, task.settings.placement])
 
 
 @dataclass(frozen=True)
@@ -277,6 +338,41 @@ def _true(v: Any) -> bool:
     return v is True or str(v).lower() == "true"
 
 
+def _settings_key(settings: dict) -> dict:
+    """Settings as compared on resume: the file paths resolved."""
+    key = dict(settings)
+    for name in ("mesh", "placement"):
+        if isinstance(key.get(name), str):
+            key[name] = str(Path(key[name]).resolve())
+    return key
+
+
+def _done_row(report: Path, row_id: str, payload: str, settings: BatchSettings) -> dict | None:
+    """The summary row of a row carved before, or None to carve it (no or damaged report).
+
+    Raises
+    ------
+    InputError
+        The folder holds the carve of another payload, or one made with other settings.
+    """
+    try:
+        saved = json.loads(report.read_text(encoding="utf-8"))
+        row, stored = saved["row"], saved["settings"]
+        carved_payload = row["payload"]
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
+        return None  # a damaged report: carve the row again
+    if carved_payload != payload:
+        raise InputError(f"{report.parent} holds the carve of payload {carved_payload!r}, but row {row_id} now has "
+                         f"{payload!r}; use another --out folder (give rows an id column so they keep their folder)")
+    now, before = _settings_key(asdict(settings)), _settings_key(stored) if isinstance(stored, dict) else {}
+    changed = sorted(k for k in now if now[k] != before.get(k))
+    if changed:
+        shown = ", ".join(f"{k} {before.get(k)!r} -> {now[k]!r}" for k in changed)
+        raise InputError(f"{report.parent} was carved with other settings ({shown}); use another --out folder "
+                         "or the settings it was carved with")
+    return row
+
+
 def run_batch(
     payloads: list[tuple[str, str]],
     settings: BatchSettings,
@@ -304,25 +400,37 @@ def run_batch(
     """
     from protocols.study import run_tasks
 
+    from carve.targets import get_target
+
     start = time.perf_counter()
+    # what every row shares is checked here, once: a bad mesh, placement or profile is the
+    # user's input (exit 2), not a batch of failed rows
+    _mesh(settings.mesh, settings.scale)
+    _placement(settings.placement)
+    _material(settings.profile)
+    get_target(settings.target)
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} is a file; give a folder")
     out.mkdir(parents=True, exist_ok=True)
+    for name in ("summary.csv", "summary.json"):
+        check_not_input(out / name, [settings.mesh, settings.placement])
     done: dict[str, dict] = {}
     todo = []
     for row_id, payload in payloads:
         report = out / row_id / "report.json"
-        if report.is_file():
-            try:
-                done[row_id] = json.loads(report.read_text(encoding="utf-8"))["row"]
-                continue
-            except (json.JSONDecodeError, KeyError):
-                pass  # a damaged report: carve the row again
-        todo.append(BatchTask(row_id, payload, str(out / row_id), settings))
+        row = _done_row(report, row_id, payload, settings) if report.is_file() else None
+        if row is not None:
+            done[row_id] = row
+        else:
+            todo.append(BatchTask(row_id, payload, str(out / row_id), settings))
     skipped = len(done)
-    run_tasks(carve_row, todo, workers=workers, dask_address=dask_address, progress=progress, desc="batch",
-              unit="part", on_result=lambda row: done.__setitem__(row["id"], row))
+    def collect(output: RowOutput) -> None:  # files are written here, not on the workers
+        row = write_row(output, inputs=[settings.mesh, settings.placement])
+        done[row["id"]] = row
+
+    run_tasks(compute_row, todo, workers=workers, dask_address=dask_address, progress=progress, desc="batch",
+              unit="part", on_result=collect)
     rows = tuple(done[row_id] for row_id, _ in payloads)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(SUMMARY_COLUMNS), extrasaction="ignore", lineterminator="\n")

@@ -51,6 +51,7 @@ import io
 import itertools
 import json
 import math
+import re
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -60,9 +61,9 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from carve.files import atomic_write_bytes, atomic_write_text
+from carve.files import atomic_write_bytes, atomic_write_text, check_not_input
 from sim.errors import BackendUnavailable, InputError
-from sim.validation import check_positive_int, validate_method
+from sim.validation import as_vector, check_positive_int, validate_method
 
 __all__ = [
     "FACTORS",
@@ -122,6 +123,15 @@ VIEW_MARGIN_MODULES = 5
 DASK_CONNECT_TIMEOUT_S = 10
 #: Seconds between atomic rewrites of trials.csv while a study runs.
 CHECKPOINT_SECONDS = 2.0
+
+
+#: Significant digits of a float level in trial ids and tables (levels closer than this are one).
+LEVEL_DIGITS = 12
+
+
+def _level_text(v: Any) -> str:
+    """A level as trial ids, trials.csv and summary.csv write it (30.0 -> '30')."""
+    return f"{v:.{LEVEL_DIGITS}g}" if isinstance(v, float) else str(v)
 
 
 # ----------------------------------------------------------------------------- protocol
@@ -191,11 +201,12 @@ def _levels(name: str, values: Any) -> tuple:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise InputError(f"factor {name!r} has a level {v!r} that is not a finite number")
         out.append(float(v))
-    if name == "tilt_deg" and any(not 0 <= v <= MAX_TILT_DEG for v in out):
+    factor = name.rsplit(".", 1)[-1]  # "source.plate.depth_mm" is checked as depth_mm
+    if factor == "tilt_deg" and any(not 0 <= v <= MAX_TILT_DEG for v in out):
         raise InputError(f"tilt_deg levels must lie in [0, {MAX_TILT_DEG:g}] degrees, got {out}")
-    if name in ("px_per_module", "module_mm", "depth_mm") and any(v <= 0 for v in out):
+    if factor in ("px_per_module", "module_mm", "depth_mm") and any(v <= 0 for v in out):
         raise InputError(f"{name} levels must be > 0, got {out}")
-    if name in ("ambient", "light_irradiance", "noise_sigma", "blur_sigma_px") and any(v < 0 for v in out):
+    if factor in ("ambient", "light_irradiance", "noise_sigma", "blur_sigma_px") and any(v < 0 for v in out):
         raise InputError(f"{name} levels must be >= 0, got {out}")
     return tuple(out)
 
@@ -239,7 +250,9 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
     for d in decoders:
         validate_method(d, DECODERS, "decoder")
     design = validate_method(study.get("design", "grid"), DESIGNS, "study design")
-    validator = bool(study.get("validator", False))
+    validator = study.get("validator", False)
+    if not isinstance(validator, bool):
+        raise InputError(f"study.validator must be true or false, got {validator!r}")
 
     source = dict(data.get("source", {}))
     if "kind" not in source:
@@ -265,6 +278,11 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
             plate = dict(source["plate"])
             _check_keys(plate, (*DEFAULT_PLATE, *PLATE_FACTORS), "source.plate")
             plate = {**DEFAULT_PLATE, **PLATE_FACTORS, **plate}
+            for key in PLATE_FACTORS:
+                plate[key] = _levels(f"source.plate.{key}", [plate[key]])[0]
+            qz = plate["quiet_zone"]
+            if isinstance(qz, bool) or not isinstance(qz, int) or qz < 0:
+                raise InputError(f"source.plate.quiet_zone must be an integer >= 0 (modules), got {qz!r}")
             from carve.qr import encode
 
             sym = encode(plate["payload"], version=plate["version"], ecc=plate["ecc"])  # PayloadError if too long
@@ -278,8 +296,11 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
             for key in ("expected", "module_mm", "size_modules"):
                 if key not in source:
                     raise InputError(f"[source] with a mesh needs {key} (the code's text, module size mm, modules a side)")
-            src.update(mesh=str(mesh), expected=str(source["expected"]), module_mm=float(source["module_mm"]),
-                       size_modules=int(source["size_modules"]), center=source.get("center"))
+            center = source.get("center")
+            src.update(mesh=str(mesh), expected=str(source["expected"]),
+                       module_mm=_levels("source.module_mm", [source["module_mm"]])[0],
+                       size_modules=check_positive_int(source["size_modules"], "source.size_modules"),
+                       center=None if center is None else tuple(as_vector(center, "source.center").tolist()))
         allowed_factors = FACTORS if "plate" in source else tuple(RENDER_FACTORS)
         unknown = sorted(set(factors_in) - set(allowed_factors))
         if unknown:
@@ -322,7 +343,10 @@ def _read_manifest(manifest: Path, folder: Path, expected: str | None) -> list[d
     if missing:
         shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
         raise InputError(f"manifest {manifest} names {len(missing)} missing file(s) in {folder}: {shown}")
+    from protocols.validate import check_image_file
+
     for r in rows:
+        check_image_file(folder / r["file"])  # an unreadable photo is found now, not mid-study
         if expected is not None and not r.get("expected"):
             r["expected"] = expected
     return rows
@@ -361,7 +385,7 @@ class TrialSpec:
 
 
 def _cell_key(levels: Mapping) -> str:
-    return "|".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in levels.items())
+    return "|".join(f"{k}={_level_text(v)}" for k, v in levels.items())
 
 
 def _cells(protocol: Protocol) -> list[dict]:
@@ -389,10 +413,14 @@ def trial_specs(protocol: Protocol) -> list[TrialSpec]:
     src = {k: v for k, v in protocol.source.items() if k != "rows"}
     out = []
     if protocol.source["kind"] == "photos":
+        seen: set[str] = set()
         for i, row in enumerate(protocol.source["rows"]):
             levels = {k: row[k] for k in protocol.factors}
             cell = _cell_key(levels)
             tid = f"{row['file']}|{cell}"
+            if tid in seen:  # the same photo and conditions listed again: a trial of its own
+                tid = f"{tid}|row={i}"
+            seen.add(tid)
             out.append(TrialSpec(tid, cell, i, 0, levels, {**src, "file": row["file"], "expected": row["expected"]},
                                  protocol.decoders, protocol.validator))
         return out
@@ -541,25 +569,28 @@ def run_tasks(
     if not tasks:
         return
     handle = on_result or (lambda result: None)
+    client = None
+    if dask_address is not None:  # connect before the progress bar: a bad address is one line on stderr
+        try:
+            from distributed import Client, as_completed
+        except ImportError as exc:
+            raise BackendUnavailable(f"Dask is not installed here ({exc}); `pip install distributed`") from None
+        try:
+            client = Client(dask_address, timeout=DASK_CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise InputError(f"cannot reach the Dask scheduler at {dask_address!r} ({type(exc).__name__}: {exc}); "
+                             "check the address (tcp://host:port) and that `dask scheduler` runs there") from None
+    else:
+        n_workers = (os.cpu_count() or 1) if workers is None else check_positive_int(workers, "workers")
     bar = tqdm(total=len(tasks), desc=desc, unit=unit, disable=not progress)
     try:
-        if dask_address is not None:
-            try:
-                from distributed import Client, as_completed
-            except ImportError as exc:
-                raise BackendUnavailable(f"Dask is not installed here ({exc}); `pip install distributed`") from None
-            try:
-                client = Client(dask_address, timeout=DASK_CONNECT_TIMEOUT_S)
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise InputError(f"cannot reach the Dask scheduler at {dask_address!r} ({type(exc).__name__}: {exc}); "
-                                 "check the address (tcp://host:port) and that `dask scheduler` runs there") from None
+        if client is not None:
             with client:
                 futures = client.map(func, list(tasks), pure=False)
                 for fut in as_completed(futures):
                     handle(fut.result())
                     bar.update()
             return
-        n_workers = (os.cpu_count() or 1) if workers is None else check_positive_int(workers, "workers")
         if n_workers == 1 or len(tasks) == 1:
             for task in tasks:
                 handle(func(task))
@@ -572,9 +603,14 @@ def run_tasks(
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=min(n_workers, len(tasks)), mp_context=context) as pool:
             futures = [pool.submit(func, t) for t in tasks]
-            for fut in done_first(futures):
-                handle(fut.result())
-                bar.update()
+            try:
+                for fut in done_first(futures):
+                    handle(fut.result())
+                    bar.update()
+            except BaseException:
+                for fut in futures:  # a task failed or the run was interrupted: start no more
+                    fut.cancel()
+                raise
     finally:
         bar.close()
 
@@ -652,6 +688,22 @@ def _sort_level(level: str):
 
 
 # ----------------------------------------------------------------------------- outputs
+#: Files run_study writes in its output folder (besides plots/FACTOR.png).
+OUTPUT_FILES = ("trials.csv", "summary.csv", "report.html", "study.json")
+
+
+def _check_not_inputs(protocol: Protocol, out: Path) -> None:
+    """Refuse an output folder where an output would replace the protocol, manifest or mesh."""
+    inputs = [p for p in (protocol.path, protocol.source.get("manifest"), protocol.source.get("mesh")) if p]
+    for name in OUTPUT_FILES:
+        check_not_input(out / name, inputs)
+
+
+def _plot_name(factor: str) -> str:
+    """plots/FACTOR.png, the factor (a manifest column, for photos) made safe as a file name."""
+    return "plots/" + (re.sub(r"[^A-Za-z0-9._-]", "_", factor).lstrip(".") or "factor") + ".png"
+
+
 def _csv_text(rows: list[dict], columns: list[str]) -> str:
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
@@ -765,15 +817,11 @@ class StudyResult:
 
     def rate(self, decoder: str, factor: str = "all", level: Any = "") -> float:
         """Success rate of ``decoder`` (overall, or at one level of a factor)."""
-        key = "" if factor == "all" else (f"{level:g}" if isinstance(level, float) else str(level))
+        key = "" if factor == "all" else _level_text(level)
         for r in self.summary:
             if r["factor"] == factor and r["decoder"] == decoder and (factor == "all" or r["level"] in (key, str(level))):
                 return float(r["rate"])
         raise InputError(f"no rate for decoder {decoder!r} at {factor}={level!r}")
-
-
-def _level_text(v: Any) -> str:
-    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
 def run_study(
@@ -810,6 +858,9 @@ def run_study(
         raise InputError(f"--out {out} is a file; give a folder for the study's outputs")
     out.mkdir(parents=True, exist_ok=True)
     trials_path = out / "trials.csv"
+    _check_not_inputs(protocol, out)
+    if "mesh" in protocol.source:
+        _mesh_file(protocol.source["mesh"])  # a mesh that cannot be loaded is found before any trial
     specs = trial_specs(protocol)
     factor_cols = list(protocol.factors)
     columns = [*TRIAL_COLUMNS[:4], *factor_cols, *TRIAL_COLUMNS[4:]]
@@ -817,11 +868,18 @@ def run_study(
     if rows and set(columns) - set(rows[0]):
         raise InputError(f"{trials_path} has columns {list(rows[0])}, not this protocol's {columns}; "
                          "use another --out folder or remove it")
-    lines_per_trial = len(protocol.decoders) + int(protocol.validator)
-    counts: dict[str, int] = {}
+    lines_needed = {*protocol.decoders, *([VALIDATOR_LINE] if protocol.validator else [])}
+    seeds = {s.trial_id: str(s.seed) for s in specs}
+    foreign = [r for r in rows if seeds.get(r["trial_id"]) != r["seed"] or r["decoder"] not in lines_needed]
+    if foreign:
+        r = foreign[0]
+        raise InputError(f"{trials_path} holds {len(foreign)} row(s) this protocol would not write (e.g. trial "
+                         f"{r['trial_id']!r}, seed {r['seed']}, decoder {r['decoder']!r}): it comes from another "
+                         "protocol (other levels, seed or decoders); use another --out folder")
+    lines: dict[str, set] = {}
     for r in rows:
-        counts[r["trial_id"]] = counts.get(r["trial_id"], 0) + 1
-    done = {tid for tid, c in counts.items() if c >= lines_per_trial}
+        lines.setdefault(r["trial_id"], set()).add(r["decoder"])
+    done = {tid for tid, seen in lines.items() if seen >= lines_needed}
     rows = [r for r in rows if r["trial_id"] in done]  # a trial cut short is run again
     todo = [s for s in specs if s.trial_id not in done]
     skipped = len(specs) - len(todo)
@@ -846,16 +904,16 @@ def run_study(
         checkpoint(force=True)  # what finished is kept, even on an interrupt
 
     order = {s.trial_id: i for i, s in enumerate(specs)}
-    lines = [*protocol.decoders, VALIDATOR_LINE]
-    rank = {d: i for i, d in enumerate(lines)}
+    line_order = [*protocol.decoders, VALIDATOR_LINE]
+    rank = {d: i for i, d in enumerate(line_order)}
     rows.sort(key=lambda r: (order.get(r["trial_id"], len(order)), rank.get(r["decoder"], len(rank))))
     atomic_write_text(trials_path, _csv_text(rows, columns))
-    summary = summarize(rows, factor_cols, lines)
+    summary = summarize(rows, factor_cols, line_order)
     summary_path = atomic_write_text(out / "summary.csv", _csv_text(summary, list(summary[0]) if summary else ["factor"]))
     plots = {}
     for f in factor_cols:
         if len(protocol.factors[f]) > 1:
-            rel = f"plots/{f}.png"
+            rel = _plot_name(f)
             atomic_write_bytes(out / rel, _plot(summary, f, f"{protocol.name}: success rate against {f}"))
             plots[f] = rel
     seconds = time.perf_counter() - start

@@ -87,6 +87,7 @@ from protocols.decoders import (
 from sim.color import from_uint8_srgb, luminance, to_uint8_srgb
 from sim.errors import InputError, PayloadError, PhotoError
 from sim.measures import (
+    GRADE_TOLERANCE,
     MODULATION_GRADES,
     SC_GRADES,
     measure_symbol,
@@ -126,6 +127,7 @@ __all__ = [
     "validate",
     "annotate",
     "load_image",
+    "check_image_file",
 ]
 
 # ----------------------------------------------------------------------------- settings
@@ -183,8 +185,6 @@ GRADE_LETTERS = ("A", "B", "C", "D", "F")
 #: Gray the measures are taken on: linear reflectance (ISO) or the stored sRGB values.
 GRAY_SPACES = ("linear", "encoded")
 DEFAULT_GRAY = "linear"
-#: Allowed difference below a grade boundary (float rounding), as in sim.measures.
-_TOL = 1e-9
 
 
 # ----------------------------------------------------------------------------- results
@@ -1092,7 +1092,7 @@ def unused_error_correction(block_errors: Sequence[int], version: int, ecc: str)
 
 def _grade(value: float, grades) -> str:
     for letter, lowest in grades:
-        if value >= lowest - _TOL:
+        if value >= lowest - GRADE_TOLERANCE:
             return letter
     return "F"
 
@@ -1426,6 +1426,30 @@ def validate(
 
 
 # ----------------------------------------------------------------------------- files
+def check_image_file(path: str | os.PathLike) -> None:
+    """Check that ``path`` is an image file without decoding its pixels (its header only).
+
+    Raises
+    ------
+    InputError
+        The file does not exist.
+    PhotoError
+        The file is not an image Pillow recognises.
+    """
+    from pathlib import Path
+
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"image {path} does not exist; pass the path of a photo or render")
+    try:
+        with Image.open(path):
+            pass
+    except (UnidentifiedImageError, OSError, ValueError) as exc:
+        raise PhotoError(f"cannot read {path} as an image ({exc}); pass a PNG, JPEG or TIFF file") from None
+
+
 def load_image(path: str | os.PathLike) -> np.ndarray:
     """Read an image file as 8-bit sRGB gray or **RGB** (the decoders' input).
 
@@ -1433,7 +1457,8 @@ def load_image(path: str | os.PathLike) -> np.ndarray:
     ----------
     path : str or path-like
         PNG, JPEG, TIFF, BMP... anything Pillow reads. 16-bit gray is scaled to 8 bits,
-        palette and alpha images are converted to RGB.
+        palette images are converted to RGB, and transparent pixels are composited on
+        white (a code with a transparent background reads as it shows on a page).
 
     Returns
     -------
@@ -1460,6 +1485,10 @@ def load_image(path: str | os.PathLike) -> np.ndarray:
                 arr = np.asarray(im, dtype=np.float64)
                 scale = 255.0 / 65535.0 if arr.max() > 255 else 1.0
                 return np.clip(np.rint(arr * scale), 0, 255).astype(np.uint8)
+            if im.mode in ("RGBA", "LA", "PA") or (im.mode == "P" and "transparency" in im.info):
+                # transparent pixels show the page behind them: white, as a viewer or printer shows them
+                white = Image.new("RGBA", im.size, (255, 255, 255, 255))
+                return np.asarray(Image.alpha_composite(white, im.convert("RGBA")).convert("RGB"), dtype=np.uint8).copy()
             if im.mode == "L":
                 return np.asarray(im, dtype=np.uint8).copy()
             return np.asarray(im.convert("RGB"), dtype=np.uint8).copy()

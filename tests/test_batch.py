@@ -9,7 +9,7 @@ import pytest
 import trimesh
 
 from carve.placement import placement_for, write_placement
-from protocols.batch import BatchSettings, read_payloads, run_batch
+from protocols.batch import BatchSettings, BatchTask, compute_row, read_payloads, run_batch, write_row
 from protocols.cli import main
 from sim.errors import InputError
 
@@ -56,6 +56,50 @@ def test_batch_carves_validates_and_resumes(tmp_path, plate):
     assert [r["id"] for r in again.rows] == ["SN-1", "long"]
 
 
+def test_workers_write_nothing_the_batch_process_writes_the_files(tmp_path, plate):
+    # a Dask worker on another machine cannot write into the batch's output folder: it sends
+    # the carve back (pickled), and the process running the batch writes it
+    import pickle
+
+    task = BatchTask("SN-7", "SN-0007", str(tmp_path / "out" / "SN-7"), _settings(plate))
+    output = pickle.loads(pickle.dumps(compute_row(task)))
+    assert not (tmp_path / "out").exists()
+    assert output.row["status"] == "done" and output.mesh.is_watertight
+    row = write_row(output, inputs=[task.settings.mesh, task.settings.placement])
+    assert row["decoded"] and row["id"] == "SN-7"
+    for name in ("carved.stl", "render.png", "validation.json", "report.json"):
+        assert (tmp_path / "out" / "SN-7" / name).is_file()
+
+
+def test_resume_refuses_another_payload_or_other_settings(tmp_path, plate):
+    # rows ids are folder names: a folder carved for one payload or one set of settings is never
+    # passed off as another's (rows numbered by position shift when a row is inserted)
+    import dataclasses
+
+    out = tmp_path / "out"
+    first = run_batch([("0001", TOO_LONG)], _settings(plate), out, workers=1, progress=False)
+    assert first.rows[0]["status"] == "error"
+    before = (out / "0001" / "report.json").read_bytes()
+    with pytest.raises(InputError, match="holds the carve of payload"):
+        run_batch([("0001", TOO_LONG + "Y")], _settings(plate), out, workers=1, progress=False)
+    with pytest.raises(InputError, match="other settings.*spp 8 -> 16"):
+        run_batch([("0001", TOO_LONG)], dataclasses.replace(_settings(plate), spp=16), out, workers=1, progress=False)
+    assert (out / "0001" / "report.json").read_bytes() == before
+    again = run_batch([("0001", TOO_LONG)], _settings(plate), out, workers=1, progress=False)
+    assert (again.n_run, again.n_skipped) == (0, 1)
+
+
+def test_cli_batch_never_writes_over_the_payload_file(tmp_path, plate, capsys):
+    mesh_path, place_path = plate
+    out = tmp_path / "out"
+    out.mkdir()
+    payloads = out / "summary.csv"
+    payloads.write_text("payload\nA\n", encoding="utf-8")
+    code = main(["batch", str(payloads), "--mesh", str(mesh_path), "--placement", str(place_path), "--out", str(out)])
+    assert code == 2 and "is an input file" in capsys.readouterr().err
+    assert payloads.read_text(encoding="utf-8") == "payload\nA\n"
+
+
 @pytest.mark.parametrize(
     "content, words",
     [("id,text\n1,a\n", "needs a 'payload' column"), ("id,payload\n", "has no rows"),
@@ -77,3 +121,30 @@ def test_cli_batch_missing_placement_exit_2(tmp_path, plate, capsys):
     assert code == 2
     err = capsys.readouterr().err
     assert "placement" in err and err.count("\n") == 1
+
+
+def test_batch_on_a_dask_local_cluster(tmp_path, plate):
+    from distributed import LocalCluster
+
+    rows = [("SN-1", "SN-0001"), ("long", TOO_LONG)]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        result = run_batch(rows, _settings(plate), tmp_path / "out", dask_address=cluster.scheduler_address,
+                           progress=False)
+    assert [r["status"] for r in result.rows] == ["done", "error"] and result.rows[0]["decoded"]
+    assert (tmp_path / "out" / "SN-1" / "carved.stl").is_file() and (tmp_path / "out" / "long" / "report.json").is_file()
+
+
+@pytest.mark.parametrize("change, words", [({"profile": "nonsense"}, "built-in profile"), ("junk-mesh", "no triangles")])
+def test_cli_bad_shared_input_is_exit_2_not_failed_rows(tmp_path, plate, capsys, change, words):
+    mesh_path, place_path = plate
+    if change == "junk-mesh":
+        mesh_path = tmp_path / "junk.stl"
+        mesh_path.write_text("junk\n")
+    payloads = tmp_path / "payloads.csv"
+    payloads.write_text("payload\nA\n", encoding="utf-8")
+    extra = ["--profile", change["profile"]] if isinstance(change, dict) else []
+    code = main(["batch", str(payloads), "--mesh", str(mesh_path), "--placement", str(place_path),
+                 "--out", str(tmp_path / "out"), "--engine", "ao", "--no-progress", *extra])
+    err = capsys.readouterr().err
+    assert code == 2 and words in err and err.count("\n") == 1, err
+    assert not (tmp_path / "out").exists(), "nothing is written for input that cannot be processed"

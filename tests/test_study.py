@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from protocols.study import (
     load_protocol,
     parse_protocol,
     run_study,
+    run_tasks,
     summarize,
     trial_specs,
     wilson_interval,
@@ -89,6 +91,53 @@ def test_resume_runs_only_missing_trials(tmp_path):
     assert _strip(_rows(third.trials_csv)) == _strip(rows), "a rerun trial gives the same row (seeded)"
 
 
+def test_resume_refuses_trials_of_another_protocol(tmp_path):
+    # same levels and trial ids, but another seed or another decoder: nothing of it may be reused
+    out = tmp_path / "study"
+    run_study(_protocol({"tilt_deg": [0]}, validator=False, decoders=["zbar"]), out, workers=1, progress=False)
+    before = (out / "trials.csv").read_bytes()
+    reseeded = parse_protocol({"study": {"trials": 1, "seed": 4, "decoders": ["zbar"]}, "source": TINY_SOURCE,
+                               "factors": {"tilt_deg": [0]}})
+    with pytest.raises(InputError, match="seed [0-9]+, decoder 'zbar'.*another protocol"):
+        run_study(reseeded, out, workers=1, progress=False)
+    with pytest.raises(InputError, match="decoder 'zbar'.*another protocol"):
+        run_study(_protocol({"tilt_deg": [0]}, validator=False, decoders=["opencv"]), out, workers=1, progress=False)
+    assert (out / "trials.csv").read_bytes() == before, "a refused resume leaves trials.csv as it was"
+    # a decoder added: the trial is run again, with every line
+    grown = run_study(_protocol({"tilt_deg": [0]}, validator=False, decoders=["zbar", "opencv"]), out, workers=1,
+                      progress=False)
+    assert (grown.n_run, grown.n_skipped) == (1, 0)
+    assert sorted(r["decoder"] for r in _rows(grown.trials_csv)) == ["opencv", "zbar"]
+
+
+def test_levels_closer_than_g_format_are_separate_cells():
+    specs = trial_specs(_protocol({"noise_sigma": [0.01000001, 0.01000002]}))
+    assert len({s.trial_id for s in specs}) == 2 and len({s.seed for s in specs}) == 2
+
+
+#: Tasks of the pool test, and how long each healthy one sleeps (s).
+N_POOL_TASKS = 16
+POOL_TASK_S = 0.25
+
+
+def _mark_then_sleep_or_fail(task):
+    """A picklable task: leave a marker file, then fail (negative seconds) or sleep."""
+    marker, seconds = task
+    Path(marker).touch()
+    if seconds < 0:
+        raise InputError("this task fails on purpose")
+    time.sleep(seconds)
+    return seconds
+
+
+def test_a_failing_task_stops_the_local_pool(tmp_path):
+    tasks = [(str(tmp_path / f"{i}.started"), -1.0 if i == 0 else POOL_TASK_S) for i in range(N_POOL_TASKS)]
+    with pytest.raises(InputError, match="on purpose"):
+        run_tasks(_mark_then_sleep_or_fail, tasks, workers=2, progress=False)
+    started = len(list(tmp_path.glob("*.started")))
+    assert started <= N_POOL_TASKS // 2, f"{started} of {N_POOL_TASKS} tasks ran after the first one failed"
+
+
 def test_dask_local_cluster_gives_the_same_trials(tmp_path):
     from distributed import LocalCluster
 
@@ -106,6 +155,18 @@ def test_unreachable_dask_scheduler_is_a_clear_error(tmp_path, monkeypatch):
     protocol = _protocol({"tilt_deg": [0]}, validator=False, decoders=["zbar"])
     with pytest.raises(InputError, match="cannot reach the Dask scheduler"):
         run_study(protocol, tmp_path / "out", dask_address="tcp://127.0.0.1:9", progress=False)
+
+
+def test_cli_unreachable_dask_scheduler_is_one_line_on_stderr(tmp_path, monkeypatch, capsys):
+    import protocols.study as study
+
+    monkeypatch.setattr(study, "DASK_CONNECT_TIMEOUT_S", 1)
+    toml = tmp_path / "tiny.toml"
+    toml.write_text('[study]\ndecoders = ["zbar"]\n[source]\nkind = "render"\n[source.plate]\npayload = "HI"\n'
+                    '[factors]\ntilt_deg = [0]\n')
+    assert main(["study", str(toml), "--out", str(tmp_path / "out"), "--dask", "tcp://127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot reach the Dask scheduler" in err and err.count("\n") == 1, err
 
 
 def test_local_process_pool_gives_the_same_trials(tmp_path):
@@ -165,6 +226,27 @@ def _photo_folder(tmp_path, n=2):
     return folder
 
 
+def test_a_photo_listed_twice_is_two_trials(tmp_path):
+    from PIL import Image
+
+    Image.new("L", (8, 8), 255).save(tmp_path / "a.png")
+    (tmp_path / "m.csv").write_text("file,expected,angle\na.png,HI,0\na.png,HI,0\n")
+    protocol = parse_protocol({"study": {"decoders": ["zbar"]},
+                               "source": {"kind": "photos", "folder": ".", "manifest": "m.csv"}}, base=tmp_path)
+    assert len({s.trial_id for s in trial_specs(protocol)}) == 2, "resume matches on trial ids: they must be unique"
+
+
+def test_photo_study_never_writes_over_its_manifest(tmp_path):
+    folder = _photo_folder(tmp_path, n=1)
+    (folder / "manifest.csv").rename(folder / "summary.csv")
+    before = (folder / "summary.csv").read_bytes()
+    protocol = parse_protocol({"study": {"decoders": ["zbar"]},
+                               "source": {"kind": "photos", "folder": ".", "manifest": "summary.csv"}}, base=folder)
+    with pytest.raises(InputError, match="is an input file"):
+        run_study(protocol, folder, workers=1, progress=False)
+    assert (folder / "summary.csv").read_bytes() == before
+
+
 def test_photo_study_from_a_manifest(tmp_path):
     folder = _photo_folder(tmp_path)
     protocol = parse_protocol({"study": {"decoders": ["zxing-cpp", "zbar"]},
@@ -187,6 +269,9 @@ def test_photo_study_from_a_manifest(tmp_path):
         ({"source": {"kind": "video"}}, "unknown source kind"),
         ({"source": {"kind": "render", "engine": "ao"}}, "exactly one of mesh"),
         ({"source": {**TINY_SOURCE, "lens": "fisheye"}}, "unknown key"),
+        ({"study": {"validator": "no"}}, "true or false"),
+        ({"source": {**TINY_SOURCE, "plate": {"payload": "HI", "depth_mm": -1.0}}}, "depth_mm levels must be > 0"),
+        ({"source": {**TINY_SOURCE, "plate": {"payload": "HI", "quiet_zone": -2}}}, "quiet_zone"),
     ],
 )
 def test_bad_protocols_say_what_is_wrong(change, words):
@@ -205,6 +290,10 @@ def test_empty_manifest_and_missing_files(tmp_path):
         parse_protocol({"source": source}, base=folder)
     (folder / "manifest.csv").write_text("file,expected\ngone.png,HI\n")
     with pytest.raises(InputError, match="1 missing file.*gone.png"):
+        parse_protocol({"source": source}, base=folder)
+    (folder / "broken.png").write_bytes(b"not an image")
+    (folder / "manifest.csv").write_text("file,expected\nbroken.png,HI\n")
+    with pytest.raises(InputError, match="cannot read .*broken.png"):
         parse_protocol({"source": source}, base=folder)
 
 
@@ -238,3 +327,22 @@ def test_study_of_a_mesh_file(tmp_path):
     assert result.n_run == 1 and result.rate("zbar") == 1.0
     with pytest.raises(InputError, match="does not exist"):
         parse_protocol({"source": {"kind": "render", "mesh": "nope.stl"}}, base=tmp_path)
+    bad = {"kind": "render", "mesh": "plate.stl", "expected": "HI", "module_mm": 1.2, "size_modules": sym.size}
+    for change, words in (({"module_mm": "abc"}, "not a finite number"), ({"size_modules": 21.5}, "integer >= 1"),
+                          ({"center": [1.0, 2.0]}, "three finite numbers")):
+        with pytest.raises(InputError, match=words):
+            parse_protocol({"source": {**bad, **change}}, base=tmp_path)
+    (tmp_path / "junk.stl").write_text("junk\n")
+    junk = parse_protocol({"study": {"decoders": ["zbar"]}, "source": {**bad, "mesh": "junk.stl"}}, base=tmp_path)
+    with pytest.raises(InputError, match="no triangles"):
+        run_study(junk, tmp_path / "junk-out", workers=1, progress=False)
+    assert not (tmp_path / "junk-out" / "trials.csv").exists(), "a mesh that cannot load stops the study before any trial"
+
+
+def test_plot_names_of_manifest_columns_stay_in_plots():
+    from protocols.study import _plot_name
+
+    assert _plot_name("tilt_deg") == "plots/tilt_deg.png"
+    for column in ("light/dir", "../../escape", "a b"):
+        name = _plot_name(column)
+        assert Path(name).parent == Path("plots") and Path(name).suffix == ".png", name

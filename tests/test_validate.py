@@ -371,6 +371,29 @@ def test_cli_folder_of_images_and_empty_folder(tmp_path, capsys):
     assert "holds no images" in capsys.readouterr().err
 
 
+def test_cli_checks_every_image_before_validating_any(tmp_path, capsys):
+    _, img = _clean()
+    good = _write_png(tmp_path / "a.png", img)
+    bad = tmp_path / "b.png"
+    bad.write_bytes(b"not an image")
+    assert main(["validate", str(good), str(bad), "--expect", PAYLOAD]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "cannot read" in captured.err and captured.err.count("\n") == 1
+
+
+def test_cli_reads_a_code_on_a_transparent_background(tmp_path, capsys):
+    # dark modules opaque, light ones transparent (as web generators write them): white behind
+    from PIL import Image
+
+    _, img = _clean()
+    rgba = np.zeros((*img.shape, 4), np.uint8)
+    rgba[..., 3] = np.where(img < 128, 255, 0)
+    path = tmp_path / "transparent.png"
+    Image.fromarray(rgba, "RGBA").save(path)
+    assert main(["validate", str(path), "--expect", PAYLOAD, "--no-retries"]) == 0
+    assert "read by" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("content, words", [(None, "does not exist"), (b"not an image", "cannot read")])
 def test_cli_bad_images_one_line_exit_2(tmp_path, capsys, content, words):
     path = tmp_path / "photo.png"

@@ -44,7 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from carve.files import check_not_input
+
     payloads = read_payloads(args.payloads)
+    for name in ("summary.csv", "summary.json"):  # the payload list is never overwritten
+        check_not_input(Path(args.out) / name, [args.payloads])
     settings = BatchSettings(mesh=args.mesh, placement=args.placement, scale=args.scale, profile=args.profile,
                              target=args.target, version=args.version, ecc=args.ecc, uniform=args.uniform,
                              n_rays=args.rays, engine=args.engine, spp=args.spp, px_per_module=args.px_per_module,

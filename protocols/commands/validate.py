@@ -17,7 +17,16 @@ from pathlib import Path
 import numpy as np
 
 from carve.files import atomic_write_bytes, check_not_input
-from protocols.validate import DEFAULT_GRAY, DEFAULT_RETRIES, GRAY_SPACES, Validation, annotate, load_image, validate
+from protocols.validate import (
+    DEFAULT_GRAY,
+    DEFAULT_RETRIES,
+    GRAY_SPACES,
+    Validation,
+    annotate,
+    check_image_file,
+    load_image,
+    validate,
+)
 from sim.errors import InputError
 
 __all__ = ["add_arguments", "run", "ANNOTATION_SUFFIX"]
@@ -101,14 +110,15 @@ def run(args: argparse.Namespace) -> int:
         if not decoders:
             raise InputError("--decoders needs at least one decoder name")
     paths = _expand(args.images)
-    images = [load_image(p) for p in paths]  # every input checked before any work
+    for p in paths:  # every input checked before any work; pixels are read one image at a time
+        check_image_file(p)
     out_dir = None if args.annotate is None else Path(args.annotate)
     if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--annotate {out_dir} is a file; give a folder")
     results = []
     stems = [Path(p).stem for p in paths]
-    for path, image in zip(paths, images):
-        v = validate(image, expected=args.expect, decoders=decoders,
+    for path in paths:
+        v = validate(load_image(path), expected=args.expect, decoders=decoders,
                      retries=() if args.no_retries else DEFAULT_RETRIES, gray=args.gray,
                      lighting=args.lighting, source=str(path))
         record = v.to_dict()
