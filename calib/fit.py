@@ -28,8 +28,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-# sRGB transfer continued past [0, 1], as sim.material's EncodedGammaCurve uses it
-from sim.color import _decode, _encode
+from sim.color import srgb_encode
 from sim.errors import InputError
 from sim.irradiance import irradiance as sim_irradiance
 from sim.material import ResponseCurve, response_curve
@@ -236,11 +235,13 @@ def _model(method: str, E: np.ndarray) -> _Model:
         return _Model(("a", "gamma", "b"), guess, lambda p, E: p["b"] + p["a"] * E ** p["gamma"], curve)
     if method == "encoded-gamma":
         def guess(E, g):
-            a, gm = _power_guess(E, _encode(np.asarray(g, dtype=np.float64)))
+            a, gm = _power_guess(E, srgb_encode(np.clip(np.asarray(g, dtype=np.float64), 0.0, 1.0)))
             return {"a": (a, 1e-6, _INF), "gamma": (gm, 1e-4, 20.0), "b": (0.0, -1.0, 1.0)}
-        return _Model(("a", "gamma", "b"), guess,
-                      lambda p, E: _decode(p["b"] + p["a"] * E ** p["gamma"]),
-                      lambda p: response_curve("encoded-gamma", a=p["a"], gamma=p["gamma"], b=p["b"]))
+
+        def curve(p):
+            return response_curve("encoded-gamma", a=p["a"], gamma=p["gamma"], b=p["b"])
+        # the curve's own gray(): the sRGB decoding continued past [0, 1] as the fit wanders
+        return _Model(("a", "gamma", "b"), guess, lambda p, E: curve(p).gray(E), curve)
     return _spline_model(_spline_knots(E))
 
 
@@ -373,20 +374,60 @@ def _covariance(method, model, result, values):
     return tuple(f"knots_gray[{i}]" for i in range(k)), jac @ cov @ jac.T
 
 
-def holdout_split(irradiance, fraction: float = HOLDOUT_FRACTION, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def _check_seed(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed must be an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def _as_groups(groups, n: int) -> np.ndarray:
+    if groups is None:
+        return np.arange(n)
+    arr = np.asarray(groups)
+    if arr.shape != (n,) or not np.issubdtype(arr.dtype, np.integer):
+        raise InputError(f"groups must be (n,) integers, one per point ({n}), got shape {arr.shape} "
+                         f"of {arr.dtype}")
+    return arr
+
+
+def holdout_split(
+    irradiance, fraction: float = HOLDOUT_FRACTION, seed: int = 0, *, groups=None
+) -> tuple[np.ndarray, np.ndarray]:
     """Indices (train, held out): a seeded ``fraction`` of the points, never the extremes.
 
     The lowest and highest irradiance always stay in the training set, so held-out
     points are predicted inside the fitted range, not extrapolated.
+
+    Parameters
+    ----------
+    irradiance : (n,) float
+    fraction : float in [0, 1)
+        Share of the groups held out.
+    seed : int >= 0
+    groups : (n,) int, optional
+        Points of one group are held out together or not at all: the same pocket in
+        several photos is one group, so that a held-out pocket is not also fitted (its
+        error would then say how alike the photos are, not how well the curve predicts).
+        Default: every point its own group.
+
+    Raises
+    ------
+    InputError
+        ``fraction`` outside [0, 1), a seed that is not an integer >= 0, bad ``groups``.
     """
     E = np.asarray(irradiance, dtype=np.float64)
+    seed = _check_seed(seed)
     if not 0.0 <= fraction < 1.0:
         raise InputError(f"holdout fraction must lie in [0, 1), got {fraction!r}")
     n = len(E)
-    candidates = np.setdiff1d(np.arange(n), [int(np.argmin(E)), int(np.argmax(E))]) if n else np.arange(0)
-    h = min(int(round(fraction * n)), len(candidates))
+    group = _as_groups(groups, n)
+    names = np.unique(group)
+    extremes = group[[int(np.argmin(E)), int(np.argmax(E))]] if n else np.zeros(0, dtype=int)
+    candidates = np.setdiff1d(names, extremes)
+    h = min(int(round(fraction * len(names))), len(candidates))
     rng = np.random.default_rng(seed)
-    held = np.sort(rng.choice(candidates, size=h, replace=False)) if h else np.zeros(0, dtype=int)
+    chosen = rng.choice(candidates, size=h, replace=False) if h else np.zeros(0, dtype=group.dtype)
+    held = np.flatnonzero(np.isin(group, chosen))
     return np.setdiff1d(np.arange(n), held), held
 
 
@@ -400,6 +441,7 @@ def calibrate_response(
     seed: int = 0,
     sigma=None,
     poor_rms: float = POOR_FIT_RMS,
+    groups=None,
 ) -> Calibration:
     """Fit ``methods`` on the training pockets, choose one, score it on the held-out ones.
 
@@ -418,6 +460,9 @@ def calibrate_response(
         Uncertainty of each gray, as :func:`fit_response`.
     poor_rms : float
         Poor-fit limit for every fit, and for the held-out RMS.
+    groups : (n,) int, optional
+        Points held out together (the pocket index, when several photos measure the same
+        plate; see :func:`holdout_split`).
 
     Returns
     -------
@@ -434,7 +479,7 @@ def calibrate_response(
         validate_method(m, FIT_METHODS, "fit method")
     E, g = _as_pairs(irradiance, gray)
     sig = _as_sigma(sigma, len(E))
-    train, held = holdout_split(E, holdout_fraction, seed)
+    train, held = holdout_split(E, holdout_fraction, seed, groups=groups)
     candidates = tuple(
         fit_response(E[train], g[train], m, sigma=None if sig is None else sig[train], poor_rms=poor_rms)
         for m in methods
@@ -498,23 +543,30 @@ def pocket_irradiance(
     Returns
     -------
     (n,) float, relative to open sky, one per pocket (plate order).
+
+    Raises
+    ------
+    InputError
+        ``samples`` not an integer >= 1, ``seed`` not an integer >= 0, or what
+        :func:`sim.irradiance` refuses (albedo, bounces, n_rays).
     """
     from calib.plate import FLOOR_INNER_FRACTION, plate_mesh
 
     samples = check_positive_int(samples, "samples")
+    seed = _check_seed(seed)
     if mesh is None:
         mesh = plate_mesh(plate)
     t = (np.arange(samples) + 0.5) / samples - 0.5  # cell centres in [-0.5, 0.5]
     ux, uy = np.meshgrid(t, t)
     centre = np.array([p.center_mm for p in plate.pockets])
-    half = np.array([p.size_mm for p in plate.pockets]) * FLOOR_INNER_FRACTION
+    inner = np.array([p.size_mm for p in plate.pockets]) * FLOOR_INNER_FRACTION  # side of the measured region
     floor = np.array([plate.thickness_mm - p.depth_mm for p in plate.pockets])
     normals = np.tile([0.0, 0.0, 1.0], (len(centre), 1))
     total = np.zeros(len(centre))
     # one direction set per grid point: the same set everywhere would repeat its error in
     # every point of a floor instead of averaging it out
     for k, (dx, dy) in enumerate(zip(ux.ravel(), uy.ravel())):
-        points = np.column_stack([centre[:, 0] + dx * half, centre[:, 1] + dy * half, floor])
+        points = np.column_stack([centre[:, 0] + dx * inner, centre[:, 1] + dy * inner, floor])
         total += sim_irradiance(mesh, points, normals, albedo=albedo, bounces=bounces, n_rays=n_rays,
                                 seed=seed * samples * samples + k)
     return total / (samples * samples)

@@ -172,8 +172,8 @@ class PlateMeasurement:
         Mean gray of each pocket's inner floor after the gradient correction, outliers
         left out (:data:`OUTLIER_SIGMAS`); nan where too few pixels.
     floor_spread : (n,) float
-        Standard deviation of those pixels (nan where unmeasured): spread / sqrt(pixels)
-        is the standard error of the floor gray.
+        Standard deviation of those pixels, outliers left out as for the mean (nan where
+        unmeasured): spread / sqrt(pixels) is the standard error of the floor gray.
     floor_pixels : (n,) int
         Photo pixels (not resampled) whose centres fall in each floor's inner region.
     white : float
@@ -222,16 +222,16 @@ def _to_luminance(rgb: np.ndarray) -> np.ndarray:
     return rgb if rgb.ndim == 2 else luminance(rgb)
 
 
-def photo_from_array(image, *, transfer: str = "srgb", path=None, sha256=None) -> Photo:
+def photo_from_array(image, *, transfer: str = "auto", path=None, sha256=None) -> Photo:
     """A :class:`Photo` from an image array.
 
     Parameters
     ----------
     image : (H, W) or (H, W, 3) array, channels R, G, B
         uint8 or uint16 (full scale = dtype max) or float (full scale 1).
-    transfer : {"srgb", "linear", "auto"}
-        sRGB-encoded values (decoded here) or linear ones; "auto" is sRGB for integer
-        arrays and linear for floats.
+    transfer : {"auto", "srgb", "linear"}
+        sRGB-encoded values (decoded here) or linear ones; "auto" (the default, as
+        :func:`load_photo`) is sRGB for integer arrays and linear for floats.
     """
     validate_method(transfer, TRANSFERS, "transfer")
     arr = np.asarray(image)
@@ -243,14 +243,14 @@ def photo_from_array(image, *, transfer: str = "srgb", path=None, sha256=None) -
         bits = int(np.iinfo(arr.dtype).bits)
     else:
         values = arr.astype(np.float64)
-        bits = 32
+        bits = int(arr.dtype.itemsize * 8)
         if not np.all(np.isfinite(values)):
             raise PhotoError("the photo holds nan or inf values")
     saturated = values >= 1.0 - 0.5 / 65535.0 if bits > 8 else values >= 1.0
     if saturated.ndim == 3:
         saturated = saturated.any(axis=2)
     if transfer == "auto":
-        transfer = "linear" if bits == 32 else "srgb"
+        transfer = "srgb" if np.issubdtype(arr.dtype, np.integer) else "linear"
     if transfer == "srgb":
         linear, source = decode_srgb(np.clip(values, 0.0, 1.0)), "srgb-decoded"
     else:
@@ -465,12 +465,13 @@ def locate_plate(photo: Photo, plate: Plate) -> PlateLocation:
 # ------------------------------------------------------------------------ measuring
 
 
-def _robust_mean(values: np.ndarray) -> float:
-    """Mean of ``values`` without those beyond OUTLIER_SIGMAS robust sigmas of the median."""
+def _robust_mean(values: np.ndarray) -> tuple[float, float]:
+    """Mean and standard deviation of ``values`` without those beyond OUTLIER_SIGMAS
+    robust sigmas of the median (the spread of the same pixels the mean is of)."""
     med = np.median(values)
     mad = 1.4826 * np.median(np.abs(values - med))
     keep = np.abs(values - med) <= OUTLIER_SIGMAS * mad if mad > 0 else np.ones(len(values), dtype=bool)
-    return float(np.mean(values[keep]))
+    return float(np.mean(values[keep])), float(np.std(values[keep]))
 
 
 def _margin_mask(plate: Plate, s: float, shape) -> np.ndarray:
@@ -639,8 +640,7 @@ def measure_plate(
         count[p.index] = len(vals)
         side_px = p.size_mm * FLOOR_INNER_FRACTION * loc.px_per_mm
         if len(vals) >= MIN_FLOOR_PIXELS and side_px >= MIN_FLOOR_SIDE_PX:
-            gray[p.index] = _robust_mean(vals)
-            spread[p.index] = float(np.std(vals))
+            gray[p.index], spread[p.index] = _robust_mean(vals)
     warnings = []
     if np.isfinite(gray).sum() < MIN_POCKETS:
         raise PhotoError(

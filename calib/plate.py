@@ -32,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import html
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -68,6 +69,7 @@ __all__ = [
     "FLOOR_INNER_FRACTION",
     "PLATE_FORMAT",
     "PLATE_VERSION",
+    "PROTOCOL_PX_PER_MM",
     "PlatePocket",
     "Rect",
     "Plate",
@@ -78,6 +80,7 @@ __all__ = [
     "plate_from_dict",
     "read_plate",
     "write_plate",
+    "recommended_px_per_mm",
     "protocol_html",
 ]
 
@@ -118,6 +121,9 @@ ID_START_MM = 21.0
 #: Side of a pocket floor's measured region, as a fraction of the pocket side: its inner
 #: part, away from the walls (photo analysis and simulated irradiance use the same one).
 FLOOR_INNER_FRACTION = 0.5
+#: Fewest pixels per mm the lab protocol asks for (more where the smallest pockets need it,
+#: see :func:`recommended_px_per_mm`).
+PROTOCOL_PX_PER_MM = 8
 #: ``format`` and ``version`` of plate.json.
 PLATE_FORMAT = "shadowqr-plate"
 PLATE_VERSION = 1
@@ -281,7 +287,10 @@ def make_plate(
     depths = _as_lengths(depths, "depths")
     if thickness is None:
         thickness = max(max(depths) + FLOOR_MM, MIN_THICKNESS_MM)
-    thickness = float(thickness)
+    try:
+        thickness = float(thickness)
+    except (TypeError, ValueError):
+        raise InputError(f"thickness must be a number (mm), got {thickness!r}") from None
     least = max(max(depths) + 0.5, MIN_THICKNESS_MM)
     if not np.isfinite(thickness) or thickness < least:
         raise InputError(
@@ -393,14 +402,32 @@ def read_plate(path: str | Path) -> Plate:
         data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise InputError(f"plate file {path} does not exist; write one with `shadowqr plate --out DIR`") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise InputError(f"{path} is not a JSON plate file; pass the plate.json written by `shadowqr plate`") from None
+    except OSError as exc:
         raise InputError(f"cannot read plate file {path}: {exc}") from None
     return plate_from_dict(data, str(path))
 
 
+def recommended_px_per_mm(plate: Plate) -> int:
+    """Pixels per mm on the plate at which a photo measures every pocket, the smallest too.
+
+    The analysis (:mod:`calib.photo`) leaves out a pocket whose inner floor spans fewer
+    than ``MIN_FLOOR_SIDE_PX`` photo pixels a side; this is one pixel per mm more than
+    the smallest pocket needs, and at least :data:`PROTOCOL_PX_PER_MM`.
+    """
+    from calib.photo import MIN_FLOOR_SIDE_PX  # calib.photo imports this module
+
+    need = MIN_FLOOR_SIDE_PX / (min(plate.sizes_mm) * FLOOR_INNER_FRACTION)
+    return max(PROTOCOL_PX_PER_MM, math.ceil(need) + 1)
+
+
 def protocol_html(plate: Plate) -> str:
     """A one-page lab protocol for printing and photographing ``plate`` (HTML text)."""
+    from calib.photo import CLIP_FRACTION, MIN_PX_PER_MM  # calib.photo imports this module
+
     e = html.escape
+    px = recommended_px_per_mm(plate)
     sizes = ", ".join(f"{s:g}" for s in plate.sizes_mm)
     depths = ", ".join(f"{d:g}" for d in plate.depths_mm)
     return f"""<!doctype html>
@@ -431,7 +458,8 @@ all four corner rings visible, on a darker background.</li>
 <li>RAW (DNG, CR2, NEF, ARW...) where the camera has it; else JPEG or PNG straight from the camera.</li>
 <li>Fixed exposure (nothing clipped on the plate: the flat top must not be pure white) and fixed white balance;
 focus on the plate; no digital zoom.</li>
-<li>At least 8 pixels per mm on the plate (a {plate.width_mm:g} mm plate over {int(8 * plate.width_mm)} pixels or more).</li>
+<li>At least {px} pixels per mm on the plate (the {plate.width_mm:g} mm width over {math.ceil(px * plate.width_mm)} pixels
+or more): fewer and the {min(plate.sizes_mm):g} mm pockets are left out; under {MIN_PX_PER_MM:g} the photo is refused.</li>
 </ul>
 <h2>4. Calibrate</h2>
 <pre>shadowqr calibrate PHOTO... --plate plate.json --out my-printer-material.toml --printer "..." --material "..."</pre>
@@ -439,7 +467,7 @@ focus on the plate; no digital zoom.</li>
 rectifies the plate, measures each pocket floor (its inner half: the mean of its pixels, specks left out) and the flat margins
 (the white reference, and the slow light gradient across the plate, which it corrects).</p>
 <p>It rejects, with a message saying which: a photo where the plate or its marks cannot be found; a photo
-of another plate (id mismatch); a clipped photo (over {1:g}% of the margin at full scale); a photo with too few
+of another plate (id mismatch); a clipped photo (over {100 * CLIP_FRACTION:g}% of the margin at full scale); a photo with too few
 pixels per mm; too few measurable pockets; and it reports a fit that is poor instead of writing a
 profile that pretends to be good.</p>
 </body></html>
@@ -450,15 +478,24 @@ def write_plate(plate: Plate, out_dir: str | Path) -> PlateFiles:
     """Write ``plate.stl``, ``plate.3mf``, ``plate.json`` and ``protocol.html`` into ``out_dir``.
 
     Every file is written atomically; the folder is created when missing.
+
+    Raises
+    ------
+    InputError
+        ``out_dir`` is a file, or cannot be created or written.
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} is a file; give a folder for the plate files")
-    out.mkdir(parents=True, exist_ok=True)
-    mesh = plate_mesh(plate)
-    files = PlateFiles(out / "plate.stl", out / "plate.3mf", out / "plate.json", out / "protocol.html")
-    export_mesh(mesh, files.stl)
-    export_mesh(mesh, files.three_mf)
-    atomic_write_json(files.json, plate_to_dict(plate))
-    atomic_write_text(files.protocol, protocol_html(plate))
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        mesh = plate_mesh(plate)
+        files = PlateFiles(out / "plate.stl", out / "plate.3mf", out / "plate.json", out / "protocol.html")
+        export_mesh(mesh, files.stl)
+        export_mesh(mesh, files.three_mf)
+        atomic_write_json(files.json, plate_to_dict(plate))
+        atomic_write_text(files.protocol, protocol_html(plate))
+    except OSError as exc:
+        raise InputError(f"cannot write the plate files into {out}: {exc.strerror or exc}; "
+                         "give --out a folder you can write to") from None
     return files

@@ -484,7 +484,16 @@ def format_profile(profile: Profile) -> str:
 def write_profile(profile: Profile, path: str | Path, *, inputs=()) -> Path:
     """Write ``profile`` to ``path`` as TOML, atomically, never over one of ``inputs``.
 
-    ``created`` is set to now (UTC) when the profile has none.
+    ``created`` is set to now (UTC) when the profile has none. The text is validated as
+    :func:`read_profile` would before anything is written, so no file is written that
+    cannot be read back.
+
+    Raises
+    ------
+    ProfileError
+        A field :func:`read_profile` would refuse (a blank name, a nozzle <= 0, nan ...).
+    InputError
+        ``path`` is one of ``inputs``, or cannot be written.
     """
     path = Path(path)
     check_not_input(path, inputs)
@@ -493,7 +502,13 @@ def write_profile(profile: Profile, path: str | Path, *, inputs=()) -> Path:
 
         now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
         profile = replace(profile, created=now)
-    return atomic_write_text(path, format_profile(profile))
+    text = format_profile(profile)
+    parse_profile(text, f"profile {profile.name!r} (not written to {path})")
+    try:
+        return atomic_write_text(path, text)
+    except OSError as exc:
+        raise InputError(f"cannot write profile {path}: {exc.strerror or exc}; "
+                         "choose a path you can write to") from None
 
 
 # ---------------------------------------------------------------------------- resolving

@@ -10,7 +10,7 @@ from typing import Iterable
 
 from sim.errors import InputError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "check_not_input"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "check_not_input", "png_bytes"]
 
 
 def check_not_input(out: Path, inputs: Iterable[str | Path]) -> None:
@@ -28,6 +28,10 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        # mkstemp creates 0600; give the file the mode an ordinary open() would
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
         os.replace(tmp, path)
@@ -43,3 +47,23 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
 
 def atomic_write_json(path: str | Path, obj) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+def png_bytes(image) -> bytes:
+    """PNG file bytes of an 8-bit image: (H, W) gray or (H, W, 3) RGB (channel order RGB).
+
+    The values are written as they are: an image meant for people or decoders should
+    already be sRGB-encoded (``sim.color.to_uint8_srgb``).
+    """
+    import cv2
+    import numpy as np
+
+    arr = np.asarray(image)
+    if arr.dtype != np.uint8 or not (arr.ndim == 2 or (arr.ndim == 3 and arr.shape[2] == 3)) or arr.size == 0:
+        raise InputError(f"a PNG needs an (H, W) or (H, W, 3) uint8 image, got {arr.dtype} {arr.shape}")
+    if arr.ndim == 3:
+        arr = arr[..., ::-1]  # OpenCV writes BGR
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(arr))
+    if not ok:  # pragma: no cover - cv2 encodes any uint8 image
+        raise InputError("could not encode the image as PNG")
+    return buf.tobytes()

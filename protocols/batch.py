@@ -33,7 +33,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from carve.files import atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input
+from carve.files import atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input, png_bytes
 from sim.errors import InputError, ShadowQRError
 from sim.validation import check_positive_int, validate_method
 
@@ -179,15 +179,6 @@ def _material(profile: str):
     return resolve_profile(profile)
 
 
-def _png(image: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", image)
-    if not ok:  # pragma: no cover - cv2 encodes any uint8 gray image
-        raise InputError("could not encode the render as PNG")
-    return buf.tobytes()
-
-
 @dataclass(frozen=True, eq=False)
 class RowOutput:
     """What one row's carve gives, before anything is written (picklable, sent back from a worker).
@@ -268,7 +259,7 @@ def compute_row(task: BatchTask) -> RowOutput:
         "validation": validation,
         "settings": asdict(s),
     }
-    return RowOutput(row=row, out=task.out, report=report, mesh=result.mesh, render_png=_png(photo),
+    return RowOutput(row=row, out=task.out, report=report, mesh=result.mesh, render_png=png_bytes(photo),
                      validation=validation)
 
 

@@ -118,3 +118,51 @@ def test_pocket_irradiance_matches_the_view_factor_and_bounces_add_light():
     bounced = pocket_irradiance(plate, mesh, albedo=0.87, bounces=None, n_rays=256)
     assert np.all(bounced > pocket_irradiance(plate, mesh, albedo=0.87, bounces=0, n_rays=256))
     assert np.all(bounced <= 1.0)
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True])
+def test_bad_seeds_are_input_errors(seed):
+    """A seed the generators refuse is named as such (not numpy's ValueError, not seed * 25)."""
+    with pytest.raises(InputError, match=rf"seed must be an integer >= 0, got {seed!r}$"):
+        holdout_split(E, seed=seed)
+    with pytest.raises(InputError, match=rf"seed must be an integer >= 0, got {seed!r}$"):
+        calibrate_response(E, 0.8 * E, seed=seed)
+    with pytest.raises(InputError, match=rf"seed must be an integer >= 0, got {seed!r}$"):
+        pocket_irradiance(make_plate(sizes=(1.0,), depths=(0.5,)), albedo=0.87, seed=seed, n_rays=8, samples=1)
+
+
+def test_encoded_gamma_fit_starts_from_encoded_grays_past_white():
+    """Grays a little over 1 (a bright photo) still give a start and a fit of the paper's form."""
+    curve = response_curve("encoded-gamma", a=1.02, gamma=0.2, b=0.0)
+    fit = fit_response(E, curve.gray(E), "encoded-gamma")
+    assert fit and fit.params["a"] == pytest.approx(1.02, abs=10.0**-DIGITS)
+
+
+def test_holdout_by_group_keeps_a_pocket_seen_twice_on_one_side():
+    """Two photos of one plate: a held-out pocket is held out of the fit in both."""
+    pockets = np.tile(np.arange(len(E)), 2)
+    E2 = np.tile(E, 2)
+    train, held = holdout_split(E2, 0.25, seed=1, groups=pockets)
+    assert len(np.intersect1d(pockets[train], pockets[held])) == 0
+    assert len(held) == 2 * round(0.25 * len(E)) and len(train) + len(held) == len(E2)
+    assert 0 in pockets[train] and len(E) - 1 in pockets[train]
+    # one group a point is the plain split
+    np.testing.assert_array_equal(holdout_split(E, 0.25, seed=1, groups=np.arange(len(E)))[1],
+                                  holdout_split(E, 0.25, seed=1)[1])
+    cal = calibrate_response(E2, 0.8 * E2, methods=("linear",), groups=pockets)
+    assert len(np.intersect1d(pockets[cal.heldout], np.setdiff1d(pockets, pockets[cal.heldout]))) == 0
+    with pytest.raises(InputError, match="groups"):
+        holdout_split(E2, groups=pockets[:-1])
+
+
+def test_plotted_heldout_residuals_are_the_prediction_errors():
+    """The plot's held-out residuals are those of the fit without them: their RMS is heldout_rms."""
+    from protocols.commands.calibrate import plot_fit, plot_residuals
+
+    rng = np.random.default_rng(4)
+    g = 0.8 * E**0.9 + rng.normal(0, NOISE, E.shape)
+    cal = calibrate_response(E, g, methods=("gamma",))
+    fitted, predicted = plot_residuals(E, g, cal)
+    assert len(predicted) == len(cal.heldout) and len(fitted) + len(predicted) == len(E)
+    assert np.sqrt(np.mean(predicted**2)) == pytest.approx(cal.heldout_rms, rel=1e-12)
+    assert plot_fit(E, g, cal)[:8] == b"\x89PNG\r\n\x1a\n"

@@ -35,11 +35,22 @@ FLOOR_TOL = 0.01
 #: With a light gradient of GRADIENT across the plate, after correction.
 GRADIENT = 0.3
 GRADIENT_TOL = 0.015
-#: Corner ring centres located in the photo (px).
-CORNER_TOL_PX = 1.0
+#: Corner ring centres located in the photo (px): under perspective a ring's centroid lies
+#: off its projected centre (0.3 px measured), square on it is exact.
+CORNER_TOL_PX = 0.5
+#: A speck on a floor (a hot pixel) and how much it may move the floor's spread.
+SPECK = 1.0
+SPREAD_TOL = 1e-3
+NOISE_SIGMA = 0.005
 #: The RAW path is linear: log-log slope of luminance against the raw mosaic (black subtracted).
 RAW_SLOPE_RANGE = (0.9, 1.1)
 RAW_MIN_CORRELATION = 0.99
+#: No auto-brightening: mean luminance over the mean of the raw mosaic scaled to its range
+#: (black to white level) stays near the colour matrix's gain (1.31 measured; LibRaw's
+#: auto-brightening doubles it, 2.5), and next to nothing is pushed to full scale (0.02%
+#: measured; auto-brightening clips 1%).
+RAW_LEVEL_RANGE = (0.8, 1.8)
+RAW_MAX_SATURATED = 0.001
 #: ColorChecker neutrals: decoded luminance against the reference reflectance.
 NEUTRAL_MIN_CORRELATION = 0.95
 #: Reflectance (Y) of the ColorChecker Classic neutrals 8, 6.5, 5, 3.5 (BabelColor averages).
@@ -78,12 +89,16 @@ def draw_plate(plate, floors, *, gradient=0.0):
 
 def photograph(drawn, plate, *, angle_deg=0.0, perspective=0.0, px_per_mm=PHOTO_PX_PER_MM, background=0.03,
                mirror=False, size=None):
-    """Warp the drawn plate into a photo: rotated about its centre, with some keystone."""
+    """Warp the drawn plate into a photo: rotated about its centre, with some keystone.
+
+    Coordinates are OpenCV's (pixel centres at integers): the drawing's outer edges lie
+    at -0.5 and w - 0.5, and ``m`` maps drawing coordinates to photo coordinates.
+    """
     s = DRAW_PX_PER_MM
     h, w = drawn.shape
     span = px_per_mm * 1.5 * max(plate.width_mm, plate.height_mm)
     W = H = int(span) if size is None else size
-    src = np.float32([[0, 0], [w, 0], [w, h], [0, h]])
+    src = np.float32([[0, 0], [w, 0], [w, h], [0, h]]) - 0.5
     k = px_per_mm / s
     half = np.array([[-w, -h], [w, -h], [w, h], [-w, h]]) * k / 2
     half[:2, 0] *= 1.0 - perspective  # the top edge narrower: a camera tilted back
@@ -91,7 +106,7 @@ def photograph(drawn, plate, *, angle_deg=0.0, perspective=0.0, px_per_mm=PHOTO_
         half[:, 0] *= -1
     a = np.radians(angle_deg)
     rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-    dst = np.float32(half @ rot.T + [W / 2, H / 2])
+    dst = np.float32(half @ rot.T + [W / 2 - 0.5, H / 2 - 0.5])
     m = cv2.getPerspectiveTransform(src, dst)
     out = cv2.warpPerspective(drawn.astype(np.float32), m, (W, H), flags=cv2.INTER_AREA,
                               borderMode=cv2.BORDER_CONSTANT, borderValue=background)
@@ -109,11 +124,12 @@ def test_floors_recovered_under_rotation_and_perspective(plate, angle, perspecti
     assert ok.sum() >= len(truth) - len(plate.depths_mm)  # at most the 0.6 mm column left out
     np.testing.assert_allclose(meas.floor_gray[ok], truth[ok], atol=FLOOR_TOL)
     assert meas.white == pytest.approx(WHITE, abs=FLOOR_TOL)
-    # the bottom-left ring is where the drawing put it
-    bl = np.array(plate.mark_centers_mm[0])
-    drawn_px = np.array([bl[0] * DRAW_PX_PER_MM, (plate.height_mm - bl[1]) * DRAW_PX_PER_MM, 1.0])
-    expect = (m @ drawn_px)[:2] / (m @ drawn_px)[2]
-    np.testing.assert_allclose(meas.location.corners_px[0], expect - 0.5, atol=CORNER_TOL_PX * 2)
+    # every ring, the bottom-left one first, is where the drawing put it (OpenCV
+    # coordinates: a feature's centre at mm * DRAW_PX_PER_MM - 0.5 in the drawing)
+    for i, (x, y) in enumerate(plate.mark_centers_mm):
+        drawn_px = np.array([x * DRAW_PX_PER_MM - 0.5, (plate.height_mm - y) * DRAW_PX_PER_MM - 0.5, 1.0])
+        expect = (m @ drawn_px)[:2] / (m @ drawn_px)[2]
+        np.testing.assert_allclose(meas.location.corners_px[i], expect, atol=CORNER_TOL_PX)
 
 
 def test_large_photo_is_searched_reduced_and_measured_in_full(plate):
@@ -138,6 +154,8 @@ def test_light_gradient_is_corrected(plate):
 def test_white_reference_rescales(plate):
     img, _ = photograph(draw_plate(plate, _truth(plate)), plate)
     meas = measure_plate(photo_from_array(img * 0.5, transfer="linear"), plate, white_reference=WHITE)
+    assert meas.white == pytest.approx(WHITE)
+    assert np.median(meas.rectified[meas.rectified > 0.7 * WHITE]) == pytest.approx(WHITE, abs=FLOOR_TOL)
     ok = np.isfinite(meas.floor_gray)
     np.testing.assert_allclose(meas.floor_gray[ok], _truth(plate)[ok], atol=FLOOR_TOL)
 
@@ -237,6 +255,9 @@ def test_raw_path_is_linear():
     slope = np.polyfit(np.log(x[keep]), np.log(y[keep]), 1)[0]
     assert RAW_SLOPE_RANGE[0] < slope < RAW_SLOPE_RANGE[1]
     assert np.corrcoef(x[keep], y[keep])[0, 1] > RAW_MIN_CORRELATION
+    level = photo.luminance.mean() / (mosaic.mean() / (photo.info["white_level"] - 512.0))
+    assert RAW_LEVEL_RANGE[0] < level < RAW_LEVEL_RANGE[1]
+    assert photo.saturated.mean() < RAW_MAX_SATURATED
 
 
 @pytest.mark.skipif(not COLORCHECKER.is_dir(), reason="../shared/photos/colorchecker-plantcv is absent")
@@ -273,6 +294,97 @@ def test_calibrate_cli_two_exposures_and_a_poor_fit(plate, tmp_path, capsys):
     profile = read_profile(out)  # written, and marked
     assert "poor" in profile.fit.message and len(profile.photos) == 2
     assert profile.fit.n_points == sum(p["pockets_measured"] for p in summary["photos"])
+    # a pocket held out is held out in both photos: the held-out error is a prediction
+    from calib.fit import HOLDOUT_FRACTION
+
+    assert profile.fit.n_heldout == 2 * round(HOLDOUT_FRACTION * summary["photos"][0]["pockets_measured"])
     assert (tmp_path / "poor.png").is_file()
     assert main(["calibrate", str(tmp_path / "a.tif"), "--plate", str(tmp_path / "plate.json"),
                  "--out", str(tmp_path / "a.tif")]) == 2
+    # the plot must not land on the profile (it would replace it)
+    before = out.read_bytes()
+    assert main(["calibrate", str(tmp_path / "a.tif"), "--plate", str(tmp_path / "plate.json"),
+                 "--out", str(out), "--plot", str(out)]) == 2
+    assert out.read_bytes() == before
+
+
+def test_float_arrays_are_linear_by_default():
+    """photo_from_array defaults to "auto", as load_photo: floats linear, integers sRGB."""
+    linear = np.linspace(0.0, 1.0, 64).reshape(8, 8)
+    photo = photo_from_array(linear)
+    assert photo.source == "linear"
+    np.testing.assert_array_equal(photo.luminance, linear)
+    encoded = photo_from_array(np.full((8, 8), 128, np.uint8))
+    assert encoded.source == "srgb-decoded"
+    assert encoded.luminance[0, 0] == pytest.approx(0.2158605, abs=1e-6)
+
+
+def test_protocol_resolution_keeps_the_smallest_pockets(plate):
+    """At the pixels per mm protocol.html asks for, every pocket is measured, 0.6 mm too."""
+    from calib.plate import protocol_html, recommended_px_per_mm
+
+    px = recommended_px_per_mm(plate)
+    assert f"At least {px} pixels per mm" in protocol_html(plate)
+    truth = _truth(plate)
+    img, _ = photograph(draw_plate(plate, truth), plate, px_per_mm=float(px))
+    meas = measure_plate(photo_from_array(img, transfer="linear"), plate)
+    assert np.isfinite(meas.floor_gray).all() and not meas.warnings
+    np.testing.assert_allclose(meas.floor_gray, truth, atol=FLOOR_TOL)
+
+
+def test_a_speck_on_a_floor_is_left_out_of_its_gray_and_spread(plate):
+    truth = _truth(plate)
+    img, m = photograph(draw_plate(plate, truth), plate)
+    img += np.random.default_rng(2).normal(0.0, NOISE_SIGMA, img.shape)  # sensor noise: a spread to judge by
+    big = max(plate.pockets, key=lambda p: (p.size_mm, -p.depth_mm))
+    x, y = big.center_mm
+    c = m @ np.array([x * DRAW_PX_PER_MM - 0.5, (plate.height_mm - y) * DRAW_PX_PER_MM - 0.5, 1.0])
+    col, row = np.round(c[:2] / c[2]).astype(int)
+    clean = measure_plate(photo_from_array(img, transfer="linear"), plate)
+    img[row, col] = SPECK  # a hot pixel at the floor's centre
+    meas = measure_plate(photo_from_array(img, transfer="linear"), plate)
+    assert meas.floor_pixels[big.index] == clean.floor_pixels[big.index]
+    assert meas.floor_gray[big.index] == pytest.approx(truth[big.index], abs=FLOOR_TOL)
+    assert meas.floor_spread[big.index] == pytest.approx(clean.floor_spread[big.index], abs=SPREAD_TOL)
+
+
+@pytest.mark.parametrize("option", [["--nozzle", "-0.4"], ["--layer-height", "nan"], ["--name", " "],
+                                    ["--seed", "-1"], ["--rays", "0"], ["--holdout", "1"]])
+def test_calibrate_cli_refuses_bad_options_before_any_work(tmp_path, capsys, option):
+    """Options a profile could not hold, or the fit could not use, exit 2 on one line, writing nothing."""
+    from protocols.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["calibrate", str(tmp_path / "a.tif"), "--plate", str(tmp_path / "plate.json"),
+              "--out", str(tmp_path / "p.toml"), *option])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert option[0] in err and len(err.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_calibrate_cli_json_is_strict_json_and_text_output_has_the_warnings(plate, tmp_path, capsys):
+    """--json stays valid JSON when a figure is undefined (no held-out pockets): null, not NaN."""
+    import json
+
+    from calib.plate import write_plate
+    from protocols.cli import main
+
+    write_plate(plate, tmp_path)
+    img, _ = photograph(draw_plate(plate, _truth(plate)), plate)
+    cv2.imwrite(str(tmp_path / "a.tif"), np.round(img * 65535).astype(np.uint16))
+    main(["calibrate", str(tmp_path / "a.tif"), "--plate", str(tmp_path / "plate.json"), "--out",
+          str(tmp_path / "p.toml"), "--transfer", "linear", "--rays", "16", "--methods", "gamma",
+          "--holdout", "0", "--json"])
+
+    def refuse(name):
+        raise AssertionError(f"{name} in --json output")
+
+    summary = json.loads(capsys.readouterr().out, parse_constant=refuse)
+    assert summary["heldout_rms"] is None
+    # without --json the photo's warnings are said too: at 8 px per mm the 0.6 mm pockets are left out
+    assert summary["photos"][0]["warnings"]
+    main(["calibrate", str(tmp_path / "a.tif"), "--plate", str(tmp_path / "plate.json"), "--out",
+          str(tmp_path / "q.toml"), "--transfer", "linear", "--rays", "16", "--methods", "gamma"])
+    lines = capsys.readouterr().out.splitlines()
+    assert f"warning: a.tif: {summary['photos'][0]['warnings'][0]}" in lines

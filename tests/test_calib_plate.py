@@ -81,10 +81,16 @@ def test_plate_json_round_trip_and_edits_refused(plate, tmp_path):
         plate_from_dict(dict(data, version=99))
     with pytest.raises(InputError, match="does not exist"):
         read_plate(tmp_path / "missing.json")
+    # the mesh passed where plate.json belongs: say what to pass, not a codec error
+    stl = tmp_path / "plate.stl"
+    stl.write_bytes(b"solid\x00\xbc\xff" * 20)
+    with pytest.raises(InputError, match="pass the plate.json written by `shadowqr plate`"):
+        read_plate(stl)
 
 
 @pytest.mark.parametrize("kwargs", [dict(sizes=()), dict(sizes=(1.0, -1.0)), dict(depths=(1.0, 1.0)),
-                                    dict(thickness=2.0), dict(sizes=(float("nan"),))])
+                                    dict(thickness=2.0), dict(sizes=(float("nan"),)),
+                                    dict(thickness="thick"), dict(thickness=[6.0])])
 def test_bad_layouts(kwargs):
     with pytest.raises(InputError):
         make_plate(**kwargs)
@@ -108,3 +114,40 @@ def test_plate_cli_writes_the_four_files(tmp_path, capsys):
         main(["plate", "--out", str(out), "--sizes", "1,x"])
     assert exc.value.code == 2
     assert main(["plate", "--out", str(tmp_path / "t"), "--thickness", "1"]) == 2
+
+
+def test_a_plate_json_with_a_wrong_thickness_is_an_input_error(plate, tmp_path):
+    """An edited plate.json (thickness not a number) is exit 2 with one line, no traceback."""
+    data = dict(plate_to_dict(plate), thickness_mm="5.5 mm")
+    with pytest.raises(InputError, match="thickness must be a number"):
+        plate_from_dict(data)
+    path = tmp_path / "plate.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(InputError, match="thickness must be a number"):
+        read_plate(path)
+    assert main(["calibrate", str(tmp_path / "a.tif"), "--plate", str(path), "--out", str(tmp_path / "p.toml")]) == 2
+
+
+def test_unwritable_out_is_exit_2_with_one_line(tmp_path, capsys):
+    """A --out under a file: one line on stderr naming the folder, no traceback, for plate and calibrate."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    assert main(["plate", "--out", str(blocker / "plate"), "--sizes", "1,2", "--depths", "0.5,1"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write the plate files" in err and len(err.strip().splitlines()) == 1
+    assert main(["plate", "--out", str(tmp_path / "p"), "--sizes", "1,2", "--depths", "0.5,1"]) == 0
+    capsys.readouterr()
+    assert main(["calibrate", str(tmp_path / "photo.tif"), "--plate", str(tmp_path / "p" / "plate.json"),
+                 "--out", str(blocker / "profile.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "is a file, not a folder" in err and len(err.strip().splitlines()) == 1
+
+
+def test_default_plot_path_on_a_photo_says_to_give_plot(tmp_path, capsys):
+    """photo.png calibrated to photo.toml: the default plot photo.png would replace the photo."""
+    photo = tmp_path / "photo.png"
+    photo.write_bytes(b"not read")
+    assert main(["calibrate", str(photo), "--plate", str(tmp_path / "plate.json"), "--out", str(tmp_path / "photo.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "give --plot another path" in err and len(err.strip().splitlines()) == 1
+    assert photo.read_bytes() == b"not read"

@@ -136,3 +136,35 @@ def test_profile_show_cli(tmp_path, capsys):
     assert main(["profile", "show", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "newer" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("changes,field", [
+    (dict(printer=Printer("mk4", -0.4, 0.2)), "printer.nozzle_mm"),
+    (dict(printer=Printer("mk4", 0.4, float("nan"))), "printer.layer_height_mm"),
+    (dict(name="  "), "name"),
+    (dict(albedo=1.5), "material.albedo"),
+])
+def test_write_profile_refuses_what_read_profile_would(tmp_path, changes, field):
+    """No profile is written that cannot be read back; an older one at the path is kept."""
+    path = tmp_path / "p.toml"
+    path.write_text("old")
+    with pytest.raises(ProfileError, match=field.replace(".", r"\.")):
+        write_profile(_profile(**changes), path)
+    assert path.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["p.toml"]
+
+
+def test_profile_show_prints_spline_knots_in_short(tmp_path, capsys):
+    curve = response_curve("spline", knots_irradiance=[0.0, 0.5, 1.0], knots_gray=[0.05, 0.123456789, 0.8])
+    path = write_profile(_profile(curve=curve), tmp_path / "s.toml")
+    assert main(["profile", "show", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "knots_irradiance=[0, 0.5, 1], knots_gray=[0.05, 0.123457, 0.8]" in out
+
+
+def test_write_profile_to_an_unwritable_path_is_an_input_error(tmp_path):
+    from sim.errors import InputError
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    with pytest.raises(InputError, match="cannot write profile"):
+        write_profile(_profile(), blocker / "p.toml")

@@ -154,7 +154,10 @@ def test_profile_predicts_the_sc_of_a_carved_code(calibrated):
 
 def test_bad_photos_exit_2_with_one_line(shots, capsys, tmp_path):
     folder, shot = shots
-    cv2.imwrite(str(tmp_path / "clipped.png"), (np.clip(shot.gray * 1.7, 0, 1) * 255).astype(np.uint8))
+    from sim.color import to_uint8_srgb
+
+    # over-exposed as a camera stores it: sRGB-encoded 8-bit, clipped at 255
+    cv2.imwrite(str(tmp_path / "clipped.png"), to_uint8_srgb(shot.gray * 1.7))
     cv2.imwrite(str(tmp_path / "empty.png"), np.full((200, 200), 30, np.uint8))
     other = make_plate(depths=DEFAULT_DEPTHS[:-1] + (4.2,))
     write_plate(other, tmp_path / "other")

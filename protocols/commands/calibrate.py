@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -35,7 +36,7 @@ from carve.files import atomic_write_bytes, check_not_input
 from sim.errors import InputError
 from sim.material import PLA_WHITE_ALBEDO
 
-__all__ = ["add_arguments", "run", "plot_fit"]
+__all__ = ["add_arguments", "run", "plot_fit", "plot_residuals"]
 
 
 def _bounces(text: str):
@@ -47,6 +48,65 @@ def _bounces(text: str):
         raise argparse.ArgumentTypeError(f"expected {CONVERGED!r} or an integer >= 0, got {text!r}") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"bounces must be >= 0, got {value}")
+    return value
+
+
+def _positive_mm(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a length in mm > 0, got {text!r}")
+    return value
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a share in [0, 1), got {text!r}")
+    return value
+
+
+def _name(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("the profile name must not be blank")
+    return text
+
+
+def _finite(value):
+    """JSON-safe: nan and inf (a fit that failed) become null, as JSON has neither."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
     return value
 
 
@@ -63,11 +123,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plate", required=True, help="plate.json of the photographed plate")
     parser.add_argument("--out", required=True, help="profile to write (.toml); the plot goes beside it (.png)")
     parser.add_argument("--plot", default=None, help="plot of the fit (default: --out with .png)")
-    parser.add_argument("--name", default=None, help="profile name (default: the --out file's stem)")
+    parser.add_argument("--name", type=_name, default=None, help="profile name (default: the --out file's stem)")
     about = parser.add_argument_group("what was printed and how it was lit")
     about.add_argument("--printer", default="", help="printer name")
-    about.add_argument("--nozzle", type=float, default=None, help="nozzle diameter, mm")
-    about.add_argument("--layer-height", type=float, default=None, help="layer height, mm")
+    about.add_argument("--nozzle", type=_positive_mm, default=None, help="nozzle diameter, mm")
+    about.add_argument("--layer-height", type=_positive_mm, default=None, help="layer height, mm")
     about.add_argument("--material", default="", help="material, e.g. PLA")
     about.add_argument("--colour", default="", help="colour, e.g. white")
     about.add_argument("--lighting", default="", help="the light the photos were taken under")
@@ -79,16 +139,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     model.add_argument("--methods", type=_methods, default=DEFAULT_METHODS, metavar="M,...",
                        help=f"models compared (default {','.join(DEFAULT_METHODS)}; of {','.join(FIT_METHODS)})")
     model.add_argument("--criterion", choices=CRITERIA, default=DEFAULT_CRITERION, help="model choice (default bic)")
-    model.add_argument("--holdout", type=float, default=HOLDOUT_FRACTION,
+    model.add_argument("--holdout", type=_fraction, default=HOLDOUT_FRACTION,
                        help=f"share of pockets held out (default {HOLDOUT_FRACTION})")
-    model.add_argument("--rays", type=int, default=IRRADIANCE_RAYS, help=f"paths per floor point (default {IRRADIANCE_RAYS})")
-    model.add_argument("--seed", type=int, default=0, help="seed of the hold-out and the rays (default 0)")
+    model.add_argument("--rays", type=_count, default=IRRADIANCE_RAYS, help=f"paths per floor point (default {IRRADIANCE_RAYS})")
+    model.add_argument("--seed", type=_seed, default=0, help="seed of the hold-out and the rays (default 0)")
     photo = parser.add_argument_group("photos")
     photo.add_argument("--transfer", choices=TRANSFERS, default="auto",
                        help="JPEG/PNG/TIFF values: auto (8/16-bit sRGB, float linear), srgb, linear")
     photo.add_argument("--white-reference", type=float, default=None,
                        help="scale grays so the flat margin reads this (default: keep the photo's level)")
     parser.add_argument("--json", action="store_true", help="print a machine-readable summary")
+
+
+def plot_residuals(E: np.ndarray, gray: np.ndarray, calibration) -> tuple[np.ndarray, np.ndarray]:
+    """Model - measured gray (linear) of the fitted and of the held-out pockets, as plotted.
+
+    The fitted ones against the final curve; the held-out ones against the chosen model
+    fitted without them (their prediction error, whose RMS is ``calibration.heldout_rms``),
+    not against the final curve, which was refitted on them too. Empty where no curve.
+    """
+    held = np.zeros(len(E), dtype=bool)
+    held[calibration.heldout] = True
+    curve = calibration.fit.curve
+    if curve is None:
+        return np.zeros(0), np.zeros(0)
+    chosen = next((c.curve for c in calibration.candidates
+                   if c.method == calibration.fit.method and c.curve is not None), curve)
+    return curve.gray(E[~held]) - gray[~held], chosen.gray(E[held]) - gray[held]
 
 
 def plot_fit(E: np.ndarray, gray: np.ndarray, calibration) -> bytes:
@@ -103,13 +180,14 @@ def plot_fit(E: np.ndarray, gray: np.ndarray, calibration) -> bytes:
     held = np.zeros(len(E), dtype=bool)
     held[calibration.heldout] = True
     ax.plot(E[~held], gray[~held], "o", ms=4, label="fitted pockets")
-    ax.plot(E[held], gray[held], "s", ms=5, mfc="none", label="held-out pockets")
+    ax.plot(E[held], gray[held], "s", ms=5, mfc="none", label="held-out pockets (predicted without them)")
     curve = calibration.fit.curve
     if curve is not None:
         grid = np.linspace(0.0, max(1.0, float(E.max())), 200)
         ax.plot(grid, curve.gray(grid), "-", label=f"{curve.method} ({calibration.criterion.upper()} choice)")
-        rax.plot(E[~held], curve.gray(E[~held]) - gray[~held], "o", ms=3)
-        rax.plot(E[held], curve.gray(E[held]) - gray[held], "s", ms=4, mfc="none")
+        fitted, predicted = plot_residuals(E, gray, calibration)
+        rax.plot(E[~held], fitted, "o", ms=3)
+        rax.plot(E[held], predicted, "s", ms=4, mfc="none")
     rax.axhline(0.0, color="k", lw=0.5)
     ax.set_ylabel("floor gray (linear)")
     ax.set_title(calibration.message, fontsize=8)
@@ -126,9 +204,24 @@ def run(args: argparse.Namespace) -> int:
     if out.suffix.lower() != ".toml":
         raise InputError(f"--out {out} must end in .toml (a profile file)")
     plot = Path(args.plot) if args.plot else out.with_suffix(".png")
+    if plot.resolve() == out.resolve():
+        raise InputError(f"--plot {plot} is the profile's own path; give the plot a .png path of its own")
     inputs = [*args.photos, args.plate]
     check_not_input(out, inputs)
-    check_not_input(plot, inputs)
+    try:
+        check_not_input(plot, inputs)
+    except InputError:
+        if args.plot:
+            raise
+        raise InputError(f"the plot's default path {plot} (--out with .png) is one of the photos; "
+                         "give --plot another path") from None
+    for target in (out, plot):  # before the work: a folder that cannot be made fails now
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:
+            raise InputError(f"cannot write {target}: {target.parent} is a file, not a folder") from None
+        except OSError as exc:
+            raise InputError(f"cannot write {target}: {exc.strerror or exc}; choose a path you can write to") from None
     if not (0 < args.albedo <= 1):
         raise InputError(f"--albedo must lie in (0, 1], got {args.albedo}")
     plate = read_plate(args.plate)
@@ -147,8 +240,10 @@ def run(args: argparse.Namespace) -> int:
         np.maximum(m.floor_spread / np.sqrt(m.floor_pixels), SIGMA_FLOOR)[np.isfinite(m.floor_gray)] * ref / m.white
         for m in measurements
     ])
+    # a pocket seen in several photos is held out of the fit in all of them, or in none
+    pockets = np.concatenate([np.flatnonzero(np.isfinite(m.floor_gray)) for m in measurements])
     calibration = calibrate_response(E, gray, methods=args.methods, criterion=args.criterion,
-                                     holdout_fraction=args.holdout, seed=args.seed, sigma=sigma)
+                                     holdout_fraction=args.holdout, seed=args.seed, sigma=sigma, groups=pockets)
     summary = {
         "ok": calibration.ok,
         "message": calibration.message,
@@ -173,11 +268,17 @@ def run(args: argparse.Namespace) -> int:
         summary["method"] = calibration.fit.method
         summary["params"] = calibration.fit.params
         summary["rms"] = calibration.fit.rms
-    written["plot"] = str(atomic_write_bytes(plot, plot_fit(E, gray, calibration)))
+    try:
+        written["plot"] = str(atomic_write_bytes(plot, plot_fit(E, gray, calibration)))
+    except OSError as exc:
+        raise InputError(f"cannot write the plot {plot}: {exc.strerror or exc}") from None
     summary["files"] = written
     if args.json:
-        sys.stdout.write(json.dumps(summary, indent=2, default=lambda v: None if v is None else float(v)) + "\n")
+        sys.stdout.write(json.dumps(_finite(summary), indent=2, allow_nan=False) + "\n")
     else:
+        for m in measurements:  # what --json lists per photo, said here too
+            for warning in m.warnings:
+                sys.stdout.write(f"warning: {Path(m.path).name if m.path else 'photo'}: {warning}\n")
         sys.stdout.write(f"{'ok' if calibration.ok else 'NOT OK'}: {calibration.message}; "
                          f"wrote {', '.join(written.values())}\n")
     return 0 if calibration.ok else 1

@@ -23,6 +23,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     show.add_argument("--json", action="store_true", help="print the profile as JSON")
 
 
+def _number(value) -> str:
+    """A parameter for people: 6 significant digits, lists (spline knots) item by item."""
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(f"{v:.6g}" for v in value) + "]"
+    return f"{value:.6g}"
+
+
 def describe(profile) -> str:
     """Human-readable lines about ``profile``."""
     lines = [
@@ -30,7 +37,7 @@ def describe(profile) -> str:
         f"material  {profile.material_name or '-'} {profile.colour or ''}".rstrip(),
         f"albedo    {profile.albedo:g}   bounces {CONVERGED if profile.bounces is None else profile.bounces}",
         f"response  {profile.curve.method}: "
-        + ", ".join(f"{k}={v}" if isinstance(v, list) else f"{k}={v:.6g}" for k, v in profile.curve.params.items()),
+        + ", ".join(f"{k}={_number(v)}" for k, v in profile.curve.params.items()),
     ]
     if profile.fit is not None:
         f = profile.fit

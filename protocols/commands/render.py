@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from carve.files import atomic_write_bytes, check_not_input
+from carve.files import atomic_write_bytes, check_not_input, png_bytes
 from carve.mesh import load_mesh
 from protocols.commands.options import vector3
 from sim.camera import Camera
@@ -165,15 +165,6 @@ def default_camera(
                              fov_deg=fov_deg, resolution=size)
 
 
-def _png_bytes(image: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", image)
-    if not ok:  # pragma: no cover - cv2 encodes any uint8 gray image
-        raise InputError("could not encode the image as PNG")
-    return buf.tobytes()
-
-
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix.lower() != ".png":
@@ -199,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
         supersample=args.supersample, n_rays=args.rays, bounces=args.bounces, noise_sigma=args.noise,
         blur_sigma_px=args.blur, background=args.background, seed=args.seed, spp=args.spp,
     )
-    atomic_write_bytes(out, _png_bytes(result.to_uint8()))
+    atomic_write_bytes(out, png_bytes(result.to_uint8()))
     summary = {
         "out": str(out),
         "mesh": str(args.mesh),

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from carve.files import atomic_write_bytes, check_not_input
+from carve.files import atomic_write_bytes, check_not_input, png_bytes
 from protocols.validate import (
     DEFAULT_GRAY,
     DEFAULT_RETRIES,
@@ -94,15 +94,6 @@ def _line(v: Validation) -> str:
     return f"{head}; " + ", ".join(parts)
 
 
-def _png(rgb: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))
-    if not ok:  # pragma: no cover - cv2 encodes any uint8 image
-        raise InputError("could not encode the annotation as PNG")
-    return buf.tobytes()
-
-
 def run(args: argparse.Namespace) -> int:
     decoders = None
     if args.decoders is not None:
@@ -130,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
                     stem = f"{stem}-{len(results) + 1}"
                 target = out_dir / (stem + ANNOTATION_SUFFIX)
                 check_not_input(target, paths)
-                atomic_write_bytes(target, _png(picture))
+                atomic_write_bytes(target, png_bytes(picture))
                 record["annotation"] = str(target)
             else:
                 record["annotation"] = None
