@@ -32,7 +32,7 @@ from sim.color import srgb_encode
 from sim.errors import InputError
 from sim.irradiance import irradiance as sim_irradiance
 from sim.material import ResponseCurve, response_curve
-from sim.validation import check_positive_int, validate_method
+from sim.validation import check_positive_int, check_seed, validate_method
 
 __all__ = [
     "FIT_METHODS",
@@ -374,12 +374,6 @@ def _covariance(method, model, result, values):
     return tuple(f"knots_gray[{i}]" for i in range(k)), jac @ cov @ jac.T
 
 
-def _check_seed(seed) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InputError(f"seed must be an integer >= 0, got {seed!r}")
-    return int(seed)
-
-
 def _as_groups(groups, n: int) -> np.ndarray:
     if groups is None:
         return np.arange(n)
@@ -416,7 +410,7 @@ def holdout_split(
         ``fraction`` outside [0, 1), a seed that is not an integer >= 0, bad ``groups``.
     """
     E = np.asarray(irradiance, dtype=np.float64)
-    seed = _check_seed(seed)
+    seed = check_seed(seed)
     if not 0.0 <= fraction < 1.0:
         raise InputError(f"holdout fraction must lie in [0, 1), got {fraction!r}")
     n = len(E)
@@ -553,7 +547,7 @@ def pocket_irradiance(
     from calib.plate import FLOOR_INNER_FRACTION, plate_mesh
 
     samples = check_positive_int(samples, "samples")
-    seed = _check_seed(seed)
+    seed = check_seed(seed)
     if mesh is None:
         mesh = plate_mesh(plate)
     t = (np.arange(samples) + 0.5) / samples - 0.5  # cell centres in [-0.5, 0.5]

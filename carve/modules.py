@@ -47,7 +47,7 @@ import numpy as np
 from carve.qr import N_MASKS, QRSymbol, with_codewords
 from carve.rs import ec_bit_basis
 from sim.errors import InputError
-from sim.validation import check_positive_int, validate_method
+from sim.validation import check_nonnegative_int, check_positive_int, check_seed, validate_method
 
 __all__ = [
     "DEFAULT_LAM",
@@ -810,10 +810,8 @@ def optimize(
     lam = float(lam)
     if not 0.0 <= lam <= 1.0:
         raise InputError(f"lam must lie in [0, 1], got {lam}")
-    if isinstance(reserve, bool) or not isinstance(reserve, (int, np.integer)) or reserve < 0:
-        raise InputError(f"reserve must be an integer >= 0 codewords, got {reserve!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InputError(f"seed must be an integer >= 0, got {seed!r}")
+    check_nonnegative_int(reserve, "reserve (codewords)")
+    check_seed(seed)
     if isinstance(steps, str):
         steps = (steps,)
     for s in steps:

@@ -15,6 +15,7 @@ from carve.mesh import from_manifold, to_manifold
 from sim.errors import InputError
 
 __all__ = [
+    "connector_volume",
     "Pocket",
     "pocketed_plate",
     "subtract_boxes",
@@ -175,6 +176,25 @@ def module_pocket_plate(
     if cutters:
         body = body - manifold3d.Manifold.batch_boolean(cutters, manifold3d.OpType.Add)
     return from_manifold(body.scale((module_size, module_size, 1.0)))
+
+
+def connector_volume(depths: np.ndarray, module_size: float) -> float:
+    """Volume (mm^3) that the pinch connectors of :func:`module_pocket_plate` remove
+    beyond the pockets: in each corner quadrant, the column below that cell's own floor.
+
+    Parameters
+    ----------
+    depths : (h, w) float, mm
+    module_size : float, mm
+    """
+    depths = np.asarray(depths, dtype=np.float64)
+    side = CONNECTOR_HALF_WIDTH_MODULES * module_size
+    total = 0.0
+    for i, j, depth in _pinches(depths):
+        reach = depth + CONNECTOR_EXTRA_DEPTH_MM
+        cells = depths[i - 1 : i + 1, j - 1 : j + 1].ravel()
+        total += side * side * float(np.clip(reach - cells, 0.0, None).sum())
+    return total
 
 
 def grid_corner_depths(mesh: trimesh.Trimesh, placement, modules: int) -> np.ndarray:

@@ -31,7 +31,6 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
 
 from carve.files import atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input, png_bytes
 from sim.errors import InputError, ShadowQRError

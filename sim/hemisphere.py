@@ -12,20 +12,12 @@ from functools import lru_cache
 
 import numpy as np
 
-from sim.validation import as_unit_vectors, check_positive_int
+from sim.validation import as_unit_vectors, check_positive_int, check_seed
 
 __all__ = ["cosine_directions", "sphere_directions", "tangent_frames", "to_world", "R2_GENERATOR"]
 
 #: Plastic number: the R2 low-discrepancy sequence steps by (1/g, 1/g^2) in the unit square.
 R2_GENERATOR = 1.32471795724474602596
-
-
-def _check_seed(seed) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        from sim.errors import InputError
-
-        raise InputError(f"seed must be an integer >= 0, got {seed!r}")
-    return int(seed)
 
 
 @lru_cache(maxsize=64)
@@ -71,7 +63,7 @@ def cosine_directions(n_rays: int, seed: int = 0) -> np.ndarray:
     >>> d.shape, bool(abs(d[:, 2].mean() - 2 / 3) < 0.01)
     ((256, 3), True)
     """
-    return _cosine_directions(check_positive_int(n_rays, "n_rays"), _check_seed(seed))
+    return _cosine_directions(check_positive_int(n_rays, "n_rays"), check_seed(seed))
 
 
 @lru_cache(maxsize=1024)
@@ -115,7 +107,7 @@ def sphere_directions(n_rays: int, seed: int = 0, stream: int = 1) -> np.ndarray
         from sim.errors import InputError
 
         raise InputError(f"stream must be an integer >= 1, got {stream!r}")
-    return _sphere_directions(check_positive_int(n_rays, "n_rays"), _check_seed(seed), int(stream))
+    return _sphere_directions(check_positive_int(n_rays, "n_rays"), check_seed(seed), int(stream))
 
 
 def tangent_frames(normals) -> np.ndarray:

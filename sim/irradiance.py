@@ -34,7 +34,7 @@ import numpy as np
 from sim.errors import InputError
 from sim.hemisphere import cosine_directions, sphere_directions, tangent_frames
 from sim.rays import RayEngine, engine_for, parallel_map
-from sim.validation import as_points, as_unit_vectors, check_mesh, check_positive_int
+from sim.validation import as_points, as_unit_vectors, check_mesh, check_positive_int, check_seed
 
 __all__ = [
     "DEFAULT_N_RAYS",
@@ -60,12 +60,6 @@ CONVERGED_MAX_BOUNCES = 1000
 RAYS_PER_TASK = 1 << 18
 
 
-def _check_seed(seed) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InputError(f"seed must be an integer >= 0, got {seed!r}")
-    return int(seed)
-
-
 def _check_albedo(albedo) -> float:
     try:
         value = float(albedo)
@@ -88,7 +82,7 @@ def _prepare(mesh, points, normals, n_rays, seed):
     check_mesh(mesh)
     pts = as_points(points, "points")
     nrm = as_unit_vectors(normals, len(pts), "normals")
-    return pts, nrm, check_positive_int(n_rays, "n_rays"), _check_seed(seed)
+    return pts, nrm, check_positive_int(n_rays, "n_rays"), check_seed(seed)
 
 
 def _chunks(n_points: int, n_rays: int) -> list[slice]:

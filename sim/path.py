@@ -38,7 +38,7 @@ import numpy as np
 
 from sim.camera import Camera
 from sim.errors import BackendUnavailable, InputError
-from sim.validation import check_mesh, check_positive_int
+from sim.validation import check_mesh, check_positive_int, check_seed
 
 if TYPE_CHECKING:  # pragma: no cover
     import trimesh
@@ -260,9 +260,7 @@ def path_radiance(
     start = time.perf_counter()
     mi = load_mitsuba()
     scene = mitsuba_scene(mesh, camera, albedo=albedo, ambient=ambient, light=light, bounces=bounces, spp=spp)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InputError(f"seed must be an integer >= 0, got {seed!r}")
-    image = np.array(mi.render(scene, spp=int(spp), seed=int(seed)), dtype=np.float32)
+    image = np.array(mi.render(scene, spp=int(spp), seed=check_seed(seed)), dtype=np.float32)
     image = image.reshape(camera.height_px, camera.width_px, -1)
     return PathRadiance(
         radiance=np.ascontiguousarray(image[..., 0]),

@@ -38,7 +38,7 @@ from sim.irradiance import irradiance
 from sim.material import DEFAULT_MATERIAL, Material, get_material
 from sim.path import path_radiance
 from sim.rays import engine_for
-from sim.validation import check_mesh, check_positive_int, validate_method
+from sim.validation import check_mesh, check_positive_int, check_seed, validate_method
 
 if TYPE_CHECKING:  # pragma: no cover
     import trimesh
@@ -351,9 +351,7 @@ def render(
     supersample = check_positive_int(supersample, "supersample")
     n_rays = check_positive_int(n_rays, "n_rays")
     spp = check_positive_int(spp, "spp")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InputError(f"seed must be an integer >= 0, got {seed!r}")
-    seed = int(seed)
+    seed = check_seed(seed)
 
     shaded = RENDER_ENGINES[engine](
         mesh, camera, material=mat, ambient=ambient, light=light, bounces=bounces,

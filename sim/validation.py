@@ -16,6 +16,8 @@ __all__ = [
     "check_mesh",
     "validate_method",
     "check_positive_int",
+    "check_nonnegative_int",
+    "check_seed",
 ]
 
 #: A direction whose length is within this of 1 is kept as given (exact round trips).
@@ -97,3 +99,15 @@ def check_positive_int(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise InputError(f"{name} must be an integer >= 1, got {value!r}")
     return int(value)
+
+
+def check_nonnegative_int(value, name: str) -> int:
+    """Return ``value`` as an int >= 0, or raise naming the argument."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise InputError(f"{name} must be an integer >= 0, got {value!r}")
+    return int(value)
+
+
+def check_seed(seed, name: str = "seed") -> int:
+    """Return a random seed as an int >= 0, or raise naming the argument."""
+    return check_nonnegative_int(seed, name)

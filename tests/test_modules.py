@@ -15,6 +15,7 @@ from carve.modules import (
     module_energy,
     optimize,
 )
+from carve.pockets import connector_volume
 from carve.qr import ECC_LEVELS, encode, read_codewords, to_image
 from sim.errors import InputError
 
@@ -177,6 +178,7 @@ def test_ao_plate_is_watertight_with_exact_pockets():
     side = (21 + 2 * model.border) * 1.2
     full = side * side * (model.depth + model.floor)
     removed = int(sym.matrix.sum()) * 1.2 * 1.2 * model.depth
+    removed += connector_volume(sym.matrix * model.depth, 1.2)  # joins at diagonal contacts
     assert mesh.volume == pytest.approx(full - removed, rel=VOLUME_RTOL)
 
 

@@ -9,10 +9,9 @@ import trimesh
 from carve.mesh import load_mesh, to_manifold
 from carve.export import export_mesh
 from carve.pockets import (
-    CONNECTOR_EXTRA_DEPTH_MM,
-    CONNECTOR_HALF_WIDTH_MODULES,
     Pocket,
     _pinches,
+    connector_volume,
     module_pocket_plate,
     pocketed_plate,
 )
@@ -33,18 +32,6 @@ def test_pocketed_plate_removes_exact_volume():
     np.testing.assert_allclose(mesh.bounds, [[0, 0, 0], [10, 10, 3]])
 
 
-def _connector_volume(depths, module_size):
-    """Volume (mm^3) the pinch connectors remove beyond the pockets: per corner quadrant,
-    the column below that cell's own floor."""
-    side = CONNECTOR_HALF_WIDTH_MODULES * module_size
-    total = 0.0
-    for i, j, depth in _pinches(depths):
-        reach = depth + CONNECTOR_EXTRA_DEPTH_MM
-        for cell in depths[i - 1 : i + 1, j - 1 : j + 1].ravel():
-            total += side * side * max(0.0, reach - cell)
-    return total
-
-
 def test_module_plate_adjacent_modules_leave_no_slivers(tmp_path):
     rng = np.random.default_rng(0)
     depths = np.where(rng.random((21, 21)) < 0.5, rng.uniform(0.2, 2.0, (21, 21)), 0.0)
@@ -53,7 +40,7 @@ def test_module_plate_adjacent_modules_leave_no_slivers(tmp_path):
     assert mesh.is_watertight
     assert mesh.body_count == 1
     side = (21 + 8) * 1.2
-    expected = side * side * 3.0 - depths.sum() * 1.2 * 1.2 - _connector_volume(depths, 1.2)
+    expected = side * side * 3.0 - depths.sum() * 1.2 * 1.2 - connector_volume(depths, 1.2)
     assert mesh.volume == pytest.approx(expected, rel=VOLUME_RTOL)
     np.testing.assert_allclose(mesh.bounds, [[0, 0, 0], [side, side, 3.0]], atol=1e-9)
     # a file merges vertices by position: diagonal contacts must not pinch the solid there

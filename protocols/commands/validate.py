@@ -14,7 +14,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 
 from carve.files import atomic_write_bytes, check_not_input, png_bytes
 from protocols.validate import (
