@@ -76,7 +76,7 @@ from carve.qr import (
     read_codewords,
     with_codewords,
 )
-from carve.rs import gf_mul
+from carve.rs import rs_correct
 from protocols.decoders import (
     DECODERS,
     DecodeResult,
@@ -118,7 +118,6 @@ __all__ = [
     "refine_corners",
     "rectify_symbol",
     "read_format",
-    "rs_correct",
     "unused_error_correction",
     "grade_uec",
     "cell_contrast",
@@ -943,120 +942,6 @@ def read_format(matrix: np.ndarray, version: int) -> tuple[str, int, int]:
             if best is None or dist < best[2]:
                 best = (ecc, mask, dist)
     return best
-
-
-@lru_cache(maxsize=1)
-def _gf_tables() -> tuple[tuple[int, ...], tuple[int, ...]]:
-    exp, log = [0] * 512, [0] * 256
-    x = 1
-    for i in range(255):
-        exp[i] = x
-        log[x] = i
-        x = gf_mul(x, 2)
-    exp[255:510] = exp[:255]
-    return tuple(exp), tuple(log)
-
-
-def rs_correct(block: Sequence[int], n_ec: int, protection: int = 0) -> tuple[np.ndarray | None, int]:
-    """Correct one QR Reed-Solomon block (Berlekamp-Massey, Chien search, Forney).
-
-    Parameters
-    ----------
-    block : (n,) int in [0, 255]
-        The block's codewords as read, data then EC (first codeword = highest power).
-    n_ec : int
-        EC codewords of the block (generator roots alpha^0 .. alpha^(n_ec - 1)).
-    protection : int
-        Misdecode-protection codewords p: at most (n_ec - p) // 2 errors are corrected.
-
-    Returns
-    -------
-    corrected : (n,) uint8 or None
-        None when the block is beyond correction.
-    errors : int
-        Erroneous codewords corrected; -1 when beyond correction.
-
-    Examples
-    --------
-    >>> from carve.rs import ec_codewords
-    >>> data = np.arange(1, 14)
-    >>> word = np.r_[data, ec_codewords(data, 13)]
-    >>> word[[0, 5]] ^= 0x5A
-    >>> fixed, t = rs_correct(word, 13)
-    >>> t, bool(np.all(fixed[:13] == data))
-    (2, True)
-    """
-    exp, log = _gf_tables()
-
-    def mul(a, b):
-        return 0 if a == 0 or b == 0 else exp[log[a] + log[b]]
-
-    def inv(a):
-        return exp[255 - log[a]]
-
-    def poly_eval(coeffs_low_first, x):
-        y = 0
-        for c in reversed(coeffs_low_first):
-            y = mul(y, x) ^ c
-        return y
-
-    r = [int(c) for c in block]
-    n = len(r)
-    synd = []
-    for j in range(n_ec):
-        s, a = 0, exp[j]
-        for c in r:  # Horner from the highest power
-            s = mul(s, a) ^ c
-        synd.append(s)
-    if not any(synd):
-        return np.asarray(r, dtype=np.uint8), 0
-    # Berlekamp-Massey: error locator lam (lowest degree first)
-    lam, prev, length, m, b = [1], [1], 0, 1, 1
-    for k in range(n_ec):
-        d = synd[k]
-        for i in range(1, length + 1):
-            if i < len(lam):
-                d ^= mul(lam[i], synd[k - i])
-        if d == 0:
-            m += 1
-            continue
-        coef = mul(d, inv(b))
-        shifted = [0] * m + [mul(coef, c) for c in prev]
-        new = [(lam[i] if i < len(lam) else 0) ^ (shifted[i] if i < len(shifted) else 0)
-               for i in range(max(len(lam), len(shifted)))]
-        if 2 * length <= k:
-            prev, length, b, m = lam, k + 1 - length, d, 1
-        else:
-            m += 1
-        lam = new
-    while len(lam) > 1 and lam[-1] == 0:
-        lam.pop()
-    if length != len(lam) - 1 or 2 * length > n_ec - protection:
-        return None, -1
-    # Chien search over the block's positions: codeword i has locator X = alpha^(n-1-i)
-    positions = [i for i in range(n) if poly_eval(lam, exp[(255 - (n - 1 - i)) % 255]) == 0]
-    if len(positions) != length:
-        return None, -1
-    omega = [0] * n_ec
-    for i, s in enumerate(synd):
-        for j, l in enumerate(lam):
-            if i + j < n_ec:
-                omega[i + j] ^= mul(s, l)
-    dlam = [lam[k] if k % 2 == 1 else 0 for k in range(1, len(lam))]  # formal derivative
-    for i in positions:
-        x = exp[(n - 1 - i) % 255]
-        x_inv = inv(x)
-        denom = poly_eval(dlam, x_inv)
-        if denom == 0:
-            return None, -1
-        r[i] ^= mul(x, mul(poly_eval(omega, x_inv), inv(denom)))
-    for j in range(n_ec):  # the corrected word must be a codeword
-        s, a = 0, exp[j]
-        for c in r:
-            s = mul(s, a) ^ c
-        if s:
-            return None, -1
-    return np.asarray(r, dtype=np.uint8), length
 
 
 def unused_error_correction(block_errors: Sequence[int], version: int, ecc: str) -> float:

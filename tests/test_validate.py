@@ -10,7 +10,7 @@ import pytest
 import segno
 
 from carve.qr import encode, to_image
-from carve.rs import ec_codewords
+from carve.rs import ec_codewords, rs_correct
 from protocols.cli import main
 from protocols.decoders import available_decoders
 from protocols.validate import (
@@ -24,7 +24,6 @@ from protocols.validate import (
     grade_cell_contrast,
     grade_uec,
     preprocess,
-    rs_correct,
     unused_error_correction,
     validate,
 )
