@@ -36,6 +36,8 @@ __all__ = [
     "RANGE_TOLERANCE",
     "srgb_encode",
     "srgb_decode",
+    "srgb_encode_unbounded",
+    "srgb_decode_unbounded",
     "to_uint8_srgb",
     "from_uint8_srgb",
     "luminance",
@@ -72,13 +74,14 @@ def _as_unit_range(values: ArrayLike, name: str) -> np.ndarray:
     return np.clip(arr, 0.0, 1.0)
 
 
-def _encode(linear: np.ndarray) -> np.ndarray:
-    """sRGB encoding of float64 values, no checks; the formula continued outside [0, 1]."""
+def srgb_encode_unbounded(linear: np.ndarray) -> np.ndarray:
+    """sRGB encoding of float64 values, no checks; the formula continued outside [0, 1]
+    (for response curves whose gray exceeds 1 under direct light)."""
     power = (1.0 + SRGB_OFFSET) * np.abs(linear) ** (1.0 / SRGB_GAMMA) - SRGB_OFFSET
     return np.where(linear <= SRGB_LINEAR_THRESHOLD, linear * SRGB_LINEAR_SLOPE, power)
 
 
-def _decode(encoded: np.ndarray) -> np.ndarray:
+def srgb_decode_unbounded(encoded: np.ndarray) -> np.ndarray:
     """sRGB decoding of float64 values, no checks; the formula continued outside [0, 1]."""
     power = ((np.abs(encoded) + SRGB_OFFSET) / (1.0 + SRGB_OFFSET)) ** SRGB_GAMMA
     return np.where(encoded <= SRGB_ENCODED_THRESHOLD, encoded / SRGB_LINEAR_SLOPE, power)
@@ -108,7 +111,7 @@ def srgb_encode(linear: ArrayLike) -> np.ndarray:
     [0.0, 0.4613561295, 1.0]
     """
     arr = _as_unit_range(linear, "linear")
-    return _encode(arr)[()]
+    return srgb_encode_unbounded(arr)[()]
 
 
 def srgb_decode(encoded: ArrayLike) -> np.ndarray:
@@ -136,7 +139,7 @@ def srgb_decode(encoded: ArrayLike) -> np.ndarray:
     0.214041
     """
     arr = _as_unit_range(encoded, "encoded")
-    return _decode(arr)[()]
+    return srgb_decode_unbounded(arr)[()]
 
 
 def to_uint8_srgb(linear: ArrayLike) -> np.ndarray:
@@ -164,7 +167,7 @@ def to_uint8_srgb(linear: ArrayLike) -> np.ndarray:
     arr = np.asarray(linear, dtype=np.float64)
     if not np.all(np.isfinite(arr)):
         raise InputError("linear contains nan or inf values; an image needs finite values")
-    encoded = _encode(np.clip(arr, 0.0, 1.0))
+    encoded = srgb_encode_unbounded(np.clip(arr, 0.0, 1.0))
     return np.rint(encoded * 255.0).astype(np.uint8)
 
 
@@ -197,7 +200,7 @@ def from_uint8_srgb(encoded: ArrayLike) -> np.ndarray:
         raise InputError(
             f"encoded must lie in [0, 255], got values in [{arr.min()}, {arr.max()}]"
         )
-    return _decode(arr.astype(np.float64) / 255.0)[()]
+    return srgb_decode_unbounded(arr.astype(np.float64) / 255.0)[()]
 
 
 def luminance(rgb: ArrayLike) -> np.ndarray:

@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.interpolate import PchipInterpolator
 
-from sim.color import _decode, _encode
+from sim.color import srgb_decode_unbounded, srgb_encode_unbounded
 from sim.errors import InputError, ProfileError
 from sim.validation import validate_method
 
@@ -338,7 +338,7 @@ class EncodedGammaCurve:
         -------
         (...) float64, linear gray (not clipped)
         """
-        return _decode(np.asarray(self.encoded(E)))[()]
+        return srgb_decode_unbounded(np.asarray(self.encoded(E)))[()]
 
     def irradiance(self, gray: ArrayLike, *, clip: bool = False) -> np.ndarray:
         """Irradiance that gives linear ``gray``: the inverse of :meth:`gray`.
@@ -354,8 +354,8 @@ class EncodedGammaCurve:
         (...) float64 >= 0, relative to open sky
         """
         g = _as_gray(gray)
-        _check_reachable(g, float(_decode(np.float64(self.b))), clip)
-        encoded = _encode(g)
+        _check_reachable(g, float(srgb_decode_unbounded(np.float64(self.b))), clip)
+        encoded = srgb_encode_unbounded(g)
         return ((np.maximum(encoded - self.b, 0.0) / self.a) ** (1.0 / self.gamma))[()]
 
 
