@@ -58,6 +58,10 @@ def main(argv: list[str] | None = None) -> int:
     except ShadowQRError as exc:
         sys.stderr.write(f"shadowqr {args.command}: {exc}\n")
         return EXIT_BAD_INPUT
+    except OSError as exc:  # a file that cannot be read or written: the user's to fix
+        where = f" {exc.filename}" if exc.filename else ""
+        sys.stderr.write(f"shadowqr {args.command}: cannot read or write{where}: {exc.strerror or exc}\n")
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         sys.stderr.write(f"shadowqr {args.command}: interrupted\n")
         return 130

@@ -37,3 +37,17 @@ def test_project_errors_are_one_line_without_traceback(tmp_path):
     assert len(lines) == 1 and "not found" in lines[0]
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "x.png").exists()
+
+
+def test_an_unwritable_output_is_one_line_and_exit_2(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    plate = tmp_path / "plate.stl"
+    from carve.export import export_mesh
+    from carve.pockets import pocketed_plate
+
+    export_mesh(pocketed_plate(10, 10, 2), plate)
+    code = main(["render", str(plate), "--out", str(blocker / "x.png"), "--size", "16x16", "--rays", "4"])
+    assert code == EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot" in err[0]

@@ -40,3 +40,11 @@ def test_png_bytes_round_trip_keeps_rgb_order():
     assert np.array_equal(cv2.imdecode(np.frombuffer(png_bytes(gray), np.uint8), cv2.IMREAD_UNCHANGED), gray)
     with pytest.raises(InputError):
         png_bytes(np.zeros((4, 5)))
+
+
+def test_json_is_strict(tmp_path):
+    import json
+
+    path = atomic_write_json(tmp_path / "r.json", {"sc": float("nan"), "rows": [1.0, float("inf")], "ok": True})
+    assert json.loads(path.read_text()) == {"sc": None, "rows": [1.0, None], "ok": True}
+    assert "NaN" not in path.read_text()
