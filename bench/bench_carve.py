@@ -19,7 +19,12 @@ Times are wall seconds on this machine (uniform rows: the whole bisection); the 
 The default runs ``pla-white-measured`` with the ``paper`` target; ``--full`` adds
 ``lambertian-0.87`` (the physics of the path renders), whose optimized carve is also rendered
 at tilts 0 and 20 degrees with sensor noise of three seeds; that takes ten minutes more
-(its uniform bisections trace converged bounces in deep pockets).
+(its uniform bisections trace converged bounces in deep pockets). The bunny's region is
+far from flat (its sample points stray up to about 10 mm from their best plane along the
+view direction): seen 20 degrees off it, the code bends by almost three modules, which no
+homography-fitting decoder undoes, whatever the depths (:class:`carve.carving.PlaneDeviation`);
+the table prints that bend beside the tilted decodes, and ``--full`` carves the same code with
+the same material on a flat plate (``FLAT_PLATE_MM``) as the control, rendered likewise.
 """
 
 from __future__ import annotations
@@ -50,6 +55,8 @@ TILTS_DEG = (0.0, 20.0)
 NOISE_SEEDS = (0, 1, 2)
 NOISE_SIGMA = 0.01
 PAPER = {"uniform": 8.16, "uniform+modules": 5.44, "optimized": 1.86}
+#: --full: the flat control, a plate (width, height, thickness in mm) with the code in its middle.
+FLAT_PLATE_MM = (60.0, 60.0, 10.0)
 
 
 def bunny(path: Path = BUNNY):
@@ -99,6 +106,25 @@ def _final_check(result, *, tilt_deg: float = 0.0, noise_sigma: float = 0.0, see
     return time.perf_counter() - t, sc_path, rms, readers
 
 
+def _robustness(result) -> None:
+    """Print the decoders that read tilted, noisy path renders of ``result``."""
+    for tilt in TILTS_DEG:
+        for noise_seed in NOISE_SEEDS:
+            _s, _sc, _rms, who = _final_check(result, tilt_deg=tilt, noise_sigma=NOISE_SIGMA, seed=noise_seed)
+            print(f"    tilt {tilt:4.0f} deg, noise {NOISE_SIGMA:g} seed {noise_seed}: "
+                  f"{len(who)} decoders ({', '.join(who) or 'none'})", flush=True)
+
+
+def _flat_control(material, target):
+    """The bench's code, optimized, on a flat plate (:data:`FLAT_PLATE_MM`)."""
+    from carve.pockets import pocketed_plate
+
+    w, h, t = FLAT_PLATE_MM
+    plate = pocketed_plate(w, h, t)
+    placement = placement_for(plate, (w / 2.0, h / 2.0, t), module_size=MODULE_MM)
+    return carve(plate, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC)
+
+
 def run(full: bool = False) -> list[dict]:
     """Print the table; return its rows (one dict a carve)."""
     if not BUNNY.is_file():
@@ -108,6 +134,12 @@ def run(full: bool = False) -> list[dict]:
     placement = bunny_placement(mesh)
     print(f"bunny {BUNNY_LENGTH_MM:g} mm long, {len(mesh.faces)} faces; code V{VERSION}-{ECC}, {MODULE_MM} mm "
           f"modules at {np.round(placement.point, 1).tolist()} looking along {np.round(placement.d, 2).tolist()}")
+    from carve.carving import plane_deviation
+    from carve.surface import project_grid
+
+    dev = plane_deviation(project_grid(mesh, placement, 4 * VERSION + 17))
+    print(f"region off its best plane along d: RMS {dev.rms_mm:.2f} mm, peak-to-peak {dev.peak_mm:.2f} mm "
+          f"(bend seen {TILTS_DEG[-1]:g} deg off d: {dev.bend_modules(TILTS_DEG[-1]):.1f} modules)")
     print(f"{'material':20s} {'carve':16s} {'met':>5s} {'mean mm':>8s} {'code mm':>8s} {'paper':>6s} "
           f"{'SC sim':>7s} {'SC path':>7s} {'RMS':>6s} {'s':>6s}  read by", flush=True)
     rows = []
@@ -140,11 +172,12 @@ def run(full: bool = False) -> list[dict]:
                   seconds=carve_s + render_s, sc=res.sc_simulated, readers=readers, sc_path=sc_path, rms=rms))
         if full and material == "lambertian-0.87":
             print("  robustness of the optimized carve (path renders, converged bounces):", flush=True)
-            for tilt in TILTS_DEG:
-                for noise_seed in NOISE_SEEDS:
-                    _s, _sc, _rms, who = _final_check(res, tilt_deg=tilt, noise_sigma=NOISE_SIGMA, seed=noise_seed)
-                    print(f"    tilt {tilt:4.0f} deg, noise {NOISE_SIGMA:g} seed {noise_seed}: "
-                          f"{len(who)} decoders ({', '.join(who) or 'none'})", flush=True)
+            _robustness(res)
+            plate = _flat_control(material, target)
+            print(f"  flat control, the same code on a {FLAT_PLATE_MM[0]:g} x {FLAT_PLATE_MM[1]:g} x "
+                  f"{FLAT_PLATE_MM[2]:g} mm plate: met {plate.meets_target}, mean {plate.mean_depth_mm:.2f} mm "
+                  f"(code area {plate.mean_depth_code_mm:.2f} mm), SC sim {plate.sc_simulated:.3f}", flush=True)
+            _robustness(plate)
         print(f"  optimized: depth loop {res.timings_s['depths']:.1f} s ({len(res.depth.iterations)} iterations), "
               f"final render + decode {render_s:.1f} s", flush=True)
     return rows

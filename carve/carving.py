@@ -51,7 +51,10 @@ __all__ = [
     "DEFAULT_ECC",
     "RENDER_PX_PER_MODULE",
     "CAMERA_STANDOFF_MM",
+    "CAMERA_MARGIN_MODULES",
     "CarveResult",
+    "PlaneDeviation",
+    "plane_deviation",
     "check_closed",
     "carve",
     "camera_along",
@@ -63,6 +66,65 @@ DEFAULT_ECC = "M"
 RENDER_PX_PER_MODULE = 8
 #: The orthographic camera stands this far (mm) in front of the nearest vertex along -d.
 CAMERA_STANDOFF_MM = 10.0
+#: Extra margin (modules) on each side of the quiet zone in the render: at 8 px a module the
+#: module edges then fall mid-way between multiples of 8 px. A camera's pixels never line up
+#: with the modules, and exactly aligned ones defeat zxing-cpp's 8 x 8 px block binarizer
+#: (every block inside one module is uniform): it read none of the bunny's renders so.
+CAMERA_MARGIN_MODULES = 0.5
+
+
+@dataclass(frozen=True)
+class PlaneDeviation:
+    """How far the code's surface strays from a plane, seen along ``d``.
+
+    A camera looking along ``d`` sees the code undistorted whatever the curvature; one
+    tilted by ``t`` off ``d`` sees every point shifted across the image by its depth along
+    ``d`` times ``sin t``. A plane only shears the code (decoders undo that); what is left
+    after the best plane bends its rows and columns, which decoders that fit a homography
+    to the finder patterns do not undo. Measured at 20 degrees with the same optimized
+    V4 code (1.2 mm modules, ``lambertian-0.87``): a flat plate, no bend, all five decoders;
+    the demo's block (cap of radius 150 mm), a 0.7-module bend, one to three; the bench's
+    bunny region, 2.8 modules, none, nor even with uniform 3 mm pockets under AO alone.
+
+    Attributes
+    ----------
+    rms_mm : float
+        RMS distance along ``d`` of the sample points from their least-squares plane.
+    peak_mm : float
+        Peak-to-peak of those distances.
+    module_size : float, mm
+    """
+
+    rms_mm: float
+    peak_mm: float
+    module_size: float
+
+    def bend_modules(self, tilt_deg: float) -> float:
+        """Peak-to-peak bend (modules) of the code seen ``tilt_deg`` off ``d``."""
+        return float(self.peak_mm * abs(np.sin(np.radians(tilt_deg))) / self.module_size)
+
+
+def plane_deviation(surface: SurfaceSamples) -> PlaneDeviation:
+    """:class:`PlaneDeviation` of the symbol's sample points (uncarved surface) along ``d``.
+
+    Parameters
+    ----------
+    surface : SurfaceSamples
+
+    Returns
+    -------
+    PlaneDeviation
+    """
+    p = surface.placement
+    x, y = p.sample_xy(surface.modules)
+    z = np.asarray(surface.depth, dtype=np.float64)
+    ok = np.isfinite(z)
+    if ok.sum() < 3:
+        return PlaneDeviation(rms_mm=float("nan"), peak_mm=float("nan"), module_size=p.module_size)
+    a = np.column_stack([x[ok], y[ok], np.ones(int(ok.sum()))])
+    coef, *_ = np.linalg.lstsq(a, z[ok], rcond=None)
+    r = z[ok] - a @ coef
+    return PlaneDeviation(rms_mm=float(np.sqrt(np.mean(r * r))), peak_mm=float(np.ptp(r)), module_size=p.module_size)
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,6 +217,11 @@ class CarveResult:
     def predicted_gray(self) -> np.ndarray:
         """(n, n, s, s) float: the optimizer's predicted linear gray at the samples."""
         return self.depth.state.gray
+
+    @property
+    def plane_deviation(self) -> PlaneDeviation:
+        """How far the code's surface strays from a plane (limits reading off ``d``)."""
+        return plane_deviation(self.surface)
 
     @property
     def failing_modules(self) -> np.ndarray:
@@ -363,20 +430,24 @@ def camera_along(
     Returns
     -------
     camera : Camera
-        Square image of the symbol and its quiet zone, ``px_per_module`` pixels a module.
+        Square image of the symbol, its quiet zone and :data:`CAMERA_MARGIN_MODULES` more on
+        each side, ``px_per_module`` pixels a module.
     origin_px : (float, float)
         (x, y) pixel of the symbol's top-left corner (quiet zone excluded), for
         :func:`sim.measures.measure_image`.
     """
     p = result.placement
     n, q = result.symbol.size, p.quiet_zone
-    total = n + 2 * q
+    px = int(px_per_module)
+    margin_px = int(round(CAMERA_MARGIN_MODULES * px))
+    side_px = (n + 2 * q) * px + 2 * margin_px
     lead = float(np.max((p.center - np.asarray(result.mesh.vertices)) @ p.d))
     camera = Camera.view_along(
         p.center, p.d, distance=max(lead, 0.0) + CAMERA_STANDOFF_MM, up=p.v, tilt_deg=tilt_deg,
-        resolution=(total * px_per_module, total * px_per_module), width_mm=total * p.module_size,
+        resolution=(side_px, side_px), width_mm=side_px * p.module_size / px,
     )
-    return camera, (float(q * px_per_module), float(q * px_per_module))
+    origin = float(q * px + margin_px)
+    return camera, (origin, origin)
 
 
 def predicted_image(result: CarveResult, *, px_per_sample: int = 2) -> np.ndarray:

@@ -33,7 +33,14 @@ import trimesh
 
 from carve.pockets import grid_corner_depths, surface_pockets
 from carve.surface import SurfaceSamples
-from carve.targets import DEFAULT_TARGET, Target, TargetCheck, evaluate_target, get_target, to_target_units
+from carve.targets import (
+    DEFAULT_TARGET,
+    Target,
+    TargetCheck,
+    evaluate_target,
+    get_target,
+    to_target_units,
+)
 from sim.color import srgb_decode
 from sim.errors import InputError, PlacementError
 from sim.irradiance import irradiance
@@ -52,6 +59,7 @@ __all__ = [
     "MAX_STEP_UP",
     "MAX_STEP_DOWN",
     "LAYER_EPS_MM",
+    "CAMERA_BLUR_MODULES",
     "REPAIR_ITERATIONS",
     "REPAIR_GROWTH",
     "DepthState",
@@ -91,6 +99,10 @@ REPAIR_ITERATIONS = 4
 REPAIR_GROWTH = 1.15
 #: Depths within this of a whole layer count as on it.
 LAYER_EPS_MM = 1e-6
+#: Blur (Gaussian sigma, modules) of the camera the prediction stands for: the final check's
+#: path render is blurred 1 px at 8 px a module. SC is predicted after it, as the render's
+#: is measured; without it the predicted SC ran 0.02 above the render's on the bunny.
+CAMERA_BLUR_MODULES = 0.125
 
 
 def snap_to_layers(depths, layer_height: float | None) -> np.ndarray:
@@ -346,6 +358,7 @@ def evaluate_depths(
     corner_depths: np.ndarray | None = None,
     n_rays: int = DEFAULT_N_RAYS,
     seed: int = DEFAULT_SEED,
+    camera_blur_modules: float = CAMERA_BLUR_MODULES,
 ) -> DepthState:
     """Carve ``depths`` into ``mesh``, simulate the samples and judge them against ``target``.
 
@@ -361,6 +374,8 @@ def evaluate_depths(
     corner_depths : (n + 1, n + 1) float, optional
         :func:`carve.pockets.grid_corner_depths` of ``mesh`` (computed when missing).
     n_rays, seed : as :func:`simulate_gray`
+    camera_blur_modules : float >= 0
+        Camera blur (sigma, modules) under which SC is judged (:func:`carve.targets.evaluate_target`).
 
     Returns
     -------
@@ -370,7 +385,9 @@ def evaluate_depths(
     depths = np.asarray(depths, dtype=np.float64)
     carved = surface_pockets(mesh, surface.placement, depths, corner_depths=corner_depths)
     gray, E = simulate_gray(carved, surface, material, n_rays=n_rays, seed=seed)
-    check = evaluate_target(gray, matrix, function_mask, target)
+    check = evaluate_target(
+        gray, matrix, function_mask, target, sc_blur_samples=float(camera_blur_modules) * surface.samples
+    )
     return DepthState(
         depths=_frozen(depths.copy()),
         mesh=carved,

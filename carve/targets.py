@@ -12,6 +12,11 @@ A target judges per-module grays of one symbol (DESIGN.md, Conventions):
   module's modulation MOD = 2 |R - GT| / SC >= 0.30 on the right side of the global
   threshold GT (black modules below it, white modules above): grade C on those two.
 
+A camera blurs what it sees: ``sc_blur_samples`` takes SC after a Gaussian blur of the
+sample image (sigma in sample pitches, the symbol bordered by its white level as by a
+quiet zone), as a blurred render or photo is measured; module means are already
+Gaussian-weighted and stay on the samples.
+
 Module means are the Gaussian-weighted means of :func:`sim.measures.module_means_from_samples`
 (sigma one sample pitch); white (uncarved) modules are judged only where the target
 says so (``iso-c``). :func:`evaluate_target` returns a :class:`TargetCheck`, a result
@@ -49,6 +54,7 @@ __all__ = [
     "TargetCheck",
     "get_target",
     "to_target_units",
+    "blurred_samples",
     "evaluate_target",
 ]
 
@@ -222,11 +228,44 @@ def _frozen(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
+def blurred_samples(values: ArrayLike, sigma_samples: float, border: float) -> np.ndarray:
+    """Per-sample values after a Gaussian blur of the symbol's sample image.
+
+    Parameters
+    ----------
+    values : (n, n, s, s) float, linear gray
+        Sample values [row, column, sub-row, sub-column] (blur linear light, then encode).
+    sigma_samples : float >= 0
+        Blur sigma in sample pitches (0 returns a copy).
+    border : float
+        Value around the symbol (its quiet zone) while blurring.
+
+    Returns
+    -------
+    (n, n, s, s) float64
+    """
+    from scipy.ndimage import gaussian_filter
+
+    v = np.asarray(values, dtype=np.float64)
+    sigma = float(sigma_samples)
+    if not (np.isfinite(sigma) and sigma >= 0):
+        raise InputError(f"sc_blur_samples must be a number >= 0 (sample pitches), got {sigma_samples!r}")
+    if sigma == 0:
+        return v.copy()
+    n, _, s, _ = v.shape
+    img = v.transpose(0, 2, 1, 3).reshape(n * s, n * s)
+    pad = int(np.ceil(4.0 * sigma))
+    img = gaussian_filter(np.pad(img, pad, constant_values=float(border)), sigma, mode="nearest")[pad:-pad, pad:-pad]
+    return img.reshape(n, s, n, s).transpose(0, 2, 1, 3)
+
+
 def evaluate_target(
     gray: ArrayLike,
     matrix: ArrayLike,
     function_mask: ArrayLike,
     target: str | Target = DEFAULT_TARGET,
+    *,
+    sc_blur_samples: float = 0.0,
 ) -> TargetCheck:
     """Judge per-sample linear grays of a symbol against a named target.
 
@@ -241,6 +280,10 @@ def evaluate_target(
         True for finder, separator, timing, alignment, format and version modules.
     target : str or Target
         ``'paper'`` or ``'iso-c'`` (:data:`TARGETS`).
+    sc_blur_samples : float >= 0
+        SC (and the modulation's SC) are taken after a Gaussian blur of this sigma (sample
+        pitches) of the sample image: the camera's blur when the samples predict a blurred
+        render or photo (:func:`blurred_samples`). 0: on the samples as they are.
 
     Returns
     -------
@@ -269,7 +312,10 @@ def evaluate_target(
     flat = values.ravel()
     k = max(1, int(round(SC_FRACTION * flat.size)))
     white = float(np.partition(flat, flat.size - k)[flat.size - k :].mean())
-    sc = symbol_contrast(values)
+    # the camera blurs linear light; its image is then encoded as the target reads it
+    g_flat = np.clip(g, 0.0, 1.0).ravel()
+    white_lin = float(np.partition(g_flat, g_flat.size - k)[g_flat.size - k :].mean())
+    sc = symbol_contrast(to_target_units(blurred_samples(g, sc_blur_samples, white_lin), t))
     gt = float(0.5 * (means.max() + means.min()))
     mod = 2.0 * np.abs(means - gt) / sc if sc > 0 else np.zeros_like(means)
 

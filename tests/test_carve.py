@@ -9,10 +9,17 @@ import numpy as np
 import pytest
 import trimesh
 
-from carve.carving import carve, check_closed
+from carve.carving import (
+    CAMERA_MARGIN_MODULES,
+    camera_along,
+    carve,
+    check_closed,
+    plane_deviation,
+)
 from carve.mesh import load_mesh
 from carve.placement import placement_for, read_placement
 from carve.pockets import pocketed_plate
+from carve.surface import project_grid
 from protocols.cli import main
 from protocols.commands.carve import final_render
 from protocols.decoders import decode_all
@@ -28,6 +35,10 @@ PX = 8
 #: Removed volume against the sum of module area x depth on a plate (hair-thin connectors
 #: join pockets that meet only diagonally).
 VOLUME_RTOL = 1e-5
+#: A flat plate's sample points lie on a plane to float32 hit precision (mm).
+FLAT_TOL_MM = 1e-3
+#: A faceted sphere against the exact cap's peak-to-peak departure from a plane.
+CAP_RTOL = 0.05
 OUTPUTS = ("carved.stl", "carved.3mf", "placement.json", "report.json", "simulated.png", "render.png")
 REPORT_FIELDS = (
     "schema_version", "payload", "version", "ecc", "mask", "module_size_mm", "profile", "target",
@@ -72,6 +83,7 @@ def test_flat_plate_cli_writes_everything_and_decodes(plate_file, tmp_path, caps
     assert mesh_in.volume - carved.volume == pytest.approx(report["removed_volume_mm3"], rel=1e-6)
     assert read_placement(out / "placement.json").direction == (0.0, 0.0, -1.0)
     assert report["mean_depth_code_mm"] < report["mean_depth_mm"] <= report["max_depth_mm"]
+    assert report["plane_deviation_mm"]["peak"] < FLAT_TOL_MM
 
 
 def test_plate_removed_volume_is_the_pockets():
@@ -170,3 +182,30 @@ def test_output_over_the_input_is_refused(tmp_path, capsys):
     code = main(["carve", str(mesh_path), "--data", PAYLOAD, "--out", str(tmp_path)])
     assert code == 2 and "input" in capsys.readouterr().err
     assert mesh_path.read_bytes() == before
+
+
+def test_plane_deviation_of_a_plate_and_a_sphere_cap():
+    plate = pocketed_plate(40.0, 40.0, 8.0)
+    flat = plane_deviation(project_grid(plate, placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES), 21))
+    assert flat.peak_mm < FLAT_TOL_MM and flat.bend_modules(20.0) < FLAT_TOL_MM
+    radius = 35.0
+    sphere = _sphere()
+    placement = placement_for(sphere, (0.0, 0.0, float(sphere.bounds[1, 2])), samples=SAMPLES)
+    dev = plane_deviation(project_grid(sphere, placement, 21))
+    # the best plane of a symmetric cap is level: corner sample minus centre sample
+    half = (21 / 2 - 0.5 / SAMPLES) * placement.module_size
+    expected = radius - np.sqrt(radius**2 - 2 * half**2)
+    assert dev.peak_mm == pytest.approx(expected, rel=CAP_RTOL)
+    assert dev.bend_modules(20.0) == pytest.approx(dev.peak_mm * np.sin(np.radians(20.0)) / 1.2)
+
+
+def test_render_camera_keeps_module_edges_off_the_pixel_blocks():
+    # 8 px modules on multiples of 8 px defeat zxing-cpp's 8 x 8 block binarizer
+    plate = pocketed_plate(40.0, 40.0, 8.0)
+    placement = placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES)
+    result = carve(plate, PAYLOAD, placement, material="lambertian-0.87", uniform=1.0, **FAST)
+    camera, (x0, y0) = camera_along(result, px_per_module=PX)
+    n, q = result.symbol.size, placement.quiet_zone
+    margin = CAMERA_MARGIN_MODULES * PX
+    assert x0 == y0 == q * PX + margin and x0 % 8 != 0
+    assert camera.shape == ((n + 2 * q) * PX + 2 * margin,) * 2

@@ -5,9 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from carve.targets import TARGETS, Target, evaluate_target, get_target, to_target_units
+from carve.targets import (
+    TARGETS,
+    Target,
+    blurred_samples,
+    evaluate_target,
+    get_target,
+    to_target_units,
+)
 from sim.color import srgb_decode, srgb_encode
 from sim.errors import InputError
+from sim.measures import symbol_contrast
 
 N, S = 4, 3
 #: Values built to sit this far (target units) on either side of a rule.
@@ -109,3 +117,32 @@ def test_bad_input_is_refused(gray, matrix):
 def test_unknown_target_names_the_choices():
     with pytest.raises(InputError, match="paper"):
         get_target("iso-a")
+
+
+def test_blur_zero_leaves_sc_as_it_is_and_a_uniform_field_unchanged():
+    matrix, func = _masks()
+    gray = _grid(0.6)
+    gray[1, 1] = 0.1
+    plain = evaluate_target(gray, matrix, func, "iso-c")
+    assert evaluate_target(gray, matrix, func, "iso-c", sc_blur_samples=0.0).sc == plain.sc
+    flat = _grid(0.6)
+    assert np.allclose(blurred_samples(flat, 0.8, border=0.6), flat, atol=ENC_TOL)
+
+
+def test_blur_lowers_sc_of_an_isolated_dark_module_more_as_it_widens():
+    # one dark module in a light field: a camera's blur spreads it, its darkest samples lighten
+    matrix, func = _masks()
+    gray = _grid(0.6)
+    gray[1, 1] = 0.1
+    scs = [evaluate_target(gray, matrix, func, "iso-c", sc_blur_samples=s).sc for s in (0.0, 0.5, 1.0, 2.0)]
+    assert np.all(np.diff(scs) < 0)
+    # blur on linear light, then encoding: the paper target's SC follows the encoded blurred image
+    blurred = blurred_samples(gray, 1.0, border=0.6)
+    expected = symbol_contrast(srgb_encode(blurred))
+    assert evaluate_target(gray, matrix, func, "paper", sc_blur_samples=1.0).sc == pytest.approx(expected, abs=ENC_TOL)
+
+
+def test_negative_blur_is_refused():
+    matrix, func = _masks()
+    with pytest.raises(InputError, match="sc_blur_samples"):
+        evaluate_target(_grid(0.5), matrix, func, "paper", sc_blur_samples=-1.0)

@@ -32,8 +32,10 @@ from protocols.commands.options import vector3
 SCHEMA_VERSION = 1
 #: Samples per pixel of the final path render.
 RENDER_SPP = 64
-#: Gaussian blur (px) of the final render before decoding and measuring: a camera's optics,
-#: and it evens out the Monte Carlo noise of a path render at a few dozen samples a pixel.
+#: Gaussian blur (px, at 8 px a module) of the final render before decoding and measuring: a
+#: camera's optics, and it evens out the Monte Carlo noise of a path render at a few dozen
+#: samples a pixel. Other resolutions keep the blur on the object: carve.depth's
+#: CAMERA_BLUR_MODULES (the blur the optimizer predicts SC under) times the pixels a module.
 RENDER_BLUR_PX = 1.0
 #: Fallback view directions tried without --at, in order: looking down, then along the other axes.
 AUTO_DIRECTIONS = ((0, 0, -1), (0, -1, 0), (0, 1, 0), (-1, 0, 0), (1, 0, 0), (0, 0, 1))
@@ -124,6 +126,7 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
     from sim.measures import measure_samples
 
     grades = measure_samples(np.asarray(result.predicted_gray))
+    dev = result.plane_deviation
     check = result.depth.check
     return {
         "schema_version": SCHEMA_VERSION,
@@ -141,6 +144,8 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
         "uniform_mm": result.uniform,
         "flipped_modules": result.flipped_modules,
         "carved_modules": int(result.carved.sum()),
+        "plane_deviation_mm": {"rms": dev.rms_mm, "peak": dev.peak_mm,
+                               "bend_modules_at_20_deg": dev.bend_modules(20.0)},
         "mean_depth_mm": result.mean_depth_mm,
         "mean_depth_code_mm": result.mean_depth_code_mm,
         "max_depth_mm": result.max_depth_mm,
@@ -175,11 +180,14 @@ def final_render(
     px_per_module: int,
     spp: int,
     seed: int,
-    blur_sigma_px: float = RENDER_BLUR_PX,
+    blur_sigma_px: float | None = None,
     tilt_deg: float = 0.0,
     noise_sigma: float = 0.0,
 ):
     """The path render along ``d`` (optionally tilted, with sensor noise), its SC and RMS.
+
+    ``blur_sigma_px`` None: the camera blur the optimizer predicted SC under,
+    ``carve.depth.CAMERA_BLUR_MODULES * px_per_module`` (:data:`RENDER_BLUR_PX` at 8 px a module).
 
     Returns
     -------
@@ -191,10 +199,18 @@ def final_render(
         meaningful untilted.
     """
     from carve.carving import camera_along
+    from carve.depth import CAMERA_BLUR_MODULES
     from carve.targets import to_target_units
-    from sim.measures import module_means_from_image, module_means_from_samples, symbol_contrast, symbol_pixels
+    from sim.measures import (
+        module_means_from_image,
+        module_means_from_samples,
+        symbol_contrast,
+        symbol_pixels,
+    )
     from sim.render import render
 
+    if blur_sigma_px is None:
+        blur_sigma_px = CAMERA_BLUR_MODULES * px_per_module
     camera, origin = camera_along(result, px_per_module=px_per_module, tilt_deg=tilt_deg)
     image = render(result.mesh, camera, engine="path", material=result.material, spp=spp, seed=seed,
                    background=0.0, blur_sigma_px=blur_sigma_px, noise_sigma=noise_sigma)
