@@ -33,22 +33,11 @@ from calib.photo import TRANSFERS, load_photo, measure_plate
 from calib.plate import plate_mesh, read_plate
 from calib.profile import CONVERGED, Printer, calibration_profile, write_profile
 from carve.files import atomic_write_bytes, check_not_input
+from protocols.commands.options import bounces_type
 from sim.errors import InputError
 from sim.material import PLA_WHITE_ALBEDO
 
 __all__ = ["add_arguments", "run", "plot_fit", "plot_residuals"]
-
-
-def _bounces(text: str):
-    if text.lower() in (CONVERGED, "none"):
-        return None
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected {CONVERGED!r} or an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"bounces must be >= 0, got {value}")
-    return value
 
 
 def _positive_mm(text: str) -> float:
@@ -134,7 +123,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     model = parser.add_argument_group("model")
     model.add_argument("--albedo", type=float, default=PLA_WHITE_ALBEDO,
                        help=f"albedo for the simulated bounced light (default {PLA_WHITE_ALBEDO})")
-    model.add_argument("--bounces", type=_bounces, default=None,
+    model.add_argument("--bounces", type=bounces_type(), default=None,
                        help=f"inter-reflections simulated: {CONVERGED!r} (default) or an integer (0 = AO)")
     model.add_argument("--methods", type=_methods, default=DEFAULT_METHODS, metavar="M,...",
                        help=f"models compared (default {','.join(DEFAULT_METHODS)}; of {','.join(FIT_METHODS)})")

@@ -17,7 +17,7 @@ import numpy as np
 
 from carve.files import atomic_write_bytes, check_not_input, png_bytes
 from carve.mesh import load_mesh
-from protocols.commands.options import vector3
+from protocols.commands.options import bounces_type, vector3
 from sim.camera import Camera
 from sim.errors import InputError
 from sim.material import DEFAULT_MATERIAL, MATERIALS
@@ -55,22 +55,6 @@ def _size(text: str) -> tuple[int, int]:
     return values[0], values[1]
 
 
-def _bounces(text: str):
-    if text == BOUNCES_FROM_MATERIAL:
-        return BOUNCES_FROM_MATERIAL
-    if text.lower() in ("none", "converged"):
-        return None
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected {BOUNCES_FROM_MATERIAL!r}, 'converged' or an integer >= 0, got {text!r}"
-        ) from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"bounces must be >= 0, got {value}")
-    return value
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("mesh", help="mesh file (STL, OBJ, PLY, OFF, 3MF, glTF), mm")
     parser.add_argument("--out", required=True, help="output PNG (sRGB 8-bit gray)")
@@ -79,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"ao (embree, ours) or path (Mitsuba); default {DEFAULT_ENGINE}")
     parser.add_argument("--material", choices=list(MATERIALS), default=DEFAULT_MATERIAL,
                         help=f"built-in material (default {DEFAULT_MATERIAL})")
-    parser.add_argument("--bounces", type=_bounces, default=BOUNCES_FROM_MATERIAL,
+    parser.add_argument("--bounces", type=bounces_type(BOUNCES_FROM_MATERIAL), default=BOUNCES_FROM_MATERIAL,
                         help="inter-reflections: 'material' (default), 'converged' or an integer")
     view = parser.add_argument_group("camera")
     view.add_argument("--view-dir", type=vector3, default=DEFAULT_VIEW_DIR, metavar="X,Y,Z",
