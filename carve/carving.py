@@ -36,7 +36,7 @@ from carve.depth import (
     optimize_depths,
     uniform_depths,
 )
-from carve.modules import ModuleResult, NeighbourhoodModel, optimize
+from carve.modules import DEFAULT_RESERVE, ModuleResult, NeighbourhoodModel, optimize
 from carve.placement import Placement
 from carve.pockets import grid_corner_depths
 from carve.qr import QRSymbol, encode
@@ -49,6 +49,7 @@ from sim.validation import check_mesh
 
 __all__ = [
     "DEFAULT_ECC",
+    "MODULE_LAM",
     "RENDER_PX_PER_MODULE",
     "CAMERA_STANDOFF_MM",
     "CAMERA_MARGIN_MODULES",
@@ -62,6 +63,17 @@ __all__ = [
 ]
 
 DEFAULT_ECC = "M"
+#: Weight of the error-budget term in module optimization (:func:`carve.modules.optimize`'s
+#: ``lam``; the paper's 0.1). A carve pays for every black module in depth, so flips that save
+#: depth are worth more budget than the paper spends; the ``reserve`` (1 correctable codeword
+#: a block, :data:`carve.modules.DEFAULT_RESERVE`) stays the safety margin. Measured on the
+#: bench's bunny (V4-M, pla-white-measured, paper target; 16 codewords of budget): lam 0.1
+#: spends 6, code-area mean 1.89 mm; 0.05 spends 12, 1.77 mm, still 5 decoders on the path
+#: render and 4 with sensor noise 0.01 on 7 of 8 seeds (3 on one; 0.1: 4 on all 8); 0.02 (and
+#: 0.03) spends all 16, 1.73 mm, but 4 decoders clean and 2-4 with noise (zxing-cpp and zbar
+#: drop out). With lambertian-0.87 0.05 saves 0.05 mm (black mean 1.87 -> 1.82 mm) at about
+#: the same noisy decodes (8 seeds: mean 4.1 decoders, min 2; 0.1: mean 4.0, min 3).
+MODULE_LAM = 0.05
 #: Pixels a module in the final render (the issue asks at least 8).
 RENDER_PX_PER_MODULE = 8
 #: The orthographic camera stands this far (mm) in front of the nearest vertex along -d.
@@ -299,6 +311,7 @@ def carve(
     layer_height: float | None = None,
     uniform: float | None = None,
     optimize_modules: bool = True,
+    module_lam: float = MODULE_LAM,
     min_wall: float = MIN_WALL_MM,
     min_depth: float = MIN_DEPTH_MM,
     max_iterations: int = DEFAULT_MAX_ITERATIONS,
@@ -331,6 +344,8 @@ def carve(
         Carve every black module at this depth instead of optimizing.
     optimize_modules : bool
         Run module optimization (mask, padding, flips) first.
+    module_lam : float in [0, 1]
+        Its weight of the error budget (:data:`MODULE_LAM`; lower spends more on flips).
     min_wall : float, mm
         Material kept behind every pocket floor along ``d``.
     min_depth : float, mm
@@ -378,7 +393,7 @@ def carve(
     modules = None
     matrix = np.asarray(symbol.matrix, dtype=bool)
     if optimize_modules:
-        modules = optimize(symbol, NeighbourhoodModel(), seed=seed)
+        modules = optimize(symbol, NeighbourhoodModel(), lam=module_lam, reserve=DEFAULT_RESERVE, seed=seed)
         symbol = modules.symbol
         matrix = np.asarray(modules.matrix, dtype=bool)
     timings["modules"] = time.perf_counter() - t
