@@ -40,7 +40,7 @@ from carve.modules import DEFAULT_RESERVE, ModuleResult, NeighbourhoodModel, opt
 from carve.placement import Placement
 from carve.pockets import grid_corner_depths
 from carve.qr import QRSymbol, encode
-from carve.surface import MIN_WALL_MM, SurfaceSamples, project_grid
+from carve.surface import MIN_WALL_MM, PlaneDeviation, SurfaceSamples, plane_deviation, project_grid
 from carve.targets import DEFAULT_TARGET, Target, get_target
 from sim.camera import Camera
 from sim.errors import InputError, MeshError
@@ -83,60 +83,6 @@ CAMERA_STANDOFF_MM = 10.0
 #: with the modules, and exactly aligned ones defeat zxing-cpp's 8 x 8 px block binarizer
 #: (every block inside one module is uniform): it read none of the bunny's renders so.
 CAMERA_MARGIN_MODULES = 0.5
-
-
-@dataclass(frozen=True)
-class PlaneDeviation:
-    """How far the code's surface strays from a plane, seen along ``d``.
-
-    A camera looking along ``d`` sees the code undistorted whatever the curvature; one
-    tilted by ``t`` off ``d`` sees every point shifted across the image by its depth along
-    ``d`` times ``sin t``. A plane only shears the code (decoders undo that); what is left
-    after the best plane bends its rows and columns, which decoders that fit a homography
-    to the finder patterns do not undo. Measured at 20 degrees with the same optimized
-    V4 code (1.2 mm modules, ``lambertian-0.87``): a flat plate, no bend, all five decoders;
-    the demo's block (cap of radius 150 mm), a 0.7-module bend, one to three; the bench's
-    bunny region, 2.8 modules, none, nor even with uniform 3 mm pockets under AO alone.
-
-    Attributes
-    ----------
-    rms_mm : float
-        RMS distance along ``d`` of the sample points from their least-squares plane.
-    peak_mm : float
-        Peak-to-peak of those distances.
-    module_size : float, mm
-    """
-
-    rms_mm: float
-    peak_mm: float
-    module_size: float
-
-    def bend_modules(self, tilt_deg: float) -> float:
-        """Peak-to-peak bend (modules) of the code seen ``tilt_deg`` off ``d``."""
-        return float(self.peak_mm * abs(np.sin(np.radians(tilt_deg))) / self.module_size)
-
-
-def plane_deviation(surface: SurfaceSamples) -> PlaneDeviation:
-    """:class:`PlaneDeviation` of the symbol's sample points (uncarved surface) along ``d``.
-
-    Parameters
-    ----------
-    surface : SurfaceSamples
-
-    Returns
-    -------
-    PlaneDeviation
-    """
-    p = surface.placement
-    x, y = p.sample_xy(surface.modules)
-    z = np.asarray(surface.depth, dtype=np.float64)
-    ok = np.isfinite(z)
-    if ok.sum() < 3:
-        return PlaneDeviation(rms_mm=float("nan"), peak_mm=float("nan"), module_size=p.module_size)
-    a = np.column_stack([x[ok], y[ok], np.ones(int(ok.sum()))])
-    coef, *_ = np.linalg.lstsq(a, z[ok], rcond=None)
-    r = z[ok] - a @ coef
-    return PlaneDeviation(rms_mm=float(np.sqrt(np.mean(r * r))), peak_mm=float(np.ptp(r)), module_size=p.module_size)
 
 
 @dataclass(frozen=True, eq=False)

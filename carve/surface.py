@@ -33,6 +33,8 @@ __all__ = [
     "POINT_TOLERANCE_MODULES",
     "GRID_CLEARANCE_MM",
     "SurfaceSamples",
+    "PlaneDeviation",
+    "plane_deviation",
     "project_grid",
 ]
 
@@ -367,3 +369,57 @@ def project_grid(
     if check and problems:
         raise PlacementError("cannot place the code here: " + "; ".join(problems))
     return result
+
+
+@dataclass(frozen=True)
+class PlaneDeviation:
+    """How far the code's surface strays from a plane, seen along ``d``.
+
+    A camera looking along ``d`` sees the code undistorted whatever the curvature; one
+    tilted by ``t`` off ``d`` sees every point shifted across the image by its depth along
+    ``d`` times ``sin t``. A plane only shears the code (decoders undo that); what is left
+    after the best plane bends its rows and columns, which decoders that fit a homography
+    to the finder patterns do not undo. Measured at 20 degrees with the same optimized
+    V4 code (1.2 mm modules, ``lambertian-0.87``): a flat plate, no bend, all five decoders;
+    the demo's block (cap of radius 150 mm), a 0.7-module bend, one to three; the bench's
+    bunny region, 2.8 modules, none, nor even with uniform 3 mm pockets under AO alone.
+
+    Attributes
+    ----------
+    rms_mm : float
+        RMS distance along ``d`` of the sample points from their least-squares plane.
+    peak_mm : float
+        Peak-to-peak of those distances.
+    module_size : float, mm
+    """
+
+    rms_mm: float
+    peak_mm: float
+    module_size: float
+
+    def bend_modules(self, tilt_deg: float) -> float:
+        """Peak-to-peak bend (modules) of the code seen ``tilt_deg`` off ``d``."""
+        return float(self.peak_mm * abs(np.sin(np.radians(tilt_deg))) / self.module_size)
+
+
+def plane_deviation(surface: SurfaceSamples) -> PlaneDeviation:
+    """:class:`PlaneDeviation` of the symbol's sample points (uncarved surface) along ``d``.
+
+    Parameters
+    ----------
+    surface : SurfaceSamples
+
+    Returns
+    -------
+    PlaneDeviation
+    """
+    p = surface.placement
+    x, y = p.sample_xy(surface.modules)
+    z = np.asarray(surface.depth, dtype=np.float64)
+    ok = np.isfinite(z)
+    if ok.sum() < 3:
+        return PlaneDeviation(rms_mm=float("nan"), peak_mm=float("nan"), module_size=p.module_size)
+    a = np.column_stack([x[ok], y[ok], np.ones(int(ok.sum()))])
+    coef, *_ = np.linalg.lstsq(a, z[ok], rcond=None)
+    r = z[ok] - a @ coef
+    return PlaneDeviation(rms_mm=float(np.sqrt(np.mean(r * r))), peak_mm=float(np.ptp(r)), module_size=p.module_size)
