@@ -7,13 +7,14 @@ looking against the surface normal there, 5 x 5 samples a module, 64 ray directi
 For each material, three carves meeting the same target:
 
 - ``uniform``: the code as encoded, every black module at one depth, the shallowest
-  uniform depth that meets the target (bisection to ``BISECT_TOL_MM``);
+  uniform depth that meets the target (``carve(uniform="shallowest")``:
+  :func:`carve.depth.shallowest_uniform_depths`, to 0.05 mm);
 - ``uniform+modules``: the same after module optimization (mask, padding, flips);
 - ``optimized``: module optimization, then per-module depths (:func:`carve.depth.optimize_depths`).
 
 The paper's numbers (mean depth, bunny): 8.16, 5.44 and 1.86 mm. ``mean_depth_mm`` averages
 over the black modules' area, ``mean_depth_code_mm`` over the whole code (white modules 0).
-Times are wall seconds on this machine (uniform rows: the whole bisection); the optimized row adds the final ``path`` render
+Times are wall seconds on this machine (uniform rows: the whole search); the optimized row adds the final ``path`` render
 (8 px a module, 64 spp, sRGB) and its decoding, as ``shadowqr carve`` runs them.
 
 The default runs ``pla-white-measured`` with the ``paper`` target; ``--full`` adds
@@ -39,7 +40,7 @@ from carve.carving import carve
 from carve.mesh import load_mesh
 from carve.placement import placement_for
 
-__all__ = ["BUNNY", "BUNNY_LENGTH_MM", "bunny", "bunny_placement", "minimal_uniform", "run"]
+__all__ = ["BUNNY", "BUNNY_LENGTH_MM", "bunny", "bunny_placement", "run"]
 
 BUNNY = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "bunny.off"
 BUNNY_LENGTH_MM = 150.0
@@ -47,7 +48,6 @@ PAYLOAD = "https://example.org/shadowqr/carved-not-printed/v4"  # 50 bytes: Vers
 VERSION = 4
 ECC = "M"
 MODULE_MM = 1.2
-BISECT_TOL_MM = 0.05
 MATERIALS_DEFAULT = (("pla-white-measured", "paper"),)
 MATERIALS_FULL = (("pla-white-measured", "paper"), ("lambertian-0.87", "paper"))
 #: --full: the ideal matte carve is also rendered tilted, with sensor noise (linear gray sigma).
@@ -73,25 +73,6 @@ def bunny_placement(mesh, samples: int = 5):
     centre = np.asarray(mesh.bounds).mean(axis=0)
     hit = engine_for(mesh).first_hit((centre + (0, 0, 1000.0))[None], np.array([[0.0, 0.0, -1.0]]))
     return placement_for(mesh, hit.points[0], module_size=MODULE_MM, samples=samples)
-
-
-def minimal_uniform(mesh, placement, *, material, target, optimize_modules, hi: float):
-    """The shallowest uniform depth (mm) that meets the target, by bisection; and its result."""
-    lo_d, hi_d, best = 0.0, hi, None
-    res = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC,
-                uniform=hi_d, optimize_modules=optimize_modules)
-    if not res.meets_target:
-        return None, res
-    best = res
-    while hi_d - lo_d > BISECT_TOL_MM:
-        mid = 0.5 * (lo_d + hi_d)
-        res = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC,
-                    uniform=mid, optimize_modules=optimize_modules)
-        if res.meets_target:
-            hi_d, best = mid, res
-        else:
-            lo_d = mid
-    return hi_d, best
 
 
 def _final_check(result, *, tilt_deg: float = 0.0, noise_sigma: float = 0.0, seed: int = 0):
@@ -154,12 +135,10 @@ def run(full: bool = False) -> list[dict]:
               f"{row['seconds']:6.1f}  {rd}", flush=True)
 
     for material, target in MATERIALS_FULL if full else MATERIALS_DEFAULT:
-        probe = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC,
-                      uniform=1.0)
-        hi = float(np.min(probe.depth.max_depths[probe.matrix]))
-        for name, kwargs in (("uniform", dict(optimize_modules=False)), ("uniform+modules", dict(optimize_modules=True))):
+        for name, optimize_modules in (("uniform", False), ("uniform+modules", True)):
             t = time.perf_counter()
-            depth, res = minimal_uniform(mesh, placement, material=material, target=target, hi=hi, **kwargs)
+            res = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC,
+                        uniform="shallowest", optimize_modules=optimize_modules)
             emit(dict(material=material, target=target, carve=name, meets=res.meets_target,
                       mean_depth_mm=res.mean_depth_mm, mean_depth_code_mm=res.mean_depth_code_mm,
                       seconds=time.perf_counter() - t, sc=res.sc_simulated, readers=None, sc_path=None, rms=None))

@@ -34,6 +34,7 @@ from carve.depth import (
     DepthIteration,
     DepthResult,
     optimize_depths,
+    shallowest_uniform_depths,
     uniform_depths,
 )
 from carve.modules import DEFAULT_RESERVE, ModuleResult, NeighbourhoodModel, optimize
@@ -50,6 +51,7 @@ from sim.validation import check_mesh
 __all__ = [
     "DEFAULT_ECC",
     "MODULE_LAM",
+    "UNIFORM_SHALLOWEST",
     "RENDER_PX_PER_MODULE",
     "CAMERA_STANDOFF_MM",
     "CAMERA_MARGIN_MODULES",
@@ -74,6 +76,9 @@ DEFAULT_ECC = "M"
 #: drop out). With lambertian-0.87 0.05 saves 0.05 mm (black mean 1.87 -> 1.82 mm) at about
 #: the same noisy decodes (8 seeds: mean 4.1 decoders, min 2; 0.1: mean 4.0, min 3).
 MODULE_LAM = 0.05
+#: ``carve(uniform=...)``: search the shallowest uniform depth that meets the target
+#: (:func:`carve.depth.shallowest_uniform_depths`) instead of giving one.
+UNIFORM_SHALLOWEST = "shallowest"
 #: Pixels a module in the final render (the issue asks at least 8).
 RENDER_PX_PER_MODULE = 8
 #: The orthographic camera stands this far (mm) in front of the nearest vertex along -d.
@@ -111,7 +116,7 @@ class CarveResult:
         Volume of the input less that of the carved mesh.
     layer_height : float or None, mm
     uniform : float or None, mm
-        The uniform depth asked for, if any.
+        The uniform depth carved, if any (the one found for ``uniform='shallowest'``).
     timings_s : dict of str to float
         Seconds per stage ('qr', 'surface', 'modules', 'depths', 'total').
     """
@@ -255,7 +260,7 @@ def carve(
     ecc: str = DEFAULT_ECC,
     mask: int | None = None,
     layer_height: float | None = None,
-    uniform: float | None = None,
+    uniform: float | str | None = None,
     optimize_modules: bool = True,
     module_lam: float = MODULE_LAM,
     min_wall: float = MIN_WALL_MM,
@@ -286,8 +291,9 @@ def carve(
         Data mask (module optimization picks the best one unless it is off).
     layer_height : float, mm, optional
         Depths on whole layers.
-    uniform : float, mm, optional
-        Carve every black module at this depth instead of optimizing.
+    uniform : float (mm) or 'shallowest', optional
+        Carve every black module at this depth instead of optimizing; ``'shallowest'``
+        (:data:`UNIFORM_SHALLOWEST`) searches the shallowest one that meets the target.
     optimize_modules : bool
         Run module optimization (mask, padding, flips) first.
     module_lam : float in [0, 1]
@@ -345,7 +351,14 @@ def carve(
     timings["modules"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    if uniform is not None:
+    if isinstance(uniform, str):
+        if uniform != UNIFORM_SHALLOWEST:
+            raise InputError(f"uniform must be a depth in mm or {UNIFORM_SHALLOWEST!r}, got {uniform!r}")
+        depth = shallowest_uniform_depths(
+            mesh, surface, matrix, symbol.function_mask, material=mat, target=tgt,
+            layer_height=layer_height, n_rays=n_rays, seed=seed, corner_depths=corners, progress=progress,
+        )
+    elif uniform is not None:
         depth = uniform_depths(
             mesh, surface, matrix, symbol.function_mask, uniform, material=mat, target=tgt,
             layer_height=layer_height, n_rays=n_rays, seed=seed, corner_depths=corners,
@@ -372,7 +385,7 @@ def carve(
         mesh=carved,
         removed_volume_mm3=removed,
         layer_height=None if layer_height is None else float(layer_height),
-        uniform=None if uniform is None else float(uniform),
+        uniform=None if uniform is None else float(depth.depths[matrix].max()) if isinstance(uniform, str) else float(uniform),
         timings_s=timings,
     )
 

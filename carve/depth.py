@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -73,6 +73,8 @@ __all__ = [
     "evaluate_depths",
     "optimize_depths",
     "uniform_depths",
+    "worst_margin",
+    "shallowest_uniform_depths",
 ]
 
 #: Ray directions per sample point in the loop (one fixed stratified set).
@@ -713,4 +715,166 @@ def uniform_depths(
         converged=True,
         method="uniform",
         clipped=int((black & (max_d < want)).sum()),
+    )
+
+
+def worst_margin(check: TargetCheck) -> float:
+    """The target's tightest rule, in target units: >= 0 exactly when ``check`` meets it.
+
+    The least of every module's :attr:`~carve.targets.TargetCheck.margin` and of
+    ``SC - min_sc``; a continuous function of the depths, for root finding.
+    """
+    margins = np.asarray(check.margin, dtype=np.float64)
+    worst = float(np.nanmin(margins)) if margins.size else math.inf
+    return min(worst, float(check.sc - check.target.min_sc))
+
+
+def shallowest_uniform_depths(
+    mesh: trimesh.Trimesh,
+    surface: SurfaceSamples,
+    matrix,
+    function_mask,
+    *,
+    material: Material,
+    target: str | Target = DEFAULT_TARGET,
+    layer_height: float | None = None,
+    tolerance: float = DEPTH_TOLERANCE_MM,
+    n_rays: int = DEFAULT_N_RAYS,
+    seed: int = DEFAULT_SEED,
+    corner_depths: np.ndarray | None = None,
+    progress: Callable[[DepthIteration], None] | None = None,
+) -> DepthResult:
+    """The shallowest single depth for every carved module that meets the target.
+
+    The baseline that per-module depths are compared against (the paper's "uniform
+    carving"). Each trial is a whole :func:`uniform_depths` evaluation (pockets cut,
+    samples simulated with the material's own model), so the search spends few of them:
+
+    1. A starting bracket from the material without inter-reflection (``bounces=0``):
+       ambient occlusion only is darker than any bounced light in the same pockets, so
+       its shallowest depth is a cheap estimate from below. Those trials are ten times
+       faster than converged bounces in deep pockets.
+    2. On the material's own model, steps of :data:`GROWTH` up (or :data:`SHRINK` down)
+       from there until the target's verdict changes.
+    3. Regula falsi with the Illinois correction on :func:`worst_margin` inside the
+       bracket, until it is narrower than ``tolerance`` (or one layer).
+
+    Parameters
+    ----------
+    mesh, surface, matrix, function_mask, material, target, layer_height, n_rays, seed, corner_depths
+        As :func:`uniform_depths`.
+    tolerance : float, mm, > 0
+        Width of the final bracket: the answer is at most this much deeper than needed.
+    progress : callable, optional
+        Called with a :class:`DepthIteration` after every trial on the material's own model.
+
+    Returns
+    -------
+    DepthResult
+        The shallowest passing trial (``method`` 'uniform'; ``iterations`` every trial on
+        the material's model, ``converged`` True when the bracket closed). When even the
+        deepest allowed depth misses the target, that trial, not meeting it.
+    """
+    if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and tolerance > 0):
+        raise InputError(f"tolerance must be a number of mm > 0, got {tolerance!r}")
+    mat = _check_material(material)
+    tgt = get_target(target)
+    black = np.asarray(matrix, dtype=bool)
+    layer = None if layer_height is None else _check_layer(layer_height)
+    width = max(float(tolerance), layer or 0.0)
+    deepest = float(module_max_depths(surface, layer)[black].max())
+    lowest = min(float(snap_to_layers(MIN_DEPTH_MM, layer)), deepest)
+    if corner_depths is None:
+        corner_depths = grid_corner_depths(mesh, surface.placement, surface.modules)
+
+    def trial(depth: float, model: Material) -> DepthResult:
+        return uniform_depths(
+            mesh, surface, black, function_mask, depth, material=model, target=tgt, layer_height=layer,
+            n_rays=n_rays, seed=seed, corner_depths=corner_depths,
+        )
+
+    def search(model: Material, start: float, on_trial=None) -> tuple[DepthResult | None, DepthResult, bool]:
+        """(shallowest pass or None, last trial, bracket closed) on ``model`` from ``start``."""
+        tried: dict[float, DepthResult] = {}
+
+        def at(depth: float) -> DepthResult:
+            depth = float(np.clip(snap_to_layers(depth, layer), lowest, deepest))
+            if depth not in tried:
+                tried[depth] = trial(depth, model)
+                if on_trial is not None:
+                    on_trial(tried[depth])
+            return tried[depth]
+
+        first = at(start)
+        lo = hi = None  # (depth, margin) failing / passing
+        if first.meets_target:
+            hi = (float(first.depths[black].max()), worst_margin(first.check))
+            d = hi[0]
+            while d > lowest + 1e-9:
+                d = max(d * SHRINK, lowest)
+                r = at(d)
+                if not r.meets_target:
+                    lo = (d, worst_margin(r.check))
+                    break
+                hi = (d, worst_margin(r.check))
+            if lo is None:
+                return tried[float(np.clip(snap_to_layers(hi[0], layer), lowest, deepest))], first, True
+        else:
+            lo = (start, worst_margin(first.check))
+            d = start
+            while d < deepest - 1e-9:
+                d = min(d * GROWTH, deepest)
+                r = at(d)
+                if r.meets_target:
+                    hi = (d, worst_margin(r.check))
+                    break
+                lo = (d, worst_margin(r.check))
+            if hi is None:
+                return None, at(deepest), False
+        side = 0  # Illinois: which end was kept last (-1 lo, +1 hi)
+        (lo_d, f_lo), (hi_d, f_hi) = lo, hi
+        while hi_d - lo_d > width + 1e-9:
+            span = hi_d - lo_d
+            x = hi_d - f_hi * span / (f_hi - f_lo) if f_hi != f_lo else lo_d + 0.5 * span
+            # inside the bracket, at least a quarter of the tolerance from its ends, on a layer
+            x = float(np.clip(x, lo_d + 0.25 * width, hi_d - 0.25 * width))
+            x = float(np.clip(snap_to_layers(x, layer), lowest, deepest))
+            if x >= hi_d - 1e-9 or x <= lo_d + 1e-9:  # snapped onto an end: one layer apart
+                break
+            r = at(x)
+            if r.meets_target:
+                hi_d, f_hi = x, worst_margin(r.check)
+                f_lo = f_lo * 0.5 if side == 1 else f_lo
+                side = 1
+            else:
+                lo_d, f_lo = x, worst_margin(r.check)
+                f_hi = f_hi * 0.5 if side == -1 else f_hi
+                side = -1
+        return at(hi_d), at(hi_d), True
+
+    history: list[DepthIteration] = []
+
+    def record(result: DepthResult) -> None:
+        it = _iteration(len(history), result.state, black)
+        history.append(it)
+        if progress is not None:
+            progress(it)
+
+    # start: the deepest isolated pocket that meets its module's goal, refined without bounces
+    guess = _initial_depths(mat, tgt, np.asarray(function_mask, dtype=bool), surface.placement.module_size)
+    start = float(np.clip(guess[black].max(), lowest, deepest))
+    if mat.bounces != 0:
+        estimate, _last, _closed = search(replace(mat, bounces=0), start)
+        if estimate is not None:
+            start = float(estimate.depths[black].max())
+    best, last, closed = search(mat, start, record)
+    chosen = best if best is not None else last
+    return DepthResult(
+        state=chosen.state,
+        max_depths=chosen.max_depths,
+        at_max=chosen.at_max,
+        iterations=tuple(history),
+        converged=bool(closed and best is not None),
+        method="uniform",
+        clipped=chosen.clipped,
     )

@@ -77,8 +77,9 @@ class BatchSettings:
         ``paper`` or ``iso-c``.
     version : int or None
     ecc : str
-    uniform : float or None, mm
-        One depth for every black module instead of depth optimization.
+    uniform : float (mm), 'shallowest' or None
+        One depth for every black module instead of depth optimization (``'shallowest'``:
+        the shallowest that meets the target, searched per payload).
     n_rays : int
         Rays a sample in the depth loop.
     engine : {'path', 'ao'}
@@ -96,7 +97,7 @@ class BatchSettings:
     target: str = "paper"
     version: int | None = None
     ecc: str = "M"
-    uniform: float | None = None
+    uniform: float | str | None = None
     n_rays: int = 64
     engine: str = "path"
     spp: int = 64

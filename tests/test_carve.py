@@ -150,6 +150,29 @@ def test_uniform_too_shallow_is_written_and_exits_1(plate_file, tmp_path, capsys
     assert report["meets_target"] is False and report["uniform_mm"] == 0.4 and report["advice"]
 
 
+def test_uniform_shallowest_searches_the_depth(plate_file, tmp_path, capsys):
+    out = tmp_path / "shallowest"
+    code = main([
+        "carve", str(plate_file), "--data", PAYLOAD, "--out", str(out), "--version", "1", "--profile",
+        "lambertian-0.87", "--at", "20,20,8", "--uniform", "shallowest", "--samples", str(SAMPLES),
+        "--rays", "16", "--spp", "16",
+    ])
+    capsys.readouterr()
+    report = json.loads((out / "report.json").read_text())
+    assert report["meets_target"] is True and report["method"] == "uniform"
+    assert 0.2 < report["uniform_mm"] == pytest.approx(report["max_depth_mm"])
+    assert report["mean_depth_mm"] == pytest.approx(report["uniform_mm"])
+    assert code in (0, 1) and (code == 0) == any(report["decoded_by"].values())
+
+
+def test_uniform_word_other_than_shallowest_is_one_line(plate_file, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["carve", str(plate_file), "--data", PAYLOAD, "--out", str(tmp_path / "x"), "--uniform", "deep"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "shallowest" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists()
+
+
 def test_open_mesh_is_refused(tmp_path, capsys):
     bunny = SHARED / "meshes" / "stanford-bunny.obj"
     if not bunny.is_file():

@@ -10,8 +10,10 @@ from carve.depth import (
     module_max_depths,
     optimize_depths,
     pocket_view_factor,
+    shallowest_uniform_depths,
     snap_to_layers,
     uniform_depths,
+    worst_margin,
 )
 from carve.modules import NeighbourhoodModel, optimize
 from carve.placement import placement_for
@@ -24,6 +26,8 @@ from sim.material import get_material
 #: Small and quick: Version 1, 3 x 3 samples a module, 32 ray directions.
 SAMPLES = 3
 N_RAYS = 32
+#: Width of the shallowest-uniform search's final bracket (mm).
+UNIFORM_TOL_MM = 0.1
 #: Rounding slack of whole-layer depths.
 LAYER_TOL = 1e-9
 
@@ -114,3 +118,45 @@ def test_target_out_of_reach_reports_modules_at_their_maximal_depth(plate_case):
     assert not result.meets_target
     assert result.at_max.any()
     assert np.all(result.depths <= 1.5 + LAYER_TOL)
+
+
+def test_shallowest_uniform_depth_meets_and_a_tolerance_less_does_not(plate_case):
+    plate, surface, matrix, func = plate_case
+    material = get_material("lambertian-0.87")
+    found = shallowest_uniform_depths(
+        plate, surface, matrix, func, material=material, tolerance=UNIFORM_TOL_MM, n_rays=N_RAYS
+    )
+    assert found.meets_target and found.converged and found.method == "uniform"
+    depth = float(found.depths[matrix].max())
+    assert np.allclose(found.depths[matrix], depth) and np.all(found.depths[~matrix] == 0)
+    assert worst_margin(found.check) >= 0
+    # the bracket closed: one tolerance shallower misses the target
+    less = uniform_depths(plate, surface, matrix, func, depth - UNIFORM_TOL_MM, material=material, n_rays=N_RAYS)
+    assert not less.meets_target and worst_margin(less.check) < 0
+    # every trial on the material's own model is recorded
+    assert any(it.meets for it in found.iterations) and any(not it.meets for it in found.iterations)
+
+
+def test_shallowest_uniform_depth_on_whole_layers(plate_case):
+    plate, surface, matrix, func = plate_case
+    material = get_material("lambertian-0.87")
+    layer = 0.2
+    found = shallowest_uniform_depths(
+        plate, surface, matrix, func, material=material, layer_height=layer, n_rays=N_RAYS
+    )
+    depth = float(found.depths[matrix].max())
+    assert found.meets_target
+    assert abs(depth / layer - round(depth / layer)) < 1e-6
+    less = uniform_depths(plate, surface, matrix, func, depth - layer, material=material, n_rays=N_RAYS)
+    assert not less.meets_target
+
+
+def test_shallowest_uniform_depth_out_of_reach_returns_the_deepest_trial(plate_case):
+    # under the white-PLA curve a uniform carve needs far more than this 8 mm plate allows
+    plate, surface, matrix, func = plate_case
+    found = shallowest_uniform_depths(
+        plate, surface, matrix, func, material=get_material("pla-white-measured"), n_rays=N_RAYS
+    )
+    assert not found.meets_target and not found.converged
+    assert np.allclose(found.depths[matrix], found.max_depths[matrix])
+    assert found.at_max.any()

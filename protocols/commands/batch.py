@@ -14,11 +14,13 @@ import json
 import sys
 
 from protocols.batch import RENDER_ENGINES, BatchSettings, read_payloads, run_batch
+from protocols.commands.options import depth_or_word
 
 __all__ = ["add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from carve.carving import UNIFORM_SHALLOWEST
     from carve.targets import DEFAULT_TARGET, TARGETS
     from sim.material import DEFAULT_MATERIAL
 
@@ -33,7 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS), help="readability target")
     parser.add_argument("--version", type=int, default=None, help="QR version (default: smallest that fits)")
     parser.add_argument("--ecc", default="M", choices=("L", "M", "Q", "H"), help="error correction (default M)")
-    parser.add_argument("--uniform", type=float, default=None, help="carve every black module this deep (mm)")
+    parser.add_argument("--uniform", type=depth_or_word(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
+                        help="carve every black module this deep (mm), or the shallowest one depth that meets the target")
     parser.add_argument("--rays", type=int, default=64, help="rays a sample in the depth loop (default 64)")
     parser.add_argument("--engine", choices=RENDER_ENGINES, default="path", help="engine of the check render")
     parser.add_argument("--spp", type=int, default=64, help="samples per pixel of the check render (default 64)")

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocols.commands.options import vector3
+from protocols.commands.options import depth_or_word, vector3
 
 #: report.json schema version.
 SCHEMA_VERSION = 1
@@ -44,6 +44,7 @@ __all__ = ["add_arguments", "run", "auto_placement", "build_report", "SCHEMA_VER
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from carve.carving import UNIFORM_SHALLOWEST
     from carve.placement import DEFAULT_MODULE_SIZE
     from carve.targets import DEFAULT_TARGET, TARGETS
     from sim.material import DEFAULT_MATERIAL
@@ -63,7 +64,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"material profile: built-in name or .toml file (default {DEFAULT_MATERIAL})")
     parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS), help="readability target")
     parser.add_argument("--layer-height", type=float, default=None, help="snap depths up to whole layers (mm)")
-    parser.add_argument("--uniform", type=float, default=None, help="carve every black module this deep (mm)")
+    parser.add_argument("--uniform", type=depth_or_word(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
+                        help="carve every black module this deep (mm), or at the shallowest one depth that "
+                             "meets the target ('shallowest', a search)")
     parser.add_argument("--no-module-optimization", action="store_true", help="carve the code as encoded")
     parser.add_argument("--samples", type=int, default=5, help="samples a module side in the depth loop (default 5)")
     parser.add_argument("--rays", type=int, default=64, help="ray directions a sample in the depth loop (default 64)")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["vector3", "bounces_type", "CONVERGED_WORDS"]
+__all__ = ["vector3", "bounces_type", "depth_or_word", "CONVERGED_WORDS"]
 
 #: Words that ask for converged bounces (None).
 CONVERGED_WORDS = ("converged", "none")
@@ -39,6 +39,25 @@ def bounces_type(*keep: str):
             value = -1
         if value < 0:
             raise argparse.ArgumentTypeError(f"expected {words} or an integer >= 0, got {text!r}")
+        return value
+
+    return parse
+
+
+def depth_or_word(*words: str):
+    """argparse type for a depth: a finite number of mm > 0, or one of ``words`` as it is
+    (e.g. ``"shallowest"``: search for it)."""
+    choices = " or ".join(repr(w) for w in words)
+
+    def parse(text: str):
+        if text in words:
+            return text
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"expected a depth in mm > 0{' or ' + choices if words else ''}, got {text!r}")
         return value
 
     return parse
