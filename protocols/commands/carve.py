@@ -1,9 +1,10 @@
 """Carve a QR code into a mesh as self-shadowing pockets, as shallow as the target allows.
 
 ``shadowqr carve MESH --data TEXT --out DIR`` loads the mesh (STL/3MF/OBJ/PLY/OFF, mm; use
-``--scale`` for other units), places the code (``--at X,Y,Z`` on the surface, or a sensible
-region it names), encodes and optimizes the modules, optimizes the pocket depths to the
-target with the profile's irradiance model in the loop, cuts the pockets (manifold3d),
+``--scale`` for other units), places the code (``--at X,Y,Z`` on the surface, or else the
+flattest carvable region, which it names), encodes and optimizes the modules, optimizes the
+pocket depths to the target with the profile's irradiance model in the loop, cuts the
+pockets (manifold3d),
 then renders the carve with the ``path`` engine looking along the view direction and
 decodes the render with every available decoder.
 
@@ -37,9 +38,6 @@ RENDER_SPP = 64
 #: samples a pixel. Other resolutions keep the blur on the object: carve.depth's
 #: CAMERA_BLUR_MODULES (the blur the optimizer predicts SC under) times the pixels a module.
 RENDER_BLUR_PX = 1.0
-#: Fallback view directions tried without --at, in order: looking down, then along the other axes.
-AUTO_DIRECTIONS = ((0, 0, -1), (0, -1, 0), (0, 1, 0), (-1, 0, 0), (1, 0, 0), (0, 0, 1))
-
 __all__ = ["add_arguments", "run", "auto_placement", "build_report", "SCHEMA_VERSION", "RENDER_SPP", "RENDER_BLUR_PX", "final_render"]
 
 
@@ -54,7 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--at", type=vector3, default=None, metavar="X,Y,Z", help="code centre on the surface (mm)")
     parser.add_argument("--direction", type=vector3, default=None, metavar="DX,DY,DZ",
-                        help="view direction into the surface (default: against the surface normal)")
+                        help="view direction into the surface (default: against the surface normal; "
+                             "without --at the region search keeps it fixed)")
     parser.add_argument("--up", type=vector3, default=None, metavar="UX,UY,UZ", help="image up vector")
     parser.add_argument("--scale", type=float, default=1.0, help="factor from the file's units to mm (1000 for metres)")
     parser.add_argument("--module-size", type=float, default=DEFAULT_MODULE_SIZE, help="module size, mm (default 1.2)")
@@ -87,41 +86,24 @@ def _material(profile: str):
     return resolve_profile(profile)
 
 
-def auto_placement(mesh, *, module_size: float, samples: int = 5):
-    """A placement without --at: the top of the bounding box centre, looking along -Z.
+def auto_placement(mesh, modules: int, *, module_size: float, samples: int = 5, direction=None, up=None,
+                   seed: int = 0):
+    """A placement without --at: the flattest carvable region (:func:`carve.region.find_region`).
 
-    The ray through the bounding-box centre along each of :data:`AUTO_DIRECTIONS` in turn
-    gives a surface point; the first whose region can be carved is used.
+    With ``direction`` (--direction) the view direction is fixed and only the point is
+    searched; ``up`` (--up) orients the grid.
 
     Returns
     -------
     placement : Placement
     where : str
-        A sentence naming the region chosen.
+        A sentence naming the region chosen (:meth:`carve.region.Region.describe`).
     """
-    from carve.placement import placement_for
-    from sim.errors import PlacementError
-    from sim.rays import engine_for
+    from carve.region import find_region
 
-    centre = np.asarray(mesh.bounds).mean(axis=0)
-    extent = float(np.linalg.norm(np.ptp(np.asarray(mesh.bounds), axis=0)))
-    engine = engine_for(mesh)
-    for d in AUTO_DIRECTIONS:
-        d = np.asarray(d, dtype=np.float64)
-        hit = engine.first_hit((centre - d * extent)[None], d[None])
-        if not hit.hit[0]:
-            continue
-        point = hit.points[0]
-        try:
-            placement = placement_for(mesh, point, direction=d, module_size=module_size, samples=samples)
-        except PlacementError:
-            continue
-        axis = {(0, 0, -1): "top (+Z)", (0, -1, 0): "+Y side", (0, 1, 0): "-Y side",
-                (-1, 0, 0): "+X side", (1, 0, 0): "-X side", (0, 0, 1): "bottom (-Z)"}[tuple(int(c) for c in d)]
-        where = (f"no --at given: the code goes on the {axis} of the mesh at "
-                 f"({point[0]:.2f}, {point[1]:.2f}, {point[2]:.2f}), looking along {tuple(int(c) for c in d)}")
-        return placement, where
-    raise PlacementError("no --at given and no side of the bounding box centre hits the mesh; give --at X,Y,Z")
+    region = find_region(mesh, modules, module_size=module_size, samples=samples, direction=direction, up=up,
+                         seed=seed)
+    return region.placement, "no --at given: the code goes on " + region.describe()
 
 
 def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path, timings) -> dict:
@@ -280,10 +262,11 @@ def run(args: argparse.Namespace) -> int:
                                   module_size=args.module_size, samples=samples)
         result = do(placement)
     else:
-        placement, where = auto_placement(mesh, module_size=args.module_size, samples=samples)
-        if args.direction is not None or args.up is not None:
-            placement = placement_for(mesh, placement.point, direction=args.direction, up=args.up,
-                                      module_size=args.module_size, samples=samples)
+        from carve.qr import encode
+
+        modules = encode(args.data, version=args.version, ecc=args.ecc).size
+        placement, where = auto_placement(mesh, modules, module_size=args.module_size, samples=samples,
+                                          direction=args.direction, up=args.up, seed=args.seed)
         result = do(placement)
     if progress is not None:
         sys.stderr.write("\n")

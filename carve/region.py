@@ -1,0 +1,703 @@
+"""Choose where a code goes when the user names no point: the flattest carvable region.
+
+A code is read undistorted only along its view direction ``d``; seen ``t`` degrees off
+``d``, every point shifts by its depth along ``d`` times ``sin t``. A plane only shears
+the code, which decoders undo (they fit one homography); what the surface leaves after
+its best plane bends the rows and columns, which they do not (see
+:class:`carve.surface.PlaneDeviation`). So the region a user wants by default is the one
+whose surface strays least from a plane.
+
+:func:`find_region` samples candidate points evenly over the surface, looks at each
+squarely (against the mean normal of the patch around it), screens every candidate's
+module grid at one sample a module in a few batched ray queries, with the same checks
+:func:`carve.surface.project_grid` makes (scaled to the coarser grid), moves refused
+candidates that only just left their patch once away from its edge, turns the view
+direction of the best ones to the normal of their points' best-fit plane, polishes the
+best few by small moves across the view, and verifies the winners with
+:func:`~carve.surface.project_grid` at the requested samples.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from carve.placement import (
+    _NORMAL_AGREEMENT_COS,
+    DEFAULT_MODULE_SIZE,
+    DEFAULT_QUIET_ZONE,
+    DEFAULT_SAMPLES,
+    NORMAL_RADIUS_MODULES,
+    UP_SWITCH_COS,
+    Placement,
+    placement_for,
+)
+from carve.surface import (
+    GRID_CLEARANCE_MM,
+    MAX_DEPTH_JUMP_MODULES,
+    MAX_STRETCH,
+    MIN_USEFUL_DEPTH_MM,
+    MIN_WALL_MM,
+    POINT_TOLERANCE_MODULES,
+    PlaneDeviation,
+    SurfaceSamples,
+    plane_deviation,
+    project_grid,
+)
+from sim.errors import PlacementError
+from sim.rays import engine_for
+from sim.validation import as_direction, check_mesh, check_positive_int, check_seed
+
+__all__ = [
+    "DEFAULT_CANDIDATES",
+    "SCREEN_SAMPLES",
+    "REFINE_ROUNDS",
+    "REFINE_TOP",
+    "REFINE_GAIN_MM",
+    "VERIFY_TOP",
+    "POLISH_STEPS",
+    "POLISH_TOP",
+    "POLISH_DIRECTIONS",
+    "POLISH_SPREAD",
+    "REPAIR_FAR",
+    "REPAIR_MAX",
+    "PREFERRED_DEPTH_MM",
+    "PEAK_TIE_MM",
+    "RMS_TIE_MM",
+    "DEPTH_TIE_MM",
+    "SCREEN_STRETCH_SLACK",
+    "REPORT_TILT_DEG",
+    "SIDE_DEG",
+    "Region",
+    "find_region",
+]
+
+#: Candidate points sampled evenly over the surface (before those facing away from a fixed
+#: direction are dropped). On the 150 mm bunny only about one in twelve is carvable.
+DEFAULT_CANDIDATES = 800
+#: Samples a module side of the batched screen (the final check uses the requested samples).
+SCREEN_SAMPLES = 1
+#: Rounds turning the view direction to minus the normal of the best-fit plane of the
+#: region's points (without a fixed direction); each candidate keeps its best round.
+REFINE_ROUNDS = 2
+#: A refined direction replaces the previous one only if it lowers the peak by more than this
+#: (mm): a flat face keeps its exact normal, without the rounding of an eigenvector.
+REFINE_GAIN_MM = 1e-6
+#: Best screened candidates refined.
+REFINE_TOP = 32
+#: Polish: the best POLISH_TOP regions move by these fractions of the code's width (quiet
+#: zone included), POLISH_DIRECTIONS ways across the view, and are screened and refined again.
+POLISH_STEPS = (0.16, 0.08, 0.04)
+POLISH_TOP = 6
+#: Polished regions lie at least this fraction of the code's width apart (else the best few
+#: are often one cluster and the search sticks in one valley).
+POLISH_SPREAD = 0.25
+POLISH_DIRECTIONS = 8
+#: Repair: a refused candidate whose grid missed the mesh or met surface farther than
+#: REPAIR_FAR code widths from the point's depth, on less than REPAIR_MAX of its samples, is
+#: moved once away from those samples by their share of the width (at most REPAIR_MAX).
+REPAIR_FAR = 0.25
+REPAIR_MAX = 0.35
+#: Best refined candidates projected at the requested samples; the best of those accepted wins.
+VERIFY_TOP = 4
+#: A region whose thinnest allowed pocket depth (mm) is below this ranks after every region
+#: that allows it: uniform 3 mm pockets were what path-traced decoders needed on a flat
+#: plate (DESIGN.md), and depth optimization needs room above the depth it settles on.
+PREFERRED_DEPTH_MM = 3.0
+#: Peak deviations (mm) within this of the best count as equal, and RMS breaks the tie.
+PEAK_TIE_MM = 0.1
+#: RMS deviations (mm) within this of the best among those count as equal; then the region
+#: with the larger thinnest maximal depth wins.
+RMS_TIE_MM = 0.05
+#: The screen has one face normal a module where the final check averages ``samples**2``:
+#: it lets modules stretch this much further so a bumpy facet does not refuse a good region.
+SCREEN_STRETCH_SLACK = 1.15
+#: Tilt (degrees) at which :meth:`Region.describe` reports the bend: where decoders fail
+#: on regions 5-9 mm off plane (V4, 1.2 mm modules, the bunny).
+REPORT_TILT_DEG = 20.0
+#: Thinnest allowed depths (mm) within this of the deepest among the rest count as equal;
+#: then the view most from above wins.
+DEPTH_TIE_MM = 0.5
+#: A view direction within this many degrees of a world axis names the side in describe().
+SIDE_DEG = 10.0
+#: Candidates screened per batch of rays (bounds memory: ~1,700 rays each for Version 4).
+_BATCH = 256
+
+# refusal reasons of the screen, in the order project_grid checks them
+_MISS, _HIDDEN, _BACK, _JUMP, _STEEP, _THIN = (
+    "leave the mesh",
+    "are hidden by another part of the mesh",
+    "see the surface from behind",
+    "are not one continuous patch",
+    "are too steep",
+    "are too thin",
+)
+
+
+@dataclass(frozen=True, eq=False)
+class Region:
+    """The region :func:`find_region` chose.
+
+    Attributes
+    ----------
+    placement : Placement
+        At the requested module size, quiet zone and samples.
+    surface : SurfaceSamples
+        The grid projected there at those samples (``surface.problems`` is empty).
+    deviation : PlaneDeviation
+        Of ``surface``: how far the region strays from its best plane along ``d``.
+    candidates : int
+        Candidate points screened.
+    carvable : int
+        Of those, how many passed the screen.
+    fixed_direction : bool
+        The view direction was given, not searched.
+    seconds : float
+        Wall time of the search.
+    """
+
+    placement: Placement
+    surface: SurfaceSamples
+    deviation: PlaneDeviation
+    candidates: int
+    carvable: int
+    fixed_direction: bool
+    seconds: float
+
+    @property
+    def max_depth_min(self) -> float:
+        """Thinnest allowed pocket depth over the symbol (mm)."""
+        return self.surface.max_depth_min
+
+    @property
+    def side(self) -> str | None:
+        """The side of the mesh the code faces, ``'top (+Z)'``, ``'+X side'``, ..., or None.
+
+        Named when the view direction lies within :data:`SIDE_DEG` of a world axis.
+        """
+        d = self.placement.d
+        axis = int(np.argmax(np.abs(d)))
+        if abs(d[axis]) < math.cos(math.radians(SIDE_DEG)):
+            return None
+        facing = "-+"[int(d[axis] < 0)] + "XYZ"[axis]  # the code faces against d
+        return {"+Z": "top (+Z)", "-Z": "bottom (-Z)"}.get(facing, f"{facing} side")
+
+    def describe(self) -> str:
+        """One sentence naming the point, the direction, the deviation and the bend at 20 degrees."""
+        p, d, dev = self.placement.point, self.placement.direction, self.deviation
+        how = "along the given direction" if self.fixed_direction else "looking squarely at it"
+        on = f" on the {self.side} of the mesh" if self.side else ""
+        return (
+            f"the flattest of {self.carvable} carvable regions ({self.candidates} tried, {how}){on}: "
+            f"centre ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) mm, view direction "
+            f"({d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f}); {dev.peak_mm:.2f} mm off its best plane "
+            f"peak-to-peak (RMS {dev.rms_mm:.2f} mm), a {dev.bend_modules(REPORT_TILT_DEG):.1f}-module "
+            f"bend seen {REPORT_TILT_DEG:g} degrees off axis; room for pockets {self.max_depth_min:.1f} mm "
+            "deep everywhere"
+        )
+
+
+@dataclass(frozen=True)
+class _Screened:
+    """Screen results of k candidates (arrays of length k)."""
+
+    ok: np.ndarray  # (k,) bool
+    reason: np.ndarray  # (k,) object: first refusal, or ""
+    peak: np.ndarray  # (k,) float, mm (inf when refused)
+    rms: np.ndarray  # (k,) float, mm
+    max_depth_min: np.ndarray  # (k,) float, mm
+    plane_dir: np.ndarray  # (k, 3): minus the normal of the best-fit plane of the symbol points
+    shift: np.ndarray  # (k, 2) mm in (u, v): a move away from where the grid left the patch (0 if none)
+
+
+def _frames(dirs: np.ndarray, up) -> tuple[np.ndarray, np.ndarray]:
+    """Unit ``u``, ``v`` (k, 3) for view directions ``dirs`` (k, 3), as Placement builds them."""
+    k = len(dirs)
+    if up is None:
+        ups = np.where(np.abs(dirs[:, 2:3]) > UP_SWITCH_COS, [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
+    else:
+        ups = np.broadcast_to(up, (k, 3)).copy()
+        # a given up nearly along d cannot orient the grid: the default does there
+        near = np.abs(np.einsum("ij,ij->i", ups, dirs)) > UP_SWITCH_COS
+        ups[near] = np.where(np.abs(dirs[near, 2:3]) > UP_SWITCH_COS, [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])
+    v = ups - dirs * np.einsum("ij,ij->i", ups, dirs)[:, None]
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    return np.cross(dirs, v), v
+
+
+def _patch_normals(mesh: trimesh.Trimesh, points: np.ndarray, faces: np.ndarray, radius: float) -> np.ndarray:
+    """Mean outward normals near surface points, by the rule of carve.placement.surface_normal_near.
+
+    Batched through a k-d tree of face centres (that function scans every face per point).
+    """
+    normals = np.asarray(mesh.face_normals, dtype=np.float64)
+    weighted = normals * np.asarray(mesh.area_faces)[:, None]
+    tree = cKDTree(np.asarray(mesh.triangles_center))
+    out = np.empty((len(points), 3))
+    for c, (near, face) in enumerate(zip(tree.query_ball_point(points, radius), faces)):
+        near = np.asarray(near, dtype=np.int64)
+        ref = normals[face]
+        use = near[normals[near] @ ref >= _NORMAL_AGREEMENT_COS]
+        mean = weighted[use].sum(axis=0) + (0.0 if np.any(use == face) else weighted[face])
+        length = np.linalg.norm(mean)
+        out[c] = mean / length if length > 1e-12 else ref
+    return out
+
+
+def _screen(
+    engine,
+    hull: np.ndarray,
+    points: np.ndarray,
+    dirs: np.ndarray,
+    up,
+    *,
+    modules: int,
+    module_size: float,
+    quiet_zone: int,
+    screen_samples: int,
+    jump_limit: float,
+    max_stretch: float,
+    min_wall: float,
+    min_depth: float,
+) -> _Screened:
+    """Project k candidate grids at ``screen_samples`` in one ray batch and check them.
+
+    The checks are project_grid's, in its order; ``jump_limit`` (mm) is already scaled to
+    the screen's sample pitch and ``max_stretch`` may include a slack.
+    """
+    k, n, q, s, m = len(points), modules, quiet_zone, screen_samples, module_size
+    total = n + 2 * q
+    probe = Placement(point=(0.0, 0.0, 0.0), direction=(0.0, 0.0, -1.0), up=(0.0, 1.0, 0.0),
+                      module_size=m, quiet_zone=q, samples=s)
+    x, y = probe.sample_xy(n, quiet_zone=True)  # (total, total, s, s), the same in every frame
+    gx = np.append(x.reshape(-1), 0.0)  # the last ray goes through the point itself
+    gy = np.append(y.reshape(-1), 0.0)
+    u, v = _frames(dirs, up)
+    # the grid plane starts in front of every vertex (the hull's vertices bound the same max)
+    lead = np.einsum("ij,ij->i", points, dirs) - (hull @ dirs.T).min(axis=0)
+    start = np.maximum(lead, 0.0) + GRID_CLEARANCE_MM
+    origins = (points[:, None, :] + gx[None, :, None] * u[:, None, :] + gy[None, :, None] * v[:, None, :]
+               - start[:, None, None] * dirs[:, None, :])
+    r = origins.shape[1]
+    ray_d = np.broadcast_to(dirs[:, None, :], origins.shape).reshape(-1, 3)
+    first = engine.first_hit(origins.reshape(-1, 3), ray_d)
+    hit = first.hit.reshape(k, r)
+    depth = np.where(hit, first.distance.reshape(k, r) - start[:, None], np.nan)
+    normals = first.normals.reshape(k, r, 3)
+
+    reason = np.full(k, "", dtype=object)
+
+    def refuse(mask: np.ndarray, why: str) -> None:
+        reason[(reason == "") & mask] = why
+
+    refuse(~hit.all(axis=1), _MISS)
+    refuse(depth[:, -1] < -POINT_TOLERANCE_MODULES * m, _HIDDEN)
+    cos = -np.einsum("krj,kj->kr", normals[:, :-1], dirs)
+    refuse((hit[:, :-1] & ~(cos > 0)).any(axis=1), _BACK)
+    grid = depth[:, :-1].reshape(k, total, total, s, s).transpose(0, 1, 3, 2, 4).reshape(k, total * s, total * s)
+    with np.errstate(invalid="ignore"):
+        jump = np.maximum(np.nanmax(np.abs(np.diff(grid, axis=1)), axis=(1, 2), initial=0.0),
+                          np.nanmax(np.abs(np.diff(grid, axis=2)), axis=(1, 2), initial=0.0))
+    refuse(jump > jump_limit, _JUMP)
+
+    sym = (slice(None), slice(q, q + n), slice(q, q + n))
+    n_sym = normals[:, :-1].reshape(k, total, total, s, s, 3)[sym].sum(axis=(3, 4))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos_mod = -np.einsum("kijc,kc->kij", n_sym, dirs) / np.linalg.norm(n_sym, axis=-1)
+        stretch = np.where(cos_mod > 0, 1.0 / cos_mod, np.inf)
+    refuse((np.nan_to_num(stretch, nan=np.inf) > max_stretch).any(axis=(1, 2)), _STEEP)
+
+    # symbol samples of the candidates still in: their 3D points and the thickness behind them
+    depth_sym = depth[:, :-1].reshape(k, total, total, s, s)[sym].reshape(k, -1)
+    xs = x[q:q + n, q:q + n].reshape(-1)
+    ys = y[q:q + n, q:q + n].reshape(-1)
+    pts_sym = points[:, None, :] + xs[None, :, None] * u[:, None] + ys[None, :, None] * v[:, None] \
+        + np.nan_to_num(depth_sym)[..., None] * dirs[:, None, :]
+    max_depth_min = np.zeros(k)
+    alive = np.flatnonzero(reason == "")
+    if len(alive):
+        entry = pts_sym[alive].reshape(-1, 3)
+        dd = np.repeat(dirs[alive], pts_sym.shape[1], axis=0)
+        nrm = normals[:, :-1].reshape(k, total, total, s, s, 3)[sym].reshape(k, -1, 3)[alive].reshape(-1, 3)
+        cos_e = np.clip(-np.einsum("ij,ij->i", nrm, dd), 0.05, 1.0)
+        step = engine.ray_offset(entry) / cos_e
+        out = engine.first_hit(entry + step[:, None] * dd, dd)
+        thick = np.where(out.hit, out.distance + step, np.inf).reshape(len(alive), -1)
+        closed = np.isfinite(thick).all(axis=1)
+        md = np.clip(thick - min_wall, 0.0, None).min(axis=1)
+        max_depth_min[alive] = np.where(closed, md, 0.0)
+        thin = np.zeros(k, dtype=bool)
+        thin[alive] = ~closed | (md < min_depth)
+        refuse(thin, _THIN)
+
+    ok = reason == ""
+    # least-squares plane of depth over (x, y): one pseudo-inverse serves every candidate
+    a = np.column_stack([xs, ys, np.ones_like(xs)])
+    resid = depth_sym - np.nan_to_num(depth_sym) @ np.linalg.pinv(a).T @ a.T
+    peak = np.where(ok, np.ptp(np.nan_to_num(resid), axis=1), np.inf)
+    rms = np.where(ok, np.sqrt(np.mean(np.nan_to_num(resid) ** 2, axis=1)), np.inf)
+    # best-fit plane of the 3D points: its normal (smallest principal axis), turned along d
+    centred = pts_sym - pts_sym.mean(axis=1, keepdims=True)
+    _w, vecs = np.linalg.eigh(np.einsum("kni,knj->kij", centred, centred))
+    axis = vecs[:, :, 0]
+    axis = np.where((np.einsum("ij,ij->i", axis, dirs) < 0)[:, None], -axis, axis)
+    # where the grid left the patch (missed, or met a surface far from the point's): move away
+    width = total * m
+    far = ~hit[:, :-1] | (np.abs(np.nan_to_num(depth[:, :-1], nan=np.inf) - depth[:, -1:]) > REPAIR_FAR * width) \
+        | (np.nan_to_num(cos, nan=0.0) < 1.0 / max_stretch)
+    frac = far.mean(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cx = np.where(far, gx[None, :-1], 0.0).sum(axis=1) / far.sum(axis=1)
+        cy = np.where(far, gy[None, :-1], 0.0).sum(axis=1) / far.sum(axis=1)
+    norm = np.hypot(cx, cy)
+    size = np.minimum(frac * width, REPAIR_MAX * width)
+    movable = (reason != "") & (frac > 0) & (frac < REPAIR_MAX) & (norm > 1e-9) & np.isin(reason, (_MISS, _JUMP, _STEEP))
+    shift = np.where(movable[:, None], -np.column_stack([cx, cy]) / np.where(norm > 1e-9, norm, 1.0)[:, None]
+                     * size[:, None], 0.0)
+    return _Screened(ok=ok, reason=reason, peak=peak, rms=rms, max_depth_min=max_depth_min, plane_dir=axis,
+                     shift=shift)
+
+
+def _screen_all(engine, hull, points, dirs, up, **kw) -> _Screened:
+    """:func:`_screen` in batches of :data:`_BATCH` candidates."""
+    parts = [_screen(engine, hull, points[i:i + _BATCH], dirs[i:i + _BATCH], up, **kw)
+             for i in range(0, len(points), _BATCH)]
+    if not parts:
+        empty = np.zeros(0)
+        return _Screened(np.zeros(0, bool), np.zeros(0, object), empty, empty, empty, np.zeros((0, 3)),
+                         np.zeros((0, 2)))
+    return _Screened(*(np.concatenate([getattr(p, f) for p in parts]) for f in _Screened.__dataclass_fields__))
+
+
+def _spread(points: np.ndarray, order: np.ndarray, count: int, gap: float) -> np.ndarray:
+    """The first ``count`` of ``order`` that lie at least ``gap`` (mm) from every one picked before."""
+    picked: list[int] = []
+    for c in order:
+        if all(np.linalg.norm(points[c] - points[p]) >= gap for p in picked):
+            picked.append(int(c))
+            if len(picked) == count:
+                break
+    return np.asarray(picked, dtype=np.int64)
+
+
+def _rank(peak: np.ndarray, rms: np.ndarray, max_depth_min: np.ndarray, dirs: np.ndarray,
+          preferred_depth: float) -> np.ndarray:
+    """Indices of the finite-peak candidates from best to worst.
+
+    Roomy before thin (``max_depth_min`` below ``preferred_depth``), then least peak;
+    peaks within :data:`PEAK_TIE_MM` of the best count as equal and the least RMS decides,
+    RMS within :data:`RMS_TIE_MM` likewise and the deepest allowed pocket decides, depths
+    within :data:`DEPTH_TIE_MM` likewise and the view most from above (the top of the part
+    as it lies) decides.
+    """
+    order: list[int] = []
+    left = np.flatnonzero(np.isfinite(peak))
+    while len(left):
+        thin = max_depth_min[left] < preferred_depth
+        pool = left[~thin] if (~thin).any() else left
+        pool = pool[peak[pool] <= peak[pool].min() + PEAK_TIE_MM]
+        pool = pool[rms[pool] <= rms[pool].min() + RMS_TIE_MM]
+        pool = pool[max_depth_min[pool] >= max_depth_min[pool].max() - DEPTH_TIE_MM]
+        best = int(pool[np.argmin(dirs[pool, 2])])
+        order.append(best)
+        left = left[left != best]
+    return np.asarray(order, dtype=np.int64)
+
+
+class _Search:
+    """Screening and direction refinement of candidate regions with fixed settings."""
+
+    def __init__(self, engine, hull, up, kw: dict, preferred_depth: float, rounds: int):
+        self.engine, self.hull, self.up, self.kw = engine, hull, up, kw
+        self.preferred_depth, self.rounds = preferred_depth, rounds
+
+    def screen(self, points: np.ndarray, dirs: np.ndarray) -> _Screened:
+        return _screen_all(self.engine, self.hull, points, dirs, self.up, **self.kw)
+
+    def refine(self, points, dirs, plane_dir, scores):
+        """Turn each candidate's d to its best-fit plane's normal ``rounds`` times; keep its best round.
+
+        Returns the best directions (k, 3) and their (peak, rms, max_depth_min) arrays.
+        """
+        best_d = np.array(dirs, dtype=np.float64)
+        best = tuple(np.array(a, dtype=np.float64) for a in scores)
+        plane = np.asarray(plane_dir, dtype=np.float64)
+        for _ in range(self.rounds):
+            if not len(best_d):
+                break
+            again = self.screen(points, plane)
+            better = again.ok & (again.peak < best[0] - REFINE_GAIN_MM)
+            best_d[better] = plane[better]
+            for arr, new in zip(best, (again.peak, again.rms, again.max_depth_min)):
+                arr[better] = new[better]
+            plane = np.where(again.ok[:, None], again.plane_dir, plane)
+        return best_d, best
+
+    def moved(self, points: np.ndarray, dirs: np.ndarray, radius: float):
+        """Surface points :data:`POLISH_DIRECTIONS` ways ``radius`` (mm) across each view, with its d."""
+        angles = 2.0 * np.pi * np.arange(POLISH_DIRECTIONS) / POLISH_DIRECTIONS
+        ring = radius * np.column_stack([np.cos(angles), np.sin(angles)])
+        return self.shifted(np.repeat(points, POLISH_DIRECTIONS, axis=0), np.repeat(dirs, POLISH_DIRECTIONS, axis=0),
+                            np.tile(ring, (len(points), 1)))
+
+    def shifted(self, points: np.ndarray, dirs: np.ndarray, shift: np.ndarray):
+        """The surface points seen along each d at ``shift`` (k, 2) mm in (u, v) off each point."""
+        u, v = _frames(dirs, self.up)
+        d = dirs
+        target = points + shift[:, :1] * u + shift[:, 1:] * v
+        lead = np.einsum("ij,ij->i", target, d) - (self.hull @ d.T).min(axis=0)
+        start = np.maximum(lead, 0.0) + GRID_CLEARANCE_MM
+        hits = self.engine.first_hit(target - start[:, None] * d, d)
+        return hits.points[hits.hit], d[hits.hit]
+
+
+def find_region(
+    mesh: trimesh.Trimesh,
+    modules: int,
+    *,
+    module_size: float = DEFAULT_MODULE_SIZE,
+    quiet_zone: int = DEFAULT_QUIET_ZONE,
+    samples: int = DEFAULT_SAMPLES,
+    direction=None,
+    up=None,
+    n_candidates: int = DEFAULT_CANDIDATES,
+    seed: int = 0,
+    min_wall: float = MIN_WALL_MM,
+    min_depth: float = MIN_USEFUL_DEPTH_MM,
+    max_stretch: float = MAX_STRETCH,
+    max_jump_modules: float = MAX_DEPTH_JUMP_MODULES,
+    preferred_depth: float = PREFERRED_DEPTH_MM,
+    refine_rounds: int = REFINE_ROUNDS,
+) -> Region:
+    """The flattest region of ``mesh`` that can carry a code of ``modules`` modules a side.
+
+    Candidate points are sampled evenly over the surface (seeded). Each is looked at
+    against the mean normal of the patch around it (or along ``direction``), and its
+    module grid, quiet zone included, is screened at one sample a module with the checks
+    of :func:`carve.surface.project_grid`: the largest depth step allowed between
+    neighbouring samples is scaled by the ratio of sample pitches, so a smooth slope the
+    final check accepts is not refused by the coarser screen. A refused candidate whose
+    grid only just left its patch (missed the mesh, met far surface or steep faces on a
+    small share of its samples) is moved once away from those samples and screened again.
+    Candidates are ranked by the peak-to-peak deviation of their points from their best
+    plane along ``d``, then its RMS, then the larger thinnest allowed pocket depth, then
+    the view most from above (ties within :data:`PEAK_TIE_MM`, :data:`RMS_TIE_MM`,
+    :data:`DEPTH_TIE_MM`); a region whose thinnest allowed depth is below
+    ``preferred_depth`` ranks after every region that allows it. Without ``direction``,
+    the best :data:`REFINE_TOP` turn their view direction to minus the normal of their
+    points' best-fit plane, ``refine_rounds`` times (each keeps its best round). Then the
+    best :data:`POLISH_TOP` regions, spread apart, move by each of :data:`POLISH_STEPS`
+    of the code's width :data:`POLISH_DIRECTIONS` ways and are screened and refined
+    again. The best :data:`VERIFY_TOP` are finally projected with
+    :func:`~carve.surface.project_grid` at ``samples``; the best accepted one wins (the
+    next ones are tried until one is accepted). About 3 s for a Version 4 code on the
+    150 mm bunny (7k faces) on two cores.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, mm
+        A closed mesh with outward normals.
+    modules : int, >= 1
+        Symbol side in modules (``17 + 4 * version``).
+    module_size : float, mm, > 0
+    quiet_zone : int, modules, >= 0
+    samples : int, >= 1
+        Samples a module side of the returned placement and surface.
+    direction : (3,) float, optional
+        Fixed view direction (into the surface); only candidates facing it are tried and
+        it is not refined. Default: searched per candidate.
+    up : (3,) float, optional
+        Image up vector; default :func:`carve.placement.default_up` (also where the given
+        one lies within acos(UP_SWITCH_COS) of a candidate's direction).
+    n_candidates : int, >= 1
+        Candidate points sampled (:data:`DEFAULT_CANDIDATES`).
+    seed : int, >= 0
+        Seed of the candidate sampling: the same inputs give the same region.
+    min_wall, min_depth, max_stretch, max_jump_modules
+        As for :func:`~carve.surface.project_grid`.
+    preferred_depth : float, mm, >= 0
+        See above (:data:`PREFERRED_DEPTH_MM`).
+    refine_rounds : int, >= 0
+
+    Returns
+    -------
+    Region
+
+    Raises
+    ------
+    PlacementError
+        No candidate region can be carved; the message says what refused most and what
+        to change (a lower version, smaller modules, a point given with ``--at``). Also
+        a bad module size, quiet zone, samples, direction or up vector.
+    InputError
+        ``n_candidates`` or ``seed`` is not a valid integer.
+
+    Examples
+    --------
+    A 10 mm plate with a ball through one end: the code goes on a flat end, seen squarely.
+
+    >>> import trimesh
+    >>> plate = trimesh.creation.box(bounds=[(0, 0, 0), (80, 40, 10)])
+    >>> ball = trimesh.creation.icosphere(subdivisions=3, radius=12).apply_translation((68, 20, 5))
+    >>> mesh = trimesh.boolean.union([plate, ball], engine="manifold")
+    >>> region = find_region(mesh, 21, module_size=0.8, samples=1, n_candidates=100)
+    >>> abs(region.placement.direction[2]), region.placement.point[0] < 40, round(region.deviation.peak_mm, 3)
+    (1.0, True, 0.0)
+    """
+    t0 = time.perf_counter()
+    check_mesh(mesh)
+    if isinstance(modules, bool) or not isinstance(modules, (int, np.integer)) or modules < 1:
+        raise PlacementError(f"modules must be an integer >= 1 (21 for QR Version 1), got {modules!r}")
+    n_candidates = check_positive_int(n_candidates, "n_candidates")
+    seed = check_seed(seed)
+    rounds = int(refine_rounds)
+    if rounds < 0:
+        raise PlacementError(f"refine_rounds must be >= 0, got {refine_rounds!r}")
+    if not (isinstance(module_size, (int, float)) and math.isfinite(module_size) and module_size > 0):
+        raise PlacementError(f"module_size must be a positive number of mm, got {module_size!r}")
+    if not (np.isfinite(max_jump_modules) and max_jump_modules > 0):
+        raise PlacementError(f"max_jump_modules must be > 0, got {max_jump_modules!r}")
+    if not (np.isfinite(preferred_depth) and preferred_depth >= 0):
+        raise PlacementError(f"preferred_depth must be a number >= 0 mm, got {preferred_depth!r}")
+    # Placement checks quiet_zone and samples and names them
+    Placement(point=(0, 0, 0), direction=(0, 0, -1), up=(0, 1, 0), module_size=module_size,
+              quiet_zone=quiet_zone, samples=samples)
+    fixed = None if direction is None else as_direction(direction, "direction", PlacementError)
+    up_vec = None if up is None else as_direction(up, "up", PlacementError)
+    n = int(modules)
+
+    # candidates: evenly spread surface points; with a fixed d, those on faces facing it
+    count = n_candidates
+    if fixed is not None:
+        facing = -(np.asarray(mesh.face_normals) @ fixed) >= 1.0 / max_stretch
+        frac = float(np.asarray(mesh.area_faces)[facing].sum() / mesh.area) if mesh.area > 0 else 0.0
+        count = int(min(n_candidates / max(frac, 0.05), 20 * n_candidates))
+    # the even sampler keeps fewer points than asked and logs a warning each time: expected
+    # here (Region.candidates says how many were tried), so kept off the user's terminal
+    sampler_log = logging.getLogger("trimesh.sample")
+    level = sampler_log.level
+    sampler_log.setLevel(logging.ERROR)
+    try:
+        points, faces = trimesh.sample.sample_surface_even(mesh, count, seed=seed)
+    finally:
+        sampler_log.setLevel(level)
+    points = np.asarray(points, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if fixed is not None:
+        keep = np.flatnonzero(-(np.asarray(mesh.face_normals)[faces] @ fixed) >= 1.0 / max_stretch)
+        if len(keep) > n_candidates:  # a seeded subset, in the sampler's order
+            keep = np.sort(np.random.default_rng(seed).choice(keep, n_candidates, replace=False))
+        points, faces = points[keep], faces[keep]
+        dirs = np.broadcast_to(fixed, points.shape).copy()
+    else:
+        dirs = -_patch_normals(mesh, points, faces, NORMAL_RADIUS_MODULES * module_size)
+
+    engine = engine_for(mesh)
+    hull = np.asarray(mesh.convex_hull.vertices, dtype=np.float64) if len(mesh.vertices) > 64 \
+        else np.asarray(mesh.vertices, dtype=np.float64)
+    # the depth-jump limit is per sample step: scaled by the pitch ratio, a smooth slope the
+    # final check at `samples` accepts passes the coarser screen too
+    kw = {"modules": n, "module_size": float(module_size), "quiet_zone": int(quiet_zone),
+          "screen_samples": SCREEN_SAMPLES, "max_stretch": max_stretch * SCREEN_STRETCH_SLACK,
+          "jump_limit": max_jump_modules * module_size * samples / SCREEN_SAMPLES,
+          "min_wall": min_wall, "min_depth": min_depth}
+    search = _Search(engine, hull, up_vec, kw, preferred_depth, rounds if fixed is None else 0)
+    screened = search.screen(points, dirs)
+    tried, reasons = len(points), list(screened.reason)
+    ok = screened.ok
+    # repair: refused candidates that only just left their patch, moved once away from its edge
+    move = np.flatnonzero(np.any(screened.shift != 0, axis=1))
+    fixed_up = screened
+    if len(move):
+        new_p, new_d = search.shifted(points[move], dirs[move], screened.shift[move])
+        again = search.screen(new_p, new_d)
+        tried += len(new_p)
+        reasons += list(again.reason)
+        fixed_up = _Screened(*(np.concatenate([getattr(screened, f), getattr(again, f)])
+                               for f in _Screened.__dataclass_fields__))
+        points, dirs = np.vstack([points, new_p]), np.vstack([dirs, new_d])
+        ok = fixed_up.ok
+    carvable = int(ok.sum())
+    if carvable == 0:
+        raise _nothing_carvable(n, module_size, quiet_zone, tried, reasons, fixed is not None)
+    points, dirs = points[ok], dirs[ok]
+    peak, rms, md = fixed_up.peak[ok], fixed_up.rms[ok], fixed_up.max_depth_min[ok]
+    order = _rank(peak, rms, md, dirs, preferred_depth)
+    top = order[:REFINE_TOP]
+    d_top, scores = search.refine(points[top], dirs[top], fixed_up.plane_dir[ok][top],
+                                  (peak[top], rms[top], md[top]))
+    dirs[top] = d_top
+    peak[top], rms[top], md[top] = scores
+    # polish: the best few, moved a little across their view, re-screened and refined
+    width = (n + 2 * quiet_zone) * module_size
+    for step in POLISH_STEPS:
+        order = _rank(peak, rms, md, dirs, preferred_depth)
+        seeds = _spread(points, order, POLISH_TOP, POLISH_SPREAD * width)
+        new_p, new_d = search.moved(points[seeds], dirs[seeds], step * width)
+        if not len(new_p):
+            continue
+        first = search.screen(new_p, new_d)
+        ok = first.ok
+        d_new, sc = search.refine(new_p[ok], new_d[ok], first.plane_dir[ok],
+                                  (first.peak[ok], first.rms[ok], first.max_depth_min[ok]))
+        tried += len(new_p)
+        carvable += int(ok.sum())
+        points = np.vstack([points, new_p[ok]])
+        dirs = np.vstack([dirs, d_new])
+        peak, rms, md = (np.concatenate([a, b]) for a, b in zip((peak, rms, md), sc))
+    order = _rank(peak, rms, md, dirs, preferred_depth)
+
+    # verify at the requested samples: the best of the first VERIFY_TOP accepted, else the next
+    found: list[tuple[Placement, SurfaceSamples, PlaneDeviation]] = []
+    for rank, c in enumerate(order):
+        if found and rank >= VERIFY_TOP:
+            break
+        placement = placement_for(mesh, points[c], direction=dirs[c], up=_up_for(up_vec, dirs[c]),
+                                  module_size=module_size, quiet_zone=quiet_zone, samples=samples)
+        surface = project_grid(mesh, placement, n, min_wall=min_wall, min_depth=min_depth,
+                               max_stretch=max_stretch, max_jump_modules=max_jump_modules, check=False)
+        if surface.ok:
+            found.append((placement, surface, plane_deviation(surface)))
+    if not found:
+        raise _nothing_carvable(n, module_size, quiet_zone, tried, reasons, fixed is not None,
+                                screened_ok=carvable)
+    pick = _rank(np.array([f[2].peak_mm for f in found]), np.array([f[2].rms_mm for f in found]),
+                 np.array([f[1].max_depth_min for f in found]), np.array([f[0].d for f in found]),
+                 preferred_depth)[0]
+    placement, surface, deviation = found[pick]
+    return Region(placement=placement, surface=surface, deviation=deviation, candidates=tried,
+                  carvable=carvable, fixed_direction=fixed is not None, seconds=time.perf_counter() - t0)
+
+
+def _up_for(up, d: np.ndarray):
+    """The given up vector, or None (the default) where it lies too close to ``d``."""
+    if up is None or abs(float(np.dot(up, d))) > UP_SWITCH_COS:
+        return None
+    return up
+
+
+def _nothing_carvable(n: int, module_size: float, quiet_zone: int, tried: int, reasons, fixed: bool,
+                      screened_ok: int = 0) -> PlacementError:
+    """The PlacementError for a mesh with no carvable region, naming what refused most."""
+    width = (n + 2 * quiet_zone) * module_size
+    version = (n - 17) // 4 if n >= 21 and (n - 17) % 4 == 0 else None
+    code = f"a Version {version} code ({n} modules)" if version else f"a {n}-module code"
+    counts = Counter(r for r in reasons if r)
+    why = ", ".join(f"{c} {r}" for r, c in counts.most_common(3))
+    if screened_ok:
+        why = f"{screened_ok} passed the coarse screen but none the full check" + (f"; {why}" if why else "")
+    return PlacementError(
+        f"no region of this mesh can carry {code} with {module_size:g} mm modules and a {quiet_zone}-module "
+        f"quiet zone ({width:.1f} mm wide): of {tried} candidate regions{' facing the given direction' if fixed else ''}, "
+        f"{why or 'none faced it'}; use a lower version (less data or a lower error-correction level), "
+        "smaller modules (--module-size), a larger mesh (--scale), "
+        + ("another --direction, " if fixed else "")
+        + "or give the point yourself with --at X,Y,Z"
+    )
