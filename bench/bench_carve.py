@@ -2,8 +2,11 @@
 
 ``python -m bench.bench_carve`` (or ``python -m bench carve``): the bunny
 (../shared/meshes/bunny.off, scaled to 150 mm long), a Version-4 code of 1.2 mm modules
-(level M) on its flank where the ray along -Z through the bounding-box centre meets it,
-looking against the surface normal there, 5 x 5 samples a module, 64 ray directions.
+(level M), 5 x 5 samples a module, 64 ray directions. The code goes where ``shadowqr
+carve`` puts it without ``--at``: the flattest carvable region (:func:`carve.region.find_region`,
+seed 0; on this bunny its base, 4.9 mm off its best plane); ``--region centre`` puts it
+instead where the ray along -Z through the bounding-box centre meets the bunny (its back,
+9.7 mm off plane), looking against the surface normal there.
 For each material, three carves meeting the same target:
 
 - ``uniform``: the code as encoded, every black module at one depth, the shallowest
@@ -14,18 +17,19 @@ For each material, three carves meeting the same target:
 
 The paper's numbers (mean depth, bunny): 8.16, 5.44 and 1.86 mm. ``mean_depth_mm`` averages
 over the black modules' area, ``mean_depth_code_mm`` over the whole code (white modules 0).
-Times are wall seconds on this machine (uniform rows: the whole search); the optimized row adds the final ``path`` render
-(8 px a module, 64 spp, sRGB) and its decoding, as ``shadowqr carve`` runs them.
+Times are wall seconds on this machine (uniform rows: the whole search); the optimized row
+adds the final ``path`` render (8 px a module, 64 spp, sRGB) and its decoding, as
+``shadowqr carve`` runs them.
 
 The default runs ``pla-white-measured`` with the ``paper`` target; ``--full`` adds
-``lambertian-0.87`` (the physics of the path renders), whose optimized carve is also rendered
-at tilts 0 and 20 degrees with sensor noise of three seeds; that takes ten minutes more
-(its uniform bisections trace converged bounces in deep pockets). The bunny's region is
-far from flat (its sample points stray up to about 10 mm from their best plane along the
-view direction): seen 20 degrees off it, the code bends by almost three modules, which no
-homography-fitting decoder undoes, whatever the depths (:class:`carve.carving.PlaneDeviation`);
-the table prints that bend beside the tilted decodes, and ``--full`` carves the same code with
-the same material on a flat plate (``FLAT_PLATE_MM``) as the control, rendered likewise.
+``lambertian-0.87`` (the physics of the path renders), whose optimized carve is then seen
+from ``TILTS_DEG`` off ``d`` towards four azimuths, path-traced with converged bounces and
+sensor noise of ``NOISE_SEEDS``, and decoded. Beside each view, the control: the same
+modules printed in ink on the uncarved bunny, seen by the same camera
+(:func:`carve.carving.printed_image`). Seen tilted, a code on a curved surface bends by its
+relief off the best plane (:class:`carve.surface.PlaneDeviation`); what the printed control
+does not decode fails on the geometry, whatever the pockets. ``--full`` also carves the same
+code with the same material on a flat plate (``FLAT_PLATE_MM``), seen likewise.
 """
 
 from __future__ import annotations
@@ -50,9 +54,13 @@ ECC = "M"
 MODULE_MM = 1.2
 MATERIALS_DEFAULT = (("pla-white-measured", "paper"),)
 MATERIALS_FULL = (("pla-white-measured", "paper"), ("lambertian-0.87", "paper"))
-#: --full: the ideal matte carve is also rendered tilted, with sensor noise (linear gray sigma).
-TILTS_DEG = (0.0, 20.0)
+#: --full: the ideal matte carve is also rendered tilted towards AZIMUTHS_DEG, with sensor
+#: noise (linear gray sigma) of NOISE_SEEDS.
+TILTS_DEG = (0.0, 10.0, 20.0)
+AZIMUTHS_DEG = (0.0, 90.0, 180.0, 270.0)
 NOISE_SEEDS = (0, 1, 2)
+#: Region search seed (:func:`carve.region.find_region`).
+REGION_SEED = 0
 NOISE_SIGMA = 0.01
 PAPER = {"uniform": 8.16, "uniform+modules": 5.44, "optimized": 1.86}
 #: --full: the flat control, a plate (width, height, thickness in mm) with the code in its middle.
@@ -66,8 +74,14 @@ def bunny(path: Path = BUNNY):
     return mesh
 
 
-def bunny_placement(mesh, samples: int = 5):
-    """Where the ray along -Z through the bounding-box centre meets the bunny, facing the surface."""
+def bunny_placement(mesh, samples: int = 5, region: str = "flattest"):
+    """The bench's placement: ``'flattest'`` (:func:`carve.region.find_region`, as
+    ``shadowqr carve`` without ``--at``) or ``'centre'`` (where the ray along -Z through the
+    bounding-box centre meets the bunny, facing the surface)."""
+    if region == "flattest":
+        from carve.region import find_region
+
+        return find_region(mesh, 4 * VERSION + 17, module_size=MODULE_MM, samples=samples, seed=REGION_SEED).placement
     from sim.rays import engine_for
 
     centre = np.asarray(mesh.bounds).mean(axis=0)
@@ -75,48 +89,61 @@ def bunny_placement(mesh, samples: int = 5):
     return placement_for(mesh, hit.points[0], module_size=MODULE_MM, samples=samples)
 
 
-def _final_check(result, *, tilt_deg: float = 0.0, noise_sigma: float = 0.0, seed: int = 0):
-    from protocols.commands.carve import final_render
+def _readers(image_u8) -> list[str]:
     from protocols.decoders import decode_all
+
+    return [name for name, r in decode_all(image_u8).items() if r.text == PAYLOAD]
+
+
+def _final_check(result, *, tilt_deg: float = 0.0, azimuth_deg: float = 0.0, noise_sigma: float = 0.0,
+                 seed: int = 0):
+    from protocols.commands.carve import final_render
 
     t = time.perf_counter()
     image, sc_path, rms = final_render(result, px_per_module=8, spp=64, seed=seed, tilt_deg=tilt_deg,
-                                       noise_sigma=noise_sigma)
-    decoded = decode_all(image.to_uint8())
-    readers = [n for n, r in decoded.items() if r.text == PAYLOAD]
+                                       azimuth_deg=azimuth_deg, noise_sigma=noise_sigma)
+    readers = _readers(image.to_uint8())
     return time.perf_counter() - t, sc_path, rms, readers
 
 
-def _robustness(result) -> None:
-    """Print the decoders that read tilted, noisy path renders of ``result``."""
+def _robustness(mesh, result) -> list[dict]:
+    """Decoders that read tilted, noisy path renders of ``result``, beside the printed control."""
+    from carve.carving import camera_along, printed_image
+    from sim.color import to_uint8_srgb
+
+    rows = []
     for tilt in TILTS_DEG:
-        for noise_seed in NOISE_SEEDS:
-            _s, _sc, _rms, who = _final_check(result, tilt_deg=tilt, noise_sigma=NOISE_SIGMA, seed=noise_seed)
-            print(f"    tilt {tilt:4.0f} deg, noise {NOISE_SIGMA:g} seed {noise_seed}: "
-                  f"{len(who)} decoders ({', '.join(who) or 'none'})", flush=True)
+        for azimuth in AZIMUTHS_DEG[:1] if tilt == 0 else AZIMUTHS_DEG:
+            camera, _origin = camera_along(result, px_per_module=8, tilt_deg=tilt, azimuth_deg=azimuth)
+            printed = _readers(to_uint8_srgb(printed_image(mesh, result, camera)))
+            counts = [len(_final_check(result, tilt_deg=tilt, azimuth_deg=azimuth, noise_sigma=NOISE_SIGMA,
+                                       seed=noise_seed)[3]) for noise_seed in NOISE_SEEDS]
+            rows.append(dict(tilt=tilt, azimuth=azimuth, printed=len(printed), carved=counts))
+            print(f"    tilt {tilt:4.0f} deg towards {azimuth:3.0f}: printed control {len(printed)} decoders; "
+                  f"carved, noise {NOISE_SIGMA:g} seeds {list(NOISE_SEEDS)}: {counts} decoders", flush=True)
+    return rows
 
 
 def _flat_control(material, target):
-    """The bench's code, optimized, on a flat plate (:data:`FLAT_PLATE_MM`)."""
+    """The flat plate (:data:`FLAT_PLATE_MM`) and the bench's code carved in it, optimized."""
     from carve.pockets import pocketed_plate
 
     w, h, t = FLAT_PLATE_MM
     plate = pocketed_plate(w, h, t)
     placement = placement_for(plate, (w / 2.0, h / 2.0, t), module_size=MODULE_MM)
-    return carve(plate, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC)
+    return plate, carve(plate, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC)
 
 
-def run(full: bool = False) -> list[dict]:
+def run(full: bool = False, region: str = "flattest") -> list[dict]:
     """Print the table; return its rows (one dict a carve)."""
     if not BUNNY.is_file():
         print(f"skipped: {BUNNY} is absent")
         return []
     mesh = bunny()
-    placement = bunny_placement(mesh)
+    placement = bunny_placement(mesh, region=region)
     print(f"bunny {BUNNY_LENGTH_MM:g} mm long, {len(mesh.faces)} faces; code V{VERSION}-{ECC}, {MODULE_MM} mm "
           f"modules at {np.round(placement.point, 1).tolist()} looking along {np.round(placement.d, 2).tolist()}")
-    from carve.carving import plane_deviation
-    from carve.surface import project_grid
+    from carve.surface import plane_deviation, project_grid
 
     dev = plane_deviation(project_grid(mesh, placement, 4 * VERSION + 17))
     print(f"region off its best plane along d: RMS {dev.rms_mm:.2f} mm, peak-to-peak {dev.peak_mm:.2f} mm "
@@ -151,12 +178,12 @@ def run(full: bool = False) -> list[dict]:
                   seconds=carve_s + render_s, sc=res.sc_simulated, readers=readers, sc_path=sc_path, rms=rms))
         if full and material == "lambertian-0.87":
             print("  robustness of the optimized carve (path renders, converged bounces):", flush=True)
-            _robustness(res)
-            plate = _flat_control(material, target)
+            _robustness(mesh, res)
+            plate_mesh, plate = _flat_control(material, target)
             print(f"  flat control, the same code on a {FLAT_PLATE_MM[0]:g} x {FLAT_PLATE_MM[1]:g} x "
                   f"{FLAT_PLATE_MM[2]:g} mm plate: met {plate.meets_target}, mean {plate.mean_depth_mm:.2f} mm "
                   f"(code area {plate.mean_depth_code_mm:.2f} mm), SC sim {plate.sc_simulated:.3f}", flush=True)
-            _robustness(plate)
+            _robustness(plate_mesh, plate)
         print(f"  optimized: depth loop {res.timings_s['depths']:.1f} s ({len(res.depth.iterations)} iterations), "
               f"final render + decode {render_s:.1f} s", flush=True)
     return rows
@@ -165,4 +192,7 @@ def run(full: bool = False) -> list[dict]:
 if __name__ == "__main__":  # pragma: no cover
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--full", action="store_true", help="also the ideal matte material (minutes)")
-    run(full=parser.parse_args().full)
+    parser.add_argument("--region", choices=("flattest", "centre"), default="flattest",
+                        help="where the code goes (default: the flattest region, as shadowqr carve picks)")
+    args = parser.parse_args()
+    run(full=args.full, region=args.region)

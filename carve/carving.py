@@ -62,6 +62,7 @@ __all__ = [
     "carve",
     "camera_along",
     "predicted_image",
+    "printed_image",
 ]
 
 DEFAULT_ECC = "M"
@@ -391,7 +392,8 @@ def carve(
 
 
 def camera_along(
-    result: CarveResult, *, px_per_module: int = RENDER_PX_PER_MODULE, tilt_deg: float = 0.0
+    result: CarveResult, *, px_per_module: int = RENDER_PX_PER_MODULE, tilt_deg: float = 0.0,
+    azimuth_deg: float = 0.0,
 ) -> tuple[Camera, tuple[float, float]]:
     """The orthographic camera that looks along ``d`` at the code, image up = placement up.
 
@@ -399,7 +401,9 @@ def camera_along(
     ----------
     result : CarveResult
     px_per_module : int >= 1
-    tilt_deg : float, degrees
+    tilt_deg, azimuth_deg : float, degrees
+        Tilt off ``d`` and its direction, as :meth:`sim.camera.Camera.view_along`
+        (azimuth 0: the camera moves towards the image bottom).
 
     Returns
     -------
@@ -417,7 +421,7 @@ def camera_along(
     side_px = (n + 2 * q) * px + 2 * margin_px
     lead = float(np.max((p.center - np.asarray(result.mesh.vertices)) @ p.d))
     camera = Camera.view_along(
-        p.center, p.d, distance=max(lead, 0.0) + CAMERA_STANDOFF_MM, up=p.v, tilt_deg=tilt_deg,
+        p.center, p.d, distance=max(lead, 0.0) + CAMERA_STANDOFF_MM, up=p.v, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg,
         resolution=(side_px, side_px), width_mm=side_px * p.module_size / px,
     )
     origin = float(q * px + margin_px)
@@ -447,3 +451,53 @@ def predicted_image(result: CarveResult, *, px_per_sample: int = 2) -> np.ndarra
     full[q * s : (q + n) * s, q * s : (q + n) * s] = img
     k = int(px_per_sample)
     return np.kron(full, np.ones((k, k)))
+
+
+def printed_image(mesh: trimesh.Trimesh, result: CarveResult, camera: Camera, *, supersample: int = 2) -> np.ndarray:
+    """The same code printed in ink on the uncarved surface, as ``camera`` sees it.
+
+    The control for a carve seen off ``d``: every camera ray meets the uncarved mesh and
+    the module its hit projects to along ``d`` gives the gray (black: 0, white: the
+    material's open-surface gray; the quiet zone and the rest of the mesh white, rays
+    that miss the mesh 0, as the final render's background). What no decoder reads here
+    fails on the geometry alone (the code's surface bends off its plane, seen tilted:
+    :class:`carve.surface.PlaneDeviation`), whatever the pockets.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, mm
+        The uncarved mesh the carve was made in.
+    result : CarveResult
+        Gives the placement, the modules carved (:attr:`CarveResult.matrix`) and
+        the material.
+    camera : Camera
+        E.g. :func:`camera_along` with a tilt.
+    supersample : int >= 1
+        Rays a pixel side (box-averaged).
+
+    Returns
+    -------
+    (H, W) float, linear gray in [0, 1], row 0 at the top
+    """
+    from sim.rays import engine_for
+    from sim.validation import check_positive_int
+
+    k = check_positive_int(supersample, "supersample")
+    p = result.placement
+    n = result.symbol.size
+    check_mesh(mesh)
+    uncarved = mesh
+    origins, directions = camera.rays(k)
+    hits = engine_for(uncarved).first_hit(origins, directions)
+    white = float(np.clip(result.material.gray(1.0), 0.0, 1.0))
+    gray = np.where(hits.hit, white, 0.0)
+    grid = p.to_grid(hits.points[hits.hit])
+    col = np.floor(grid[:, 0] / p.module_size + n / 2.0).astype(np.int64)
+    row = np.floor(n / 2.0 - grid[:, 1] / p.module_size).astype(np.int64)
+    inside = (col >= 0) & (col < n) & (row >= 0) & (row < n)
+    black = np.zeros(len(col), dtype=bool)
+    black[inside] = np.asarray(result.matrix, dtype=bool)[row[inside], col[inside]]
+    values = gray[hits.hit]
+    values[black] = 0.0
+    gray[hits.hit] = values
+    return gray.reshape(camera.height_px, k, camera.width_px, k).mean(axis=(1, 3))

@@ -62,6 +62,7 @@ __all__ = [
     "CAMERA_BLUR_MODULES",
     "REPAIR_ITERATIONS",
     "REPAIR_GROWTH",
+    "SC_DARK_SHARE",
     "DepthState",
     "DepthIteration",
     "DepthResult",
@@ -95,6 +96,10 @@ SHRINK = 0.75
 #: Largest and smallest factor of one secant step (deeper / shallower).
 MAX_STEP_UP = 3.0
 MAX_STEP_DOWN = 0.5
+#: SC is the mean of the lightest less the darkest tenth of the symbol's samples: when SC
+#: falls short, only the goals of the darkest black modules, this share of the symbol's
+#: modules, tighten (deepening them raises SC about one for one), once they meet them.
+SC_DARK_SHARE = 0.10
 #: The last iterations of the loop only deepen failing modules (no shrinking).
 REPAIR_ITERATIONS = 4
 #: Least factor by which a failing module deepens in those iterations.
@@ -568,7 +573,8 @@ def optimize_depths(
     g_hi = np.full((n, n), np.nan)
     prev_d = np.full((n, n), np.nan)
     prev_g = np.full((n, n), np.nan)
-    extra = 0.0  # goals tightened by this much while SC falls short
+    extra = np.zeros((n, n))  # goals tightened by this much while SC falls short
+    n_dark = max(1, int(math.ceil(SC_DARK_SHARE * n * n)))
     best: DepthState | None = None
     fallback: DepthState | None = None
     history: list[DepthIteration] = []
@@ -594,11 +600,16 @@ def optimize_depths(
             fallback = state
         means = check.module_means
         design = _design_goal(check, black)
-        if not check.sc_ok and np.all(means[black] <= design[black] - extra):
-            # every module meets its goal but SC falls short: tighten the goals of all
-            extra += (t.min_sc - check.sc) + GOAL_MARGIN
-            hi[:] = np.inf
-            g_hi[:] = np.nan
+        if not check.sc_ok:
+            # SC falls short: once the darkest black modules (those that make the dark tenth
+            # of SC) meet their goals, tighten those goals by the shortfall
+            dark = np.zeros((n, n), dtype=bool)
+            idx = np.flatnonzero(black)
+            dark.flat[idx[np.argsort(means.flat[idx], kind="stable")[:n_dark]]] = True
+            if np.all(means[dark] <= (design - extra)[dark]):
+                extra = np.where(dark, extra + (t.min_sc - check.sc) + GOAL_MARGIN, extra)
+                hi = np.where(dark, np.inf, hi)
+                g_hi = np.where(dark, np.nan, g_hi)
         goal = design - extra
         passing = black & (means <= goal)
         failing = black & ~passing

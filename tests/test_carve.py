@@ -15,6 +15,7 @@ from carve.carving import (
     carve,
     check_closed,
     plane_deviation,
+    printed_image,
 )
 from carve.mesh import load_mesh
 from carve.placement import placement_for, read_placement
@@ -37,6 +38,9 @@ PX = 8
 VOLUME_RTOL = 1e-5
 #: A flat plate's sample points lie on a plane to float32 hit precision (mm).
 FLAT_TOL_MM = 1e-3
+#: Printed control: share of symbol pixels whose ink disagrees with the module matrix
+#: (pixels straddling a module edge).
+PRINTED_EDGE_SHARE = 0.25
 #: A faceted sphere against the exact cap's peak-to-peak departure from a plane.
 CAP_RTOL = 0.05
 OUTPUTS = ("carved.stl", "carved.3mf", "placement.json", "report.json", "simulated.png", "render.png")
@@ -232,3 +236,42 @@ def test_render_camera_keeps_module_edges_off_the_pixel_blocks():
     margin = CAMERA_MARGIN_MODULES * PX
     assert x0 == y0 == q * PX + margin and x0 % 8 != 0
     assert camera.shape == ((n + 2 * q) * PX + 2 * margin,) * 2
+
+
+def test_printed_control_is_the_matrix_and_reads_tilted_on_a_plate():
+    plate = pocketed_plate(40.0, 40.0, 8.0)
+    placement = placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES)
+    result = carve(plate, PAYLOAD, placement, material="lambertian-0.87", uniform=1.0, **FAST)
+    n = result.symbol.size
+    camera, (x0, y0) = camera_along(result, px_per_module=PX)
+    image = printed_image(plate, result, camera, supersample=1)
+    white = float(result.material.gray(1.0))
+    symbol = image[int(y0):int(y0) + n * PX, int(x0):int(x0) + n * PX]
+    # every pixel is ink or white, and the ink is the carved matrix, module for module
+    assert np.all(np.isclose(image, 0.0) | np.isclose(image, white))
+    ink = np.kron(result.matrix, np.ones((PX, PX), dtype=bool))
+    assert np.mean(np.isclose(symbol, 0.0) != ink) < PRINTED_EDGE_SHARE / PX
+    from sim.color import to_uint8_srgb
+
+    for tilt, azimuth in ((0.0, 0.0), (20.0, 0.0), (20.0, 90.0)):
+        camera, _ = camera_along(result, px_per_module=PX, tilt_deg=tilt, azimuth_deg=azimuth)
+        decoded = decode_all(to_uint8_srgb(printed_image(plate, result, camera)))
+        assert decoded["zxing-cpp"].text == PAYLOAD, (tilt, azimuth)
+
+
+def test_printed_control_on_a_cap_bends_with_the_relief():
+    sphere = _sphere()
+    placement = placement_for(sphere, (0.0, 0.0, float(sphere.bounds[1, 2])), samples=SAMPLES)
+    cap = carve(sphere, PAYLOAD, placement, material="lambertian-0.87", uniform=1.0, **FAST)
+    plate = pocketed_plate(40.0, 40.0, 8.0)
+    flat = carve(plate, PAYLOAD, placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES),
+                 material="lambertian-0.87", uniform=1.0, **FAST)
+    assert np.array_equal(flat.matrix, cap.matrix)
+
+    def seen(mesh, result, tilt):
+        camera, _ = camera_along(result, px_per_module=PX, tilt_deg=tilt)
+        return np.isclose(printed_image(mesh, result, camera, supersample=1), 0.0)
+
+    # seen along d the cap's code is the plate's; seen 30 degrees off, its relief bends it
+    assert np.mean(seen(sphere, cap, 0.0) != seen(plate, flat, 0.0)) < PRINTED_EDGE_SHARE / PX
+    assert np.mean(seen(sphere, cap, 30.0) != seen(plate, flat, 30.0)) > 4 * PRINTED_EDGE_SHARE / PX

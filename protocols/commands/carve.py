@@ -167,9 +167,10 @@ def final_render(
     seed: int,
     blur_sigma_px: float | None = None,
     tilt_deg: float = 0.0,
+    azimuth_deg: float = 0.0,
     noise_sigma: float = 0.0,
 ):
-    """The path render along ``d`` (optionally tilted, with sensor noise), its SC and RMS.
+    """The path render along ``d`` (optionally tilted towards ``azimuth_deg``, with sensor noise), its SC and RMS.
 
     ``blur_sigma_px`` None: the camera blur the optimizer predicted SC under,
     ``carve.depth.CAMERA_BLUR_MODULES * px_per_module`` (:data:`RENDER_BLUR_PX` at 8 px a module).
@@ -196,7 +197,7 @@ def final_render(
 
     if blur_sigma_px is None:
         blur_sigma_px = CAMERA_BLUR_MODULES * px_per_module
-    camera, origin = camera_along(result, px_per_module=px_per_module, tilt_deg=tilt_deg)
+    camera, origin = camera_along(result, px_per_module=px_per_module, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg)
     image = render(result.mesh, camera, engine="path", material=result.material, spp=spp, seed=seed,
                    background=0.0, blur_sigma_px=blur_sigma_px, noise_sigma=noise_sigma)
     n = result.symbol.size
