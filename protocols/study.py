@@ -25,7 +25,10 @@ phones (50 scans per condition). A protocol file (TOML) names:
     Levels of each factor (:data:`FACTORS`): ``ambient``, ``light_irradiance`` (0: no
     directional light), ``light_elevation_deg``, ``light_azimuth_deg``, ``tilt_deg``
     (0-60), ``px_per_module``, ``noise_sigma``, ``blur_sigma_px`` and, for generated
-    plates, ``module_mm`` and ``depth_mm``. An unknown factor is an error.
+    plates, ``module_mm`` and ``depth_mm``. An unknown factor is an error. The camera
+    stays where it is when ``module_mm`` varies: ``px_per_module`` counts pixels a module
+    at the plate's own ``module_mm``, and a smaller module gets proportionally fewer
+    (0.6 mm modules at 6 px a 1.2 mm module: 3 px), as a phone at one distance sees it.
 
 :func:`run_study` runs every trial not yet in ``trials.csv`` (re-running resumes), on a
 local process pool (``workers``) or on a Dask cluster (``dask_address``, through
@@ -458,7 +461,8 @@ def render_trial_image(spec: TrialSpec) -> tuple[np.ndarray, str]:
     """The sRGB 8-bit image of a rendered trial and its expected text.
 
     The camera is orthographic, looks down -Z at the code's centre, tilted by
-    ``tilt_deg``, with ``px_per_module`` pixels a module and the symbol plus
+    ``tilt_deg``, with ``px_per_module`` pixels a module (of the plate's own module size:
+    the camera does not move when the ``module_mm`` factor changes) and the symbol plus
     :data:`VIEW_MARGIN_MODULES` modules a side in view.
 
     Returns
@@ -475,12 +479,15 @@ def render_trial_image(spec: TrialSpec) -> tuple[np.ndarray, str]:
         mesh, centre, n = _plate_mesh(str(p["payload"]), int(p["version"]), str(p["ecc"]), int(p["quiet_zone"]),
                                       float(p["module_mm"]), float(p["depth_mm"]))
         module_mm = float(p["module_mm"])
+        # one camera for every module size: its pixels a mm are fixed at the plate's own module
+        px_per_mm = lv["px_per_module"] / float(src["plate"]["module_mm"])
     else:
         mesh = _mesh_file(src["mesh"])
         n, module_mm = int(src["size_modules"]), float(src["module_mm"])
         centre = src.get("center") or (*mesh.bounds.mean(axis=0)[:2], float(mesh.bounds[1, 2]))
+        px_per_mm = lv["px_per_module"] / module_mm
     modules_in_view = n + 2 * VIEW_MARGIN_MODULES
-    px = int(math.ceil(modules_in_view * lv["px_per_module"]))
+    px = int(math.ceil(modules_in_view * module_mm * px_per_mm))
     extent = float(np.linalg.norm(mesh.extents))
     camera = Camera.view_along(centre, (0.0, 0.0, -1.0), distance=2.0 * extent + 10.0, tilt_deg=lv["tilt_deg"],
                                width_mm=modules_in_view * module_mm, resolution=(px, px))

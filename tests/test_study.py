@@ -15,6 +15,7 @@ from protocols.study import (
     VALIDATOR_LINE,
     load_protocol,
     parse_protocol,
+    render_trial_image,
     run_study,
     run_tasks,
     summarize,
@@ -346,3 +347,13 @@ def test_plot_names_of_manifest_columns_stay_in_plots():
     for column in ("light/dir", "../../escape", "a b"):
         name = _plot_name(column)
         assert Path(name).parent == Path("plots") and Path(name).suffix == ".png", name
+
+
+def test_module_size_factor_keeps_the_camera():
+    # a smaller module seen by the same camera gets fewer pixels (Fig. 11's 0.6 mm codes)
+    protocol = _protocol({"module_mm": [1.2, 0.6], "px_per_module": [6]})
+    sizes = {}
+    for spec in trial_specs(protocol):
+        image, expected = render_trial_image(spec)
+        sizes[spec.levels["module_mm"]] = image.shape
+    assert sizes[1.2][0] == pytest.approx(2 * sizes[0.6][0], abs=1)
