@@ -97,7 +97,7 @@ def _readers(image_u8) -> list[str]:
 
 def _final_check(result, *, tilt_deg: float = 0.0, azimuth_deg: float = 0.0, noise_sigma: float = 0.0,
                  seed: int = 0):
-    from protocols.commands.carve import final_render
+    from protocols.report import final_render
 
     t = time.perf_counter()
     image, sc_path, rms = final_render(result, px_per_module=8, spp=64, seed=seed, tilt_deg=tilt_deg,

@@ -172,13 +172,6 @@ def _placement(path: str):
     return read_placement(path)
 
 
-def _material(profile: str):
-    """A Material from a built-in name or a profile file (calib resolves both)."""
-    from calib.profile import resolve_profile
-
-    return resolve_profile(profile)
-
-
 @dataclass(frozen=True, eq=False)
 class RowOutput:
     """What one row's carve gives, before anything is written (picklable, sent back from a worker).
@@ -217,9 +210,10 @@ def compute_row(task: BatchTask) -> RowOutput:
     -------
     RowOutput
     """
-    from carve.carving import camera_along, carve
+    from calib.profile import resolve_profile
+    from carve.carving import carve
+    from protocols.report import build_report, final_render
     from protocols.validate import validate
-    from sim.render import render
 
     start = time.perf_counter()
     s = task.settings
@@ -229,11 +223,12 @@ def compute_row(task: BatchTask) -> RowOutput:
     out = Path(task.out)
     try:
         mesh = _mesh(s.mesh, s.scale)
-        result = carve(mesh, task.payload, _placement(s.placement), material=_material(s.profile), target=s.target,
-                       version=s.version, ecc=s.ecc, uniform=s.uniform, n_rays=s.n_rays, seed=s.seed)
-        camera, _origin = camera_along(result, px_per_module=s.px_per_module)
-        image = render(result.mesh, camera, engine=s.engine, material=result.material, spp=s.spp, n_rays=s.spp,
-                       seed=s.seed, background=0.0)
+        result = carve(mesh, task.payload, _placement(s.placement), material=resolve_profile(s.profile),
+                       target=s.target, version=s.version, ecc=s.ecc, uniform=s.uniform, n_rays=s.n_rays, seed=s.seed)
+        t = time.perf_counter()
+        image, sc_render, rms_render = final_render(result, px_per_module=s.px_per_module, spp=s.spp, seed=s.seed,
+                                                    engine=s.engine)
+        render_s = time.perf_counter() - t
         photo = image.to_uint8()
         v = validate(photo, expected=task.payload if isinstance(task.payload, str) else None,
                      source=str(out / "render.png"))
@@ -248,13 +243,9 @@ def compute_row(task: BatchTask) -> RowOutput:
     validation = v.to_dict()
     report = {
         "row": row,
-        "carve": {"version": result.symbol.version, "ecc": result.symbol.ecc, "mask": result.symbol.mask,
-                  "meets_target": bool(result.meets_target), "target": result.target.name,
-                  "material": result.material.name, "mean_depth_mm": result.mean_depth_mm,
-                  "mean_depth_code_mm": result.mean_depth_code_mm, "max_depth_mm": result.max_depth_mm,
-                  "flipped_modules": result.flipped_modules, "sc_simulated": float(result.sc_simulated),
-                  "removed_volume_mm3": float(result.removed_volume_mm3), "advice": list(result.advice()),
-                  "timings_s": {k: round(float(t), 4) for k, t in result.timings_s.items()}},
+        "carve": build_report(result, payload=task.payload, profile=str(s.profile), render=image, decoded=v.decodes,
+                              sc_path=sc_render, rms_path=rms_render,
+                              timings={**result.timings_s, "render": render_s}),
         "render": {"engine": s.engine, "samples": s.spp, "px_per_module": s.px_per_module, "encoding": "sRGB 8-bit gray"},
         "validation": validation,
         "settings": asdict(s),
@@ -389,16 +380,16 @@ def run_batch(
     -------
     BatchResult
     """
-    from protocols.study import run_tasks
-
+    from calib.profile import resolve_profile
     from carve.targets import get_target
+    from protocols.study import run_tasks
 
     start = time.perf_counter()
     # what every row shares is checked here, once: a bad mesh, placement or profile is the
     # user's input (exit 2), not a batch of failed rows
     _mesh(settings.mesh, settings.scale)
     _placement(settings.placement)
-    _material(settings.profile)
+    resolve_profile(settings.profile)
     get_target(settings.target)
     out = Path(out)
     if out.exists() and not out.is_dir():

@@ -22,7 +22,7 @@ from carve.placement import placement_for, read_placement
 from carve.pockets import pocketed_plate
 from carve.surface import project_grid
 from protocols.cli import main
-from protocols.commands.carve import final_render
+from protocols.report import final_render
 from protocols.decoders import decode_all
 from sim.errors import MeshError, PayloadError, PlacementError
 

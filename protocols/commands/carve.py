@@ -28,17 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from protocols.commands.options import depth_or_word, vector3
+from protocols.report import RENDER_SPP, build_report, final_render
 
-#: report.json schema version.
-SCHEMA_VERSION = 1
-#: Samples per pixel of the final path render.
-RENDER_SPP = 64
-#: Gaussian blur (px, at 8 px a module) of the final render before decoding and measuring: a
-#: camera's optics, and it evens out the Monte Carlo noise of a path render at a few dozen
-#: samples a pixel. Other resolutions keep the blur on the object: carve.depth's
-#: CAMERA_BLUR_MODULES (the blur the optimizer predicts SC under) times the pixels a module.
-RENDER_BLUR_PX = 1.0
-__all__ = ["add_arguments", "run", "auto_placement", "build_report", "SCHEMA_VERSION", "RENDER_SPP", "RENDER_BLUR_PX", "final_render"]
+__all__ = ["add_arguments", "run", "auto_placement"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -75,17 +67,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
 
 
-def _material(profile: str):
-    """A Material from a profile name or file (calib), or from sim's built-ins."""
-    try:
-        from calib.profile import resolve_profile
-    except ImportError:  # calib not installed: built-in materials only
-        from sim.material import get_material
-
-        return get_material(profile)
-    return resolve_profile(profile)
-
-
 def auto_placement(mesh, modules: int, *, module_size: float, samples: int = 5, direction=None, up=None,
                    seed: int = 0):
     """A placement without --at: the flattest carvable region (:func:`carve.region.find_region`).
@@ -106,113 +87,10 @@ def auto_placement(mesh, modules: int, *, module_size: float, samples: int = 5, 
     return region.placement, "no --at given: the code goes on " + region.describe()
 
 
-def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path, timings) -> dict:
-    """The content of report.json (see the issue's list of fields)."""
-    from sim.measures import measure_samples
-
-    grades = measure_samples(np.asarray(result.predicted_gray))
-    dev = result.plane_deviation
-    check = result.depth.check
-    return {
-        "schema_version": SCHEMA_VERSION,
-        "payload": payload,
-        "version": result.symbol.version,
-        "ecc": result.symbol.ecc,
-        "mask": result.symbol.mask,
-        "modules": result.symbol.size,
-        "module_size_mm": result.placement.module_size,
-        "profile": profile,
-        "material": result.material.name,
-        "target": result.target.name,
-        "method": result.depth.method,
-        "layer_height_mm": result.layer_height,
-        "uniform_mm": result.uniform,
-        "flipped_modules": result.flipped_modules,
-        "carved_modules": int(result.carved.sum()),
-        "plane_deviation_mm": {"rms": dev.rms_mm, "peak": dev.peak_mm,
-                               "bend_modules_at_20_deg": dev.bend_modules(20.0)},
-        "mean_depth_mm": result.mean_depth_mm,
-        "mean_depth_code_mm": result.mean_depth_code_mm,
-        "max_depth_mm": result.max_depth_mm,
-        "removed_volume_mm3": result.removed_volume_mm3,
-        "sc_simulated": check.sc,
-        "sc_simulated_linear": grades.sc,
-        "sc_path": sc_path,
-        "rms_path": rms_path,
-        "grade_simulated": {
-            "sc": grades.sc_grade,
-            "modulation": grades.modulation_grade,
-            "min_modulation": grades.min_modulation,
-            "grade": grades.grade,
-        },
-        "meets_target": bool(result.meets_target),
-        "failing_modules": [[int(r), int(c)] for r, c in result.failing_modules],
-        "advice": list(result.advice()),
-        "iterations": len(result.depth.iterations),
-        "converged": bool(result.depth.converged),
-        "decoded_by": {name: bool(r.text == payload) for name, r in decoded.items()},
-        "render": {"engine": render.engine, "spp": render.samples, "bounces": render.bounces,
-                   "pixels": list(render.gray.shape), "blur_sigma_px": render.settings.get("blur_sigma_px")},
-        "mesh": {"watertight": bool(result.mesh.is_watertight), "bodies": int(result.mesh.body_count),
-                 "volume_mm3": float(result.mesh.volume)},
-        "timings_s": {k: round(float(v), 4) for k, v in timings.items()},
-    }
-
-
-def final_render(
-    result,
-    *,
-    px_per_module: int,
-    spp: int,
-    seed: int,
-    blur_sigma_px: float | None = None,
-    tilt_deg: float = 0.0,
-    azimuth_deg: float = 0.0,
-    noise_sigma: float = 0.0,
-):
-    """The path render along ``d`` (optionally tilted towards ``azimuth_deg``, with sensor noise), its SC and RMS.
-
-    ``blur_sigma_px`` None: the camera blur the optimizer predicted SC under,
-    ``carve.depth.CAMERA_BLUR_MODULES * px_per_module`` (:data:`RENDER_BLUR_PX` at 8 px a module).
-
-    Returns
-    -------
-    image : sim.render.Render
-    sc_path : float
-        Symbol contrast of the render's symbol pixels, in the target's units.
-    rms_path : float
-        RMS of the render's module means against the predicted ones (linear gray); only
-        meaningful untilted.
-    """
-    from carve.carving import camera_along
-    from carve.depth import CAMERA_BLUR_MODULES
-    from carve.targets import to_target_units
-    from sim.measures import (
-        module_means_from_image,
-        module_means_from_samples,
-        symbol_contrast,
-        symbol_pixels,
-    )
-    from sim.render import render
-
-    if blur_sigma_px is None:
-        blur_sigma_px = CAMERA_BLUR_MODULES * px_per_module
-    camera, origin = camera_along(result, px_per_module=px_per_module, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg)
-    image = render(result.mesh, camera, engine="path", material=result.material, spp=spp, seed=seed,
-                   background=0.0, blur_sigma_px=blur_sigma_px, noise_sigma=noise_sigma)
-    n = result.symbol.size
-    values = to_target_units(image.gray, result.target)
-    sc_path = float(symbol_contrast(symbol_pixels(values, origin, px_per_module, (n, n))))
-    means_path = module_means_from_image(image.gray, origin, px_per_module, (n, n),
-                                         samples_per_module=result.placement.samples)
-    means_pred = module_means_from_samples(np.asarray(result.predicted_gray))
-    rms = float(np.sqrt(np.mean((means_path - means_pred) ** 2)))
-    return image, sc_path, rms
-
-
 def run(args: argparse.Namespace) -> int:
     import cv2
 
+    from calib.profile import resolve_profile
     from carve.carving import carve, predicted_image
     from carve.export import export_mesh
     from carve.files import atomic_write_bytes, atomic_write_json, check_not_input
@@ -238,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--out {out} is a file; give a folder")
     for name in ("carved.stl", "carved.3mf", "placement.json", "report.json", "simulated.png", "render.png"):
         check_not_input(out / name, inputs)
-    material = _material(args.profile)
+    material = resolve_profile(args.profile)
     t = time.perf_counter()
     mesh = load_mesh(args.mesh, scale=args.scale)
     load_s = time.perf_counter() - t
