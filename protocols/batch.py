@@ -26,13 +26,19 @@ import io
 import json
 import re
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
-
-from carve.files import atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input, png_bytes
+from carve.files import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    check_not_input,
+    png_bytes,
+)
 from sim.errors import InputError, ShadowQRError
 from sim.validation import check_positive_int, validate_method
 

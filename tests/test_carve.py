@@ -22,8 +22,8 @@ from carve.placement import placement_for, read_placement
 from carve.pockets import pocketed_plate
 from carve.surface import project_grid
 from protocols.cli import main
-from protocols.report import final_render
 from protocols.decoders import decode_all
+from protocols.report import final_render
 from sim.errors import MeshError, PayloadError, PlacementError
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"

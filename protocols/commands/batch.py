@@ -14,7 +14,7 @@ import json
 import sys
 
 from protocols.batch import RENDER_ENGINES, BatchSettings, read_payloads, run_batch
-from protocols.commands.options import depth_or_word
+from protocols.commands.options import positive_mm
 
 __all__ = ["add_arguments", "run"]
 
@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS), help="readability target")
     parser.add_argument("--version", type=int, default=None, help="QR version (default: smallest that fits)")
     parser.add_argument("--ecc", default="M", choices=("L", "M", "Q", "H"), help="error correction (default M)")
-    parser.add_argument("--uniform", type=depth_or_word(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
+    parser.add_argument("--uniform", type=positive_mm(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
                         help="carve every black module this deep (mm), or the shallowest one depth that meets the target")
     parser.add_argument("--rays", type=int, default=64, help="rays a sample in the depth loop (default 64)")
     parser.add_argument("--engine", choices=RENDER_ENGINES, default="path", help="engine of the check render")

@@ -33,21 +33,11 @@ from calib.photo import TRANSFERS, load_photo, measure_plate
 from calib.plate import plate_mesh, read_plate
 from calib.profile import CONVERGED, Printer, calibration_profile, write_profile
 from carve.files import atomic_write_bytes, check_not_input
-from protocols.commands.options import bounces_type
+from protocols.commands.options import bounces_type, positive_mm
 from sim.errors import InputError
 from sim.material import PLA_WHITE_ALBEDO
 
 __all__ = ["add_arguments", "run", "plot_fit", "plot_residuals"]
-
-
-def _positive_mm(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a length in mm > 0, got {text!r}")
-    return value
 
 
 def _count(text: str) -> int:
@@ -115,8 +105,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--name", type=_name, default=None, help="profile name (default: the --out file's stem)")
     about = parser.add_argument_group("what was printed and how it was lit")
     about.add_argument("--printer", default="", help="printer name")
-    about.add_argument("--nozzle", type=_positive_mm, default=None, help="nozzle diameter, mm")
-    about.add_argument("--layer-height", type=_positive_mm, default=None, help="layer height, mm")
+    about.add_argument("--nozzle", type=positive_mm(), default=None, help="nozzle diameter, mm")
+    about.add_argument("--layer-height", type=positive_mm(), default=None, help="layer height, mm")
     about.add_argument("--material", default="", help="material, e.g. PLA")
     about.add_argument("--colour", default="", help="colour, e.g. white")
     about.add_argument("--lighting", default="", help="the light the photos were taken under")

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocols.commands.options import depth_or_word, vector3
+from protocols.commands.options import positive_mm, vector3
 from protocols.report import RENDER_SPP, build_report, final_render
 
 __all__ = ["add_arguments", "run", "auto_placement"]
@@ -55,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"material profile: built-in name or .toml file (default {DEFAULT_MATERIAL})")
     parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS), help="readability target")
     parser.add_argument("--layer-height", type=float, default=None, help="snap depths up to whole layers (mm)")
-    parser.add_argument("--uniform", type=depth_or_word(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
+    parser.add_argument("--uniform", type=positive_mm(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
                         help="carve every black module this deep (mm), or at the shallowest one depth that "
                              "meets the target ('shallowest', a search)")
     parser.add_argument("--no-module-optimization", action="store_true", help="carve the code as encoded")
@@ -123,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
 
     progress = None
     if not args.json and sys.stderr.isatty():
-        def progress(it):  # noqa: D401 - a one-line progress bar on stderr
+        def progress(it):
             sys.stderr.write(f"\r  depth loop {it.index + 1}: mean {it.mean_depth_mm:.2f} mm, "
                              f"{it.n_failing} failing, SC {it.sc:.3f}   ")
             sys.stderr.flush()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["vector3", "bounces_type", "depth_or_word", "CONVERGED_WORDS"]
+__all__ = ["vector3", "bounces_type", "positive_mm", "CONVERGED_WORDS"]
 
 #: Words that ask for converged bounces (None).
 CONVERGED_WORDS = ("converged", "none")
@@ -44,10 +44,10 @@ def bounces_type(*keep: str):
     return parse
 
 
-def depth_or_word(*words: str):
-    """argparse type for a depth: a finite number of mm > 0, or one of ``words`` as it is
+def positive_mm(*words: str):
+    """argparse type for a length: a finite number of mm > 0, or one of ``words`` as it is
     (e.g. ``"shallowest"``: search for it)."""
-    choices = " or ".join(repr(w) for w in words)
+    choices = "".join(f" or {w!r}" for w in words)
 
     def parse(text: str):
         if text in words:
@@ -57,7 +57,7 @@ def depth_or_word(*words: str):
         except ValueError:
             value = math.nan
         if not (math.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"expected a depth in mm > 0{' or ' + choices if words else ''}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected a length in mm > 0{choices}, got {text!r}")
         return value
 
     return parse
