@@ -20,8 +20,8 @@ open mesh, a region off the mesh, a payload too long, a shape too thin.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import trimesh
@@ -41,7 +41,13 @@ from carve.modules import DEFAULT_RESERVE, ModuleResult, NeighbourhoodModel, opt
 from carve.placement import Placement
 from carve.pockets import grid_corner_depths
 from carve.qr import QRSymbol, encode
-from carve.surface import MIN_WALL_MM, PlaneDeviation, SurfaceSamples, plane_deviation, project_grid
+from carve.surface import (
+    MIN_WALL_MM,
+    PlaneDeviation,
+    SurfaceSamples,
+    plane_deviation,
+    project_grid,
+)
 from carve.targets import DEFAULT_TARGET, Target, get_target
 from sim.camera import Camera
 from sim.errors import InputError, MeshError
