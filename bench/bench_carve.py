@@ -107,19 +107,20 @@ def _final_check(result, *, tilt_deg: float = 0.0, azimuth_deg: float = 0.0, noi
 
 
 def _robustness(mesh, result) -> list[dict]:
-    """Decoders that read tilted, noisy path renders of ``result``, beside the printed control."""
-    from carve.carving import camera_along, printed_image
-    from sim.color import to_uint8_srgb
+    """Decoders that read tilted, noisy path renders of ``result``, beside the ink control
+    (:func:`protocols.report.tilt_check`)."""
+    from protocols.report import tilt_check
 
     rows = []
     for tilt in TILTS_DEG:
-        for azimuth in AZIMUTHS_DEG[:1] if tilt == 0 else AZIMUTHS_DEG:
-            camera, _origin = camera_along(result, px_per_module=8, tilt_deg=tilt, azimuth_deg=azimuth)
-            printed = _readers(to_uint8_srgb(printed_image(mesh, result, camera)))
-            counts = [len(_final_check(result, tilt_deg=tilt, azimuth_deg=azimuth, noise_sigma=NOISE_SIGMA,
-                                       seed=noise_seed)[3]) for noise_seed in NOISE_SEEDS]
-            rows.append(dict(tilt=tilt, azimuth=azimuth, printed=len(printed), carved=counts))
-            print(f"    tilt {tilt:4.0f} deg towards {azimuth:3.0f}: printed control {len(printed)} decoders; "
+        azimuths = AZIMUTHS_DEG[:1] if tilt == 0 else AZIMUTHS_DEG
+        by_seed = [tilt_check(mesh, result, tilt, payload=PAYLOAD, px_per_module=8, spp=64, seed=noise_seed,
+                              azimuths_deg=azimuths, noise_sigma=NOISE_SIGMA) for noise_seed in NOISE_SEEDS]
+        for k, azimuth in enumerate(azimuths):
+            printed = sum(by_seed[0][k]["printed_decoded_by"].values())
+            counts = [sum(views[k]["decoded_by"].values()) for views in by_seed]
+            rows.append(dict(tilt=tilt, azimuth=azimuth, printed=printed, carved=counts))
+            print(f"    tilt {tilt:4.0f} deg towards {azimuth:3.0f}: printed control {printed} decoders; "
                   f"carved, noise {NOISE_SIGMA:g} seeds {list(NOISE_SEEDS)}: {counts} decoders", flush=True)
     return rows
 

@@ -1,10 +1,13 @@
-"""The final check of a carve: the path render along ``d``, its measures, and report.json.
+"""The final check of a carve: the path render along ``d``, its measures, off-axis views, report.json.
 
 What ``shadowqr carve`` adds to :func:`carve.carving.carve` (which reads and writes
 nothing): :func:`final_render` renders the carved mesh as a photograph stands in for it
 (the ``path`` engine by default, the camera of :func:`carve.carving.camera_along`, the
 camera blur the optimizer predicted SC under, optional tilt and sensor noise) and measures
-its SC and its per-module RMS against the prediction; :func:`build_report` gathers the
+its SC and its per-module RMS against the prediction; :func:`tilt_check` decodes views from
+off the axis beside an ink control (the same modules printed on the uncarved surface,
+:func:`carve.carving.printed_image`), which tells a carve too shallow from a region too
+curved to read tilted; :func:`build_report` gathers the
 numbers of ``report.json``. Shared by ``shadowqr carve``, ``shadowqr batch`` and ``bench/``.
 """
 
@@ -12,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SCHEMA_VERSION", "RENDER_SPP", "RENDER_BLUR_PX", "final_render", "build_report"]
+__all__ = ["SCHEMA_VERSION", "RENDER_SPP", "RENDER_BLUR_PX", "TILT_AZIMUTHS_DEG", "final_render", "tilt_check", "build_report"]
 
 #: report.json schema version.
 SCHEMA_VERSION = 1
@@ -23,6 +26,8 @@ RENDER_SPP = 64
 #: samples a pixel. Other resolutions keep the blur on the object: carve.depth's
 #: CAMERA_BLUR_MODULES (the blur the optimizer predicts SC under) times the pixels a module.
 RENDER_BLUR_PX = 1.0
+#: Directions of the camera's tilt in :func:`tilt_check` (degrees; 0: towards the image bottom).
+TILT_AZIMUTHS_DEG = (0.0, 90.0, 180.0, 270.0)
 
 
 def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path, timings) -> dict:
@@ -159,3 +164,55 @@ def final_render(
     means_pred = module_means_from_samples(np.asarray(result.predicted_gray))
     rms = float(np.sqrt(np.mean((means_path - means_pred) ** 2)))
     return image, sc_path, rms
+
+
+def tilt_check(
+    mesh,
+    result,
+    tilt_deg: float,
+    *,
+    payload: str,
+    px_per_module: int,
+    spp: int,
+    seed: int,
+    azimuths_deg=TILT_AZIMUTHS_DEG,
+    noise_sigma: float = 0.0,
+) -> list[dict]:
+    """Decode the carve seen ``tilt_deg`` off ``d`` towards each azimuth, beside the ink control.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, mm
+        The uncarved mesh (for the ink control).
+    result : carve.carving.CarveResult
+    tilt_deg : float, degrees
+    payload : str
+        The text the decoders must read.
+    px_per_module, spp, seed, noise_sigma
+        Of the renders, as :func:`final_render`.
+    azimuths_deg : sequence of float, degrees
+        Which ways the camera tilts (:data:`TILT_AZIMUTHS_DEG`).
+
+    Returns
+    -------
+    list of dict
+        One a view: ``tilt_deg``, ``azimuth_deg``, ``decoded_by`` (decoder -> bool on the
+        carve's path render) and ``printed_decoded_by`` (the same for the ink control).
+    """
+    from carve.carving import camera_along, printed_image
+    from protocols.decoders import decode_all
+    from sim.color import to_uint8_srgb
+
+    views = []
+    for azimuth in azimuths_deg:
+        image, _sc, _rms = final_render(result, px_per_module=px_per_module, spp=spp, seed=seed, tilt_deg=tilt_deg,
+                                        azimuth_deg=azimuth, noise_sigma=noise_sigma)
+        camera, _origin = camera_along(result, px_per_module=px_per_module, tilt_deg=tilt_deg, azimuth_deg=azimuth)
+        ink = to_uint8_srgb(printed_image(mesh, result, camera))
+        views.append({
+            "tilt_deg": float(tilt_deg),
+            "azimuth_deg": float(azimuth),
+            "decoded_by": {n: r.text == payload for n, r in decode_all(image.to_uint8()).items()},
+            "printed_decoded_by": {n: r.text == payload for n, r in decode_all(ink).items()},
+        })
+    return views

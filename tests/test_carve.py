@@ -177,6 +177,33 @@ def test_uniform_word_other_than_shallowest_is_one_line(plate_file, tmp_path, ca
     assert not (tmp_path / "x").exists()
 
 
+def test_tilt_check_reports_each_azimuth_beside_the_ink_control(plate_file, tmp_path, capsys):
+    out = tmp_path / "tilted"
+    code = main([
+        "carve", str(plate_file), "--data", PAYLOAD, "--out", str(out), "--version", "1", "--profile",
+        "lambertian-0.87", "--at", "20,20,8", "--samples", str(SAMPLES), "--rays", "16", "--spp", "16",
+        "--tilt-check", "20",
+    ])
+    printed = capsys.readouterr().out
+    report = json.loads((out / "report.json").read_text())
+    views = report["tilt_check"]
+    assert [v["azimuth_deg"] for v in views] == [0.0, 90.0, 180.0, 270.0]
+    assert all(v["tilt_deg"] == 20.0 for v in views)
+    # a flat plate seen 20 degrees off: the ink control reads every way
+    assert all(v["printed_decoded_by"]["zxing-cpp"] for v in views)
+    assert all(set(v["decoded_by"]) == set(report["decoded_by"]) for v in views)
+    assert "seen 20 deg off axis" in printed and "tilt_check" in report["timings_s"]
+    assert code in (0, 1)
+
+
+@pytest.mark.parametrize("bad", ["0", "75", "steep"])
+def test_tilt_check_out_of_range_is_one_line(plate_file, tmp_path, capsys, bad):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["carve", str(plate_file), "--data", PAYLOAD, "--out", str(tmp_path / "x"), "--tilt-check", bad])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "tilt" in err and len(err.strip().splitlines()) == 1
+
+
 def test_open_mesh_is_refused(tmp_path, capsys):
     bunny = SHARED / "meshes" / "stanford-bunny.obj"
     if not bunny.is_file():

@@ -28,9 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from protocols.commands.options import positive_mm, vector3
-from protocols.report import RENDER_SPP, build_report, final_render
+from protocols.report import RENDER_SPP, build_report, final_render, tilt_check
 
-__all__ = ["add_arguments", "run", "auto_placement"]
+__all__ = ["add_arguments", "run", "auto_placement", "MAX_TILT_DEG"]
+
+#: Largest --tilt-check (degrees): beyond it the surface is seen too obliquely to judge.
+MAX_TILT_DEG = 60.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,8 +66,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rays", type=int, default=64, help="ray directions a sample in the depth loop (default 64)")
     parser.add_argument("--px-per-module", type=int, default=8, help="pixels a module of render.png (>= 8)")
     parser.add_argument("--spp", type=int, default=RENDER_SPP, help="samples per pixel of the path render")
+    parser.add_argument("--tilt-check", type=_tilt, default=None, metavar="DEG",
+                        help="also decode path renders seen DEG off the view direction, towards four azimuths, "
+                             "beside the same code printed in ink (report.json 'tilt_check')")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
+
+
+def _tilt(text: str) -> float:
+    """argparse type: a tilt in degrees, 0 < DEG <= MAX_TILT_DEG."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.0 < value <= MAX_TILT_DEG:
+        raise argparse.ArgumentTypeError(f"expected a tilt in degrees, 0 < DEG <= {MAX_TILT_DEG:g}, got {text!r}")
+    return value
 
 
 def auto_placement(mesh, modules: int, *, module_size: float, samples: int = 5, direction=None, up=None,
@@ -158,6 +175,12 @@ def run(args: argparse.Namespace) -> int:
     decoded = decode_all(photo)
     decode_s = time.perf_counter() - t
     read = {name: r.text == args.data for name, r in decoded.items()}
+    views = None
+    if args.tilt_check is not None:
+        t = time.perf_counter()
+        views = tilt_check(mesh, result, args.tilt_check, payload=args.data, px_per_module=px, spp=spp,
+                           seed=args.seed)
+        tilt_s = time.perf_counter() - t
 
     out.mkdir(parents=True, exist_ok=True)
     export_mesh(result.mesh, out / "carved.stl", inputs=inputs)
@@ -168,11 +191,16 @@ def run(args: argparse.Namespace) -> int:
     ok, png = cv2.imencode(".png", to_uint8_srgb(predicted_image(result)))
     atomic_write_bytes(out / "simulated.png", png.tobytes())
     timings = dict(result.timings_s)
-    timings.update({"load": load_s, "render": render_s, "decode": decode_s, "total": time.perf_counter() - t0})
+    timings.update({"load": load_s, "render": render_s, "decode": decode_s})
+    if views is not None:
+        timings["tilt_check"] = tilt_s
+    timings["total"] = time.perf_counter() - t0
     report = build_report(result, payload=args.data, profile=str(args.profile), render=image, decoded=decoded,
                           sc_path=sc_path, rms_path=rms, timings=timings)
     if where is not None:
         report["placement_chosen"] = where
+    if views is not None:
+        report["tilt_check"] = views
     atomic_write_json(out / "report.json", report)
 
     met = result.meets_target and any(read.values())
@@ -187,6 +215,13 @@ def run(args: argparse.Namespace) -> int:
               f"mean depth {result.mean_depth_mm:.2f} mm (code area {result.mean_depth_code_mm:.2f} mm), "
               f"max {result.max_depth_mm:.2f} mm, {result.flipped_modules} modules flipped")
         print(f"SC simulated {result.sc_simulated:.3f}, path {sc_path:.3f}; read by: {readers}")
+        if views is not None:
+            towards = "/".join(f"{v['azimuth_deg']:g}" for v in views)
+            carved = "/".join(str(sum(v["decoded_by"].values())) for v in views)
+            ink = "/".join(str(sum(v["printed_decoded_by"].values())) for v in views)
+            print(f"seen {args.tilt_check:g} deg off axis towards {towards} deg: read by {carved} decoders; "
+                  f"the same code in ink by {ink} (bend {result.plane_deviation.bend_modules(args.tilt_check):.1f} "
+                  f"modules)")
         print(f"wrote {out}/: carved.stl carved.3mf placement.json report.json simulated.png render.png "
               f"({timings['total']:.1f} s)")
     if not result.meets_target:

@@ -92,6 +92,6 @@ def run(args: argparse.Namespace) -> int:
         mesh=shape, data=args.payload, out=out, at=(0.0, 0.0, top), direction=None, up=None, scale=1.0,
         module_size=1.2, version=None, ecc=args.ecc, profile=args.profile, target=args.target,
         layer_height=None, uniform=None, no_module_optimization=False, samples=5, rays=64,
-        px_per_module=args.px_per_module, spp=args.spp, seed=args.seed, json=args.json,
+        px_per_module=args.px_per_module, spp=args.spp, seed=args.seed, json=args.json, tilt_check=None,
     )
     return carve_command.run(carve_args)
