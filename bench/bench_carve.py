@@ -2,11 +2,12 @@
 
 ``python -m bench.bench_carve`` (or ``python -m bench carve``): the bunny
 (../shared/meshes/bunny.off, scaled to 150 mm long), a Version-4 code of 1.2 mm modules
-(level M), 5 x 5 samples a module, 64 ray directions. The code goes where ``shadowqr
-carve`` puts it without ``--at``: the flattest carvable region (:func:`carve.region.find_region`,
-seed 0; on this bunny its base, 4.9 mm off its best plane); ``--region centre`` puts it
-instead where the ray along -Z through the bounding-box centre meets the bunny (its back,
-9.7 mm off plane), looking against the surface normal there.
+(level M), 5 x 5 samples a module, 64 ray directions, on two regions (:data:`REGIONS`):
+``centre``, where the ray along -Z through the bounding-box centre meets the bunny (its
+back, as the paper's; 9.7 mm off its best plane), looking against the surface normal
+there, and ``flattest``, where ``shadowqr carve`` puts a code without ``--at``
+(:func:`carve.region.find_region`, seed 0: the bunny's base, 4.9 mm off plane). The
+default runs ``centre``; ``--full`` both, ``--region`` picks.
 For each material, three carves meeting the same target:
 
 - ``uniform``: the code as encoded, every black module at one depth, the shallowest
@@ -61,6 +62,8 @@ AZIMUTHS_DEG = (0.0, 90.0, 180.0, 270.0)
 NOISE_SEEDS = (0, 1, 2)
 #: Region search seed (:func:`carve.region.find_region`).
 REGION_SEED = 0
+#: The bench's regions (:func:`bunny_placement`): the paper-like one first.
+REGIONS = ("centre", "flattest")
 NOISE_SIGMA = 0.01
 PAPER = {"uniform": 8.16, "uniform+modules": 5.44, "optimized": 1.86}
 #: --full: the flat control, a plate (width, height, thickness in mm) with the code in its middle.
@@ -74,10 +77,10 @@ def bunny(path: Path = BUNNY):
     return mesh
 
 
-def bunny_placement(mesh, samples: int = 5, region: str = "flattest"):
-    """The bench's placement: ``'flattest'`` (:func:`carve.region.find_region`, as
-    ``shadowqr carve`` without ``--at``) or ``'centre'`` (where the ray along -Z through the
-    bounding-box centre meets the bunny, facing the surface)."""
+def bunny_placement(mesh, samples: int = 5, region: str = "centre"):
+    """The bench's placement: ``'centre'`` (where the ray along -Z through the bounding-box
+    centre meets the bunny, facing the surface: its back, as the paper's) or ``'flattest'``
+    (:func:`carve.region.find_region`, as ``shadowqr carve`` without ``--at``)."""
     if region == "flattest":
         from carve.region import find_region
 
@@ -135,22 +138,18 @@ def _flat_control(material, target):
     return plate, carve(plate, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC)
 
 
-def run(full: bool = False, region: str = "flattest") -> list[dict]:
-    """Print the table; return its rows (one dict a carve)."""
+def run(full: bool = False, regions: tuple[str, ...] | None = None) -> list[dict]:
+    """Print the tables; return their rows (one dict a carve).
+
+    ``regions``: of :data:`REGIONS`; default ``('centre',)``, with ``full`` both.
+    """
     if not BUNNY.is_file():
         print(f"skipped: {BUNNY} is absent")
         return []
-    mesh = bunny()
-    placement = bunny_placement(mesh, region=region)
-    print(f"bunny {BUNNY_LENGTH_MM:g} mm long, {len(mesh.faces)} faces; code V{VERSION}-{ECC}, {MODULE_MM} mm "
-          f"modules at {np.round(placement.point, 1).tolist()} looking along {np.round(placement.d, 2).tolist()}")
     from carve.surface import plane_deviation, project_grid
 
-    dev = plane_deviation(project_grid(mesh, placement, 4 * VERSION + 17))
-    print(f"region off its best plane along d: RMS {dev.rms_mm:.2f} mm, peak-to-peak {dev.peak_mm:.2f} mm "
-          f"(bend seen {TILTS_DEG[-1]:g} deg off d: {dev.bend_modules(TILTS_DEG[-1]):.1f} modules)")
-    print(f"{'material':20s} {'carve':16s} {'met':>5s} {'mean mm':>8s} {'code mm':>8s} {'paper':>6s} "
-          f"{'SC sim':>7s} {'SC path':>7s} {'RMS':>6s} {'s':>6s}  read by", flush=True)
+    mesh = bunny()
+    regions = regions or (REGIONS if full else REGIONS[:1])
     rows = []
 
     def emit(row):
@@ -162,38 +161,51 @@ def run(full: bool = False, region: str = "flattest") -> list[dict]:
               f"{row['mean_depth_code_mm']:8.2f} {PAPER[row['carve']]:6.2f} {row['sc']:7.3f} {sp:>7s} {rm:>6s} "
               f"{row['seconds']:6.1f}  {rd}", flush=True)
 
-    for material, target in MATERIALS_FULL if full else MATERIALS_DEFAULT:
-        for name, optimize_modules in (("uniform", False), ("uniform+modules", True)):
+    for region in regions:
+        placement = bunny_placement(mesh, region=region)
+        dev = plane_deviation(project_grid(mesh, placement, 4 * VERSION + 17))
+        print(f"\n{region} region: bunny {BUNNY_LENGTH_MM:g} mm long, {len(mesh.faces)} faces; code V{VERSION}-{ECC}, "
+              f"{MODULE_MM} mm modules at {np.round(placement.point, 1).tolist()} looking along "
+              f"{np.round(placement.d, 2).tolist()}; off its best plane along d: RMS {dev.rms_mm:.2f} mm, "
+              f"peak-to-peak {dev.peak_mm:.2f} mm (bend seen {TILTS_DEG[-1]:g} deg off d: "
+              f"{dev.bend_modules(TILTS_DEG[-1]):.1f} modules)")
+        print(f"{'material':20s} {'carve':16s} {'met':>5s} {'mean mm':>8s} {'code mm':>8s} {'paper':>6s} "
+              f"{'SC sim':>7s} {'SC path':>7s} {'RMS':>6s} {'s':>6s}  read by", flush=True)
+        for material, target in MATERIALS_FULL if full else MATERIALS_DEFAULT:
+            for name, optimize_modules in (("uniform", False), ("uniform+modules", True)):
+                t = time.perf_counter()
+                res = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC,
+                            uniform="shallowest", optimize_modules=optimize_modules)
+                emit(dict(region=region, material=material, target=target, carve=name, meets=res.meets_target,
+                          mean_depth_mm=res.mean_depth_mm, mean_depth_code_mm=res.mean_depth_code_mm,
+                          seconds=time.perf_counter() - t, sc=res.sc_simulated, readers=None, sc_path=None,
+                          rms=None))
             t = time.perf_counter()
-            res = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC,
-                        uniform="shallowest", optimize_modules=optimize_modules)
-            emit(dict(material=material, target=target, carve=name, meets=res.meets_target,
+            res = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC)
+            carve_s = time.perf_counter() - t
+            render_s, sc_path, rms, readers = _final_check(res)
+            emit(dict(region=region, material=material, target=target, carve="optimized", meets=res.meets_target,
                       mean_depth_mm=res.mean_depth_mm, mean_depth_code_mm=res.mean_depth_code_mm,
-                      seconds=time.perf_counter() - t, sc=res.sc_simulated, readers=None, sc_path=None, rms=None))
-        t = time.perf_counter()
-        res = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC)
-        carve_s = time.perf_counter() - t
-        render_s, sc_path, rms, readers = _final_check(res)
-        emit(dict(material=material, target=target, carve="optimized", meets=res.meets_target,
-                  mean_depth_mm=res.mean_depth_mm, mean_depth_code_mm=res.mean_depth_code_mm,
-                  seconds=carve_s + render_s, sc=res.sc_simulated, readers=readers, sc_path=sc_path, rms=rms))
-        if full and material == "lambertian-0.87":
-            print("  robustness of the optimized carve (path renders, converged bounces):", flush=True)
-            _robustness(mesh, res)
-            plate_mesh, plate = _flat_control(material, target)
-            print(f"  flat control, the same code on a {FLAT_PLATE_MM[0]:g} x {FLAT_PLATE_MM[1]:g} x "
-                  f"{FLAT_PLATE_MM[2]:g} mm plate: met {plate.meets_target}, mean {plate.mean_depth_mm:.2f} mm "
-                  f"(code area {plate.mean_depth_code_mm:.2f} mm), SC sim {plate.sc_simulated:.3f}", flush=True)
-            _robustness(plate_mesh, plate)
-        print(f"  optimized: depth loop {res.timings_s['depths']:.1f} s ({len(res.depth.iterations)} iterations), "
-              f"final render + decode {render_s:.1f} s", flush=True)
+                      seconds=carve_s + render_s, sc=res.sc_simulated, readers=readers, sc_path=sc_path, rms=rms))
+            print(f"  optimized: depth loop {res.timings_s['depths']:.1f} s ({len(res.depth.iterations)} "
+                  f"iterations), final render + decode {render_s:.1f} s", flush=True)
+            if full and material == "lambertian-0.87":
+                print("  robustness of the optimized carve (path renders, converged bounces):", flush=True)
+                _robustness(mesh, res)
+    if full:
+        material, target = MATERIALS_FULL[-1]
+        plate_mesh, plate = _flat_control(material, target)
+        print(f"\nflat control, the same code with {material} on a {FLAT_PLATE_MM[0]:g} x {FLAT_PLATE_MM[1]:g} x "
+              f"{FLAT_PLATE_MM[2]:g} mm plate: met {plate.meets_target}, mean {plate.mean_depth_mm:.2f} mm "
+              f"(code area {plate.mean_depth_code_mm:.2f} mm), SC sim {plate.sc_simulated:.3f}", flush=True)
+        _robustness(plate_mesh, plate)
     return rows
 
 
 if __name__ == "__main__":  # pragma: no cover
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--full", action="store_true", help="also the ideal matte material (minutes)")
-    parser.add_argument("--region", choices=("flattest", "centre"), default="flattest",
-                        help="where the code goes (default: the flattest region, as shadowqr carve picks)")
+    parser.add_argument("--region", choices=(*REGIONS, "both"), default=None,
+                        help="where the code goes (default: centre; with --full both)")
     args = parser.parse_args()
-    run(full=args.full, region=args.region)
+    run(full=args.full, regions={None: None, "both": REGIONS}.get(args.region, (args.region,)))
