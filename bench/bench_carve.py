@@ -66,6 +66,7 @@ REGION_SEED = 0
 REGIONS = ("centre", "flattest")
 NOISE_SIGMA = 0.01
 PAPER = {"uniform": 8.16, "uniform+modules": 5.44, "optimized": 1.86}
+PAPER_MATERIAL = "pla-white-measured"
 #: --full: the flat control, a plate (width, height, thickness in mm) with the code in its middle.
 FLAT_PLATE_MM = (60.0, 60.0, 10.0)
 
@@ -157,8 +158,10 @@ def run(full: bool = False, regions: tuple[str, ...] | None = None) -> list[dict
         sp = "" if row["sc_path"] is None else f"{row['sc_path']:.3f}"
         rm = "" if row["rms"] is None else f"{row['rms']:.3f}"
         rd = "" if row["readers"] is None else (", ".join(row["readers"]) or "none")
+        # the paper's numbers are for its white PLA
+        paper = f"{PAPER[row['carve']]:.2f}" if row["material"] == PAPER_MATERIAL else ""
         print(f"{row['material']:20s} {row['carve']:16s} {str(row['meets']):>5s} {row['mean_depth_mm']:8.2f} "
-              f"{row['mean_depth_code_mm']:8.2f} {PAPER[row['carve']]:6.2f} {row['sc']:7.3f} {sp:>7s} {rm:>6s} "
+              f"{row['mean_depth_code_mm']:8.2f} {paper:>6s} {row['sc']:7.3f} {sp:>7s} {rm:>6s} "
               f"{row['seconds']:6.1f}  {rd}", flush=True)
 
     for region in regions:
