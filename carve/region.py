@@ -5,7 +5,8 @@ A code is read undistorted only along its view direction ``d``; seen ``t`` degre
 the code, which decoders undo (they fit one homography); what the surface leaves after
 its best plane bends the rows and columns, which they do not (see
 :class:`carve.surface.PlaneDeviation`). So the region a user wants by default is the one
-whose surface strays least from a plane.
+whose surface strays least from a plane, among those open to the room's light (a flat floor
+at the bottom of a vase is flat but dim: :data:`MIN_OPENNESS`) and deep enough for pockets.
 
 :func:`find_region` samples candidate points evenly over the surface, looks at each
 squarely (against the mean normal of the patch around it), screens every candidate's
@@ -69,6 +70,8 @@ __all__ = [
     "REPAIR_FAR",
     "REPAIR_MAX",
     "PREFERRED_DEPTH_MM",
+    "MIN_OPENNESS",
+    "OPENNESS_RAYS",
     "PEAK_TIE_MM",
     "RMS_TIE_MM",
     "DEPTH_TIE_MM",
@@ -111,6 +114,13 @@ VERIFY_TOP = 4
 #: that allows it: uniform 3 mm pockets were what path-traced decoders needed on a flat
 #: plate (DESIGN.md), and depth optimization needs room above the depth it settles on.
 PREFERRED_DEPTH_MM = 3.0
+#: A region whose centre sees less than this share of the sky (ambient occlusion of the
+#: uncarved surface: 1 on an open plane) ranks after every more open one, thin or not: its
+#: white modules read dim and its pockets gain little contrast (the floor inside a vase,
+#: a recess). The bench's bunny regions see 0.9 or more.
+MIN_OPENNESS = 0.7
+#: Ray directions of that check (one fixed set).
+OPENNESS_RAYS = 64
 #: Peak deviations (mm) within this of the best count as equal, and RMS breaks the tie.
 PEAK_TIE_MM = 0.1
 #: RMS deviations (mm) within this of the best among those count as equal; then the region
@@ -159,6 +169,8 @@ class Region:
         Of those, how many passed the screen.
     fixed_direction : bool
         The view direction was given, not searched.
+    openness : float
+        Ambient occlusion of the uncarved surface at the code's centre (1: open sky).
     seconds : float
         Wall time of the search.
     """
@@ -169,6 +181,7 @@ class Region:
     candidates: int
     carvable: int
     fixed_direction: bool
+    openness: float
     seconds: float
 
     @property
@@ -200,7 +213,7 @@ class Region:
             f"({d[0]:.3f}, {d[1]:.3f}, {d[2]:.3f}); {dev.peak_mm:.2f} mm off its best plane "
             f"peak-to-peak (RMS {dev.rms_mm:.2f} mm), a {dev.bend_modules(REPORT_TILT_DEG):.1f}-module "
             f"bend seen {REPORT_TILT_DEG:g} degrees off axis; room for pockets {self.max_depth_min:.1f} mm "
-            "deep everywhere"
+            f"deep everywhere; its centre sees {100 * self.openness:.0f}% of the sky"
         )
 
 
@@ -387,21 +400,36 @@ def _spread(points: np.ndarray, order: np.ndarray, count: int, gap: float) -> np
     return np.asarray(picked, dtype=np.int64)
 
 
+def _openness(mesh: trimesh.Trimesh, points: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """(k,) ambient occlusion of the uncarved surface at each candidate's point, seen along its d."""
+    from sim.irradiance import ambient_occlusion
+
+    if not len(points):
+        return np.zeros(0)
+    hits = engine_for(mesh).first_hit(points - GRID_CLEARANCE_MM * dirs, dirs)
+    normals = np.where(hits.hit[:, None], hits.normals, -dirs)
+    normals = np.where((np.einsum("ij,ij->i", normals, dirs) > 0)[:, None], -normals, normals)
+    at = np.where(hits.hit[:, None], hits.points, points)
+    return ambient_occlusion(mesh, at, normals, n_rays=OPENNESS_RAYS, seed=0)
+
+
 def _rank(peak: np.ndarray, rms: np.ndarray, max_depth_min: np.ndarray, dirs: np.ndarray,
-          preferred_depth: float) -> np.ndarray:
+          preferred_depth: float, openness: np.ndarray | None = None) -> np.ndarray:
     """Indices of the finite-peak candidates from best to worst.
 
-    Roomy before thin (``max_depth_min`` below ``preferred_depth``), then least peak;
-    peaks within :data:`PEAK_TIE_MM` of the best count as equal and the least RMS decides,
-    RMS within :data:`RMS_TIE_MM` likewise and the deepest allowed pocket decides, depths
-    within :data:`DEPTH_TIE_MM` likewise and the view most from above (the top of the part
-    as it lies) decides.
+    Open before dim (``openness`` below :data:`MIN_OPENNESS`), roomy before thin
+    (``max_depth_min`` below ``preferred_depth``), then least peak; peaks within
+    :data:`PEAK_TIE_MM` of the best count as equal and the least RMS decides, RMS within
+    :data:`RMS_TIE_MM` likewise and the deepest allowed pocket decides, depths within
+    :data:`DEPTH_TIE_MM` likewise and the view most from above (the top of the part as it
+    lies) decides.
     """
+    dim = np.zeros(len(peak), dtype=bool) if openness is None else np.asarray(openness) < MIN_OPENNESS
+    tier = 2 * dim.astype(int) + (np.asarray(max_depth_min) < preferred_depth).astype(int)
     order: list[int] = []
     left = np.flatnonzero(np.isfinite(peak))
     while len(left):
-        thin = max_depth_min[left] < preferred_depth
-        pool = left[~thin] if (~thin).any() else left
+        pool = left[tier[left] == tier[left].min()]
         pool = pool[peak[pool] <= peak[pool].min() + PEAK_TIE_MM]
         pool = pool[rms[pool] <= rms[pool].min() + RMS_TIE_MM]
         pool = pool[max_depth_min[pool] >= max_depth_min[pool].max() - DEPTH_TIE_MM]
@@ -629,7 +657,7 @@ def find_region(
         raise _nothing_carvable(n, module_size, quiet_zone, tried, reasons, fixed is not None)
     points, dirs = points[ok], dirs[ok]
     peak, rms, md = fixed_up.peak[ok], fixed_up.rms[ok], fixed_up.max_depth_min[ok]
-    order = _rank(peak, rms, md, dirs, preferred_depth)
+    order = _rank(peak, rms, md, dirs, preferred_depth, _openness(mesh, points, dirs))
     top = order[:REFINE_TOP]
     d_top, scores = search.refine(points[top], dirs[top], fixed_up.plane_dir[ok][top],
                                   (peak[top], rms[top], md[top]))
@@ -638,7 +666,7 @@ def find_region(
     # polish: the best few, moved a little across their view, re-screened and refined
     width = (n + 2 * quiet_zone) * module_size
     for step in POLISH_STEPS:
-        order = _rank(peak, rms, md, dirs, preferred_depth)
+        order = _rank(peak, rms, md, dirs, preferred_depth, _openness(mesh, points, dirs))
         seeds = _spread(points, order, POLISH_TOP, POLISH_SPREAD * width)
         new_p, new_d = search.moved(points[seeds], dirs[seeds], step * width)
         if not len(new_p):
@@ -652,7 +680,7 @@ def find_region(
         points = np.vstack([points, new_p[ok]])
         dirs = np.vstack([dirs, d_new])
         peak, rms, md = (np.concatenate([a, b]) for a, b in zip((peak, rms, md), sc))
-    order = _rank(peak, rms, md, dirs, preferred_depth)
+    order = _rank(peak, rms, md, dirs, preferred_depth, _openness(mesh, points, dirs))
 
     # verify at the requested samples: the best of the first VERIFY_TOP accepted, else the next
     found: list[tuple[Placement, SurfaceSamples, PlaneDeviation]] = []
@@ -668,12 +696,14 @@ def find_region(
     if not found:
         raise _nothing_carvable(n, module_size, quiet_zone, tried, reasons, fixed is not None,
                                 screened_ok=carvable)
+    found_d = np.array([f[0].d for f in found])
+    open_found = _openness(mesh, np.array([f[0].point for f in found]), found_d)
     pick = _rank(np.array([f[2].peak_mm for f in found]), np.array([f[2].rms_mm for f in found]),
-                 np.array([f[1].max_depth_min for f in found]), np.array([f[0].d for f in found]),
-                 preferred_depth)[0]
+                 np.array([f[1].max_depth_min for f in found]), found_d, preferred_depth, open_found)[0]
     placement, surface, deviation = found[pick]
     return Region(placement=placement, surface=surface, deviation=deviation, candidates=tried,
-                  carvable=carvable, fixed_direction=fixed is not None, seconds=time.perf_counter() - t0)
+                  carvable=carvable, fixed_direction=fixed is not None, openness=float(open_found[pick]),
+                  seconds=time.perf_counter() - t0)
 
 
 def _up_for(up, d: np.ndarray):

@@ -202,3 +202,22 @@ def test_cli_without_at_on_a_tiny_mesh_is_one_line(tmp_path, capsys):
     code = main(["carve", str(mesh_path), "--data", "shadowqr", "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and "--at" in err
+
+
+def test_a_flat_floor_at_the_bottom_of_a_well_loses_to_an_open_face():
+    # a cup: its inner floor is as flat as its outer bottom, but sees little of the sky
+    import manifold3d
+
+    from carve.mesh import from_manifold
+    from carve.region import MIN_OPENNESS
+
+    outer = manifold3d.Manifold.cylinder(60.0, 30.0, 30.0, 128)
+    inner = manifold3d.Manifold.cylinder(60.0, 26.0, 26.0, 128).translate((0.0, 0.0, 4.0))
+    cup = from_manifold(outer - inner)
+    region = find_region(cup, MODULES, module_size=MODULE_MM, samples=SAMPLES, n_candidates=CANDIDATES, seed=0)
+    assert region.openness >= MIN_OPENNESS
+    assert region.deviation.peak_mm < FLAT_TOL_MM
+    assert np.allclose(region.placement.d, (0.0, 0.0, 1.0)) and region.placement.point[2] == pytest.approx(0.0)
+    # the inner floor is carvable and just as flat: only its openness sends the code outside
+    inside = placement_for(cup, (0.0, 0.0, 4.0), samples=SAMPLES, module_size=MODULE_MM)
+    assert project_grid(cup, inside, MODULES, check=False).ok
