@@ -28,11 +28,11 @@ import trimesh
 
 from carve.depth import (
     DEFAULT_MAX_ITERATIONS,
-    DEFAULT_N_RAYS,
     DEFAULT_SEED,
     MIN_DEPTH_MM,
     DepthIteration,
     DepthResult,
+    default_rays,
     optimize_depths,
     shallowest_uniform_depths,
     uniform_depths,
@@ -273,7 +273,7 @@ def carve(
     min_wall: float = MIN_WALL_MM,
     min_depth: float = MIN_DEPTH_MM,
     max_iterations: int = DEFAULT_MAX_ITERATIONS,
-    n_rays: int = DEFAULT_N_RAYS,
+    n_rays: int | None = None,
     seed: int = DEFAULT_SEED,
     progress: Callable[[DepthIteration], None] | None = None,
 ) -> CarveResult:
@@ -310,7 +310,8 @@ def carve(
     min_depth : float, mm
         Shallowest pocket.
     max_iterations, n_rays, seed
-        Of the depth loop (:func:`carve.depth.optimize_depths`).
+        Of the depth loop (:func:`carve.depth.optimize_depths`); ``n_rays`` None:
+        :func:`carve.depth.default_rays` of the material.
     progress : callable, optional
         Called with each iteration of the depth loop.
 
@@ -338,6 +339,7 @@ def carve(
     if not isinstance(mat, Material):
         raise InputError(f"material must be a Material or a built-in name, got {type(material).__name__}")
     tgt = get_target(target)
+    n_rays = default_rays(mat) if n_rays is None else n_rays
 
     t = time.perf_counter()
     symbol = encode(payload, version=version, ecc=ecc, mask=mask)

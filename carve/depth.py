@@ -49,6 +49,8 @@ from sim.rays import engine_for
 
 __all__ = [
     "DEFAULT_N_RAYS",
+    "BOUNCE_N_RAYS",
+    "default_rays",
     "DEFAULT_SEED",
     "DEFAULT_MAX_ITERATIONS",
     "MIN_DEPTH_MM",
@@ -78,8 +80,14 @@ __all__ = [
     "shallowest_uniform_depths",
 ]
 
-#: Ray directions per sample point in the loop (one fixed stratified set).
+#: Ray directions per sample point in the loop (one fixed stratified set), for a material
+#: without inter-reflection (ambient occlusion).
 DEFAULT_N_RAYS = 64
+#: The same for a material with bounced light, whose estimates are noisier: on the bench's
+#: bunny (lambertian-0.87) 64 rays left the predicted SC 0.014 below the path render's on
+#: one region; 96 agree within 0.003 on both regions, and the depths come out shallower
+#: (1.93 -> 1.87 mm there), at about 1.4 times the loop's time.
+BOUNCE_N_RAYS = 96
 #: Seed of that direction set.
 DEFAULT_SEED = 0
 #: Simulations of the carved geometry at most.
@@ -110,6 +118,12 @@ LAYER_EPS_MM = 1e-6
 #: path render is blurred 1 px at 8 px a module. SC is predicted after it, as the render's
 #: is measured; without it the predicted SC ran 0.02 above the render's on the bunny.
 CAMERA_BLUR_MODULES = 0.125
+
+
+def default_rays(material: Material) -> int:
+    """Ray directions a sample for ``material``'s model: :data:`DEFAULT_N_RAYS` for ambient
+    occlusion, :data:`BOUNCE_N_RAYS` with inter-reflection."""
+    return DEFAULT_N_RAYS if material.bounces == 0 else BOUNCE_N_RAYS
 
 
 def snap_to_layers(depths, layer_height: float | None) -> np.ndarray:

@@ -86,8 +86,8 @@ class BatchSettings:
     uniform : float (mm), 'shallowest' or None
         One depth for every black module instead of depth optimization (``'shallowest'``:
         the shallowest that meets the target, searched per payload).
-    n_rays : int
-        Rays a sample in the depth loop.
+    n_rays : int or None
+        Rays a sample in the depth loop (None: :func:`carve.depth.default_rays`).
     engine : {'path', 'ao'}
         Engine of the per-row render.
     spp : int
@@ -104,7 +104,7 @@ class BatchSettings:
     version: int | None = None
     ecc: str = "M"
     uniform: float | str | None = None
-    n_rays: int = 64
+    n_rays: int | None = None
     engine: str = "path"
     spp: int = 64
     px_per_module: int = 8
@@ -112,7 +112,8 @@ class BatchSettings:
 
     def __post_init__(self):
         validate_method(self.engine, RENDER_ENGINES, "render engine")
-        check_positive_int(self.n_rays, "n_rays")
+        if self.n_rays is not None:
+            check_positive_int(self.n_rays, "n_rays")
         check_positive_int(self.spp, "spp")
         check_positive_int(self.px_per_module, "px_per_module")
         if not Path(self.mesh).is_file():

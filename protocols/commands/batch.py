@@ -37,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ecc", default="M", choices=("L", "M", "Q", "H"), help="error correction (default M)")
     parser.add_argument("--uniform", type=positive_mm(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
                         help="carve every black module this deep (mm), or the shallowest one depth that meets the target")
-    parser.add_argument("--rays", type=int, default=64, help="rays a sample in the depth loop (default 64)")
+    parser.add_argument("--rays", type=int, default=None,
+                        help="rays a sample in the depth loop (default 64; 96 for materials with inter-reflection)")
     parser.add_argument("--engine", choices=RENDER_ENGINES, default="path", help="engine of the check render")
     parser.add_argument("--spp", type=int, default=64, help="samples per pixel of the check render (default 64)")
     parser.add_argument("--px-per-module", type=int, default=8, help="pixels a module of the check render")

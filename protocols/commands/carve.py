@@ -63,7 +63,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "meets the target ('shallowest', a search)")
     parser.add_argument("--no-module-optimization", action="store_true", help="carve the code as encoded")
     parser.add_argument("--samples", type=int, default=5, help="samples a module side in the depth loop (default 5)")
-    parser.add_argument("--rays", type=int, default=64, help="ray directions a sample in the depth loop (default 64)")
+    parser.add_argument("--rays", type=int, default=None,
+                        help="ray directions a sample in the depth loop (default 64; 96 for materials with "
+                             "inter-reflection)")
     parser.add_argument("--px-per-module", type=int, default=8, help="pixels a module of render.png (>= 8)")
     parser.add_argument("--spp", type=int, default=RENDER_SPP, help="samples per pixel of the path render")
     parser.add_argument("--tilt-check", type=_tilt, default=None, metavar="DEG",
@@ -124,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--px-per-module must be at least 8 (the final render needs it), got {px}")
     spp = check_positive_int(args.spp, "--spp")
     samples = check_positive_int(args.samples, "--samples")
-    rays = check_positive_int(args.rays, "--rays")
+    rays = None if args.rays is None else check_positive_int(args.rays, "--rays")
     if not (np.isfinite(args.module_size) and args.module_size > 0):
         raise InputError(f"--module-size must be > 0 mm, got {args.module_size}")
     out = Path(args.out)

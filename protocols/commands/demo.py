@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     carve_args = argparse.Namespace(
         mesh=shape, data=args.payload, out=out, at=(0.0, 0.0, top), direction=None, up=None, scale=1.0,
         module_size=1.2, version=None, ecc=args.ecc, profile=args.profile, target=args.target,
-        layer_height=None, uniform=None, no_module_optimization=False, samples=5, rays=64,
+        layer_height=None, uniform=None, no_module_optimization=False, samples=5, rays=None,
         px_per_module=args.px_per_module, spp=args.spp, seed=args.seed, json=args.json, tilt_check=None,
     )
     return carve_command.run(carve_args)
