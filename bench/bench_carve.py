@@ -2,7 +2,8 @@
 
 ``python -m bench.bench_carve`` (or ``python -m bench carve``): the bunny
 (../shared/meshes/bunny.off, scaled to 150 mm long), a Version-4 code of 1.2 mm modules
-(level M), 5 x 5 samples a module, 64 ray directions, on two regions (:data:`REGIONS`):
+(level M), 5 x 5 samples a module, 64 ray directions (96 with
+``lambertian-0.87``: :func:`carve.depth.default_rays`), on two regions (:data:`REGIONS`):
 ``centre``, where the ray along -Z through the bounding-box centre meets the bunny (its
 back, as the paper's; 9.7 mm off its best plane), looking against the surface normal
 there, and ``flattest``, where ``shadowqr carve`` puts a code without ``--at``
