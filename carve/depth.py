@@ -843,7 +843,7 @@ def shallowest_uniform_depths(
                     break
                 hi = (d, worst_margin(r.check))
             if lo is None:
-                return tried[float(np.clip(snap_to_layers(hi[0], layer), lowest, deepest))], first, True
+                return at(hi[0]), first, True  # passes down to the lowest depth allowed
         else:
             lo = (start, worst_margin(first.check))
             d = start

@@ -657,16 +657,20 @@ def find_region(
         raise _nothing_carvable(n, module_size, quiet_zone, tried, reasons, fixed is not None)
     points, dirs = points[ok], dirs[ok]
     peak, rms, md = fixed_up.peak[ok], fixed_up.rms[ok], fixed_up.max_depth_min[ok]
-    order = _rank(peak, rms, md, dirs, preferred_depth, _openness(mesh, points, dirs))
+    # openness is cast once a candidate and again only where its view direction changes
+    opened = _openness(mesh, points, dirs)
+    order = _rank(peak, rms, md, dirs, preferred_depth, opened)
     top = order[:REFINE_TOP]
     d_top, scores = search.refine(points[top], dirs[top], fixed_up.plane_dir[ok][top],
                                   (peak[top], rms[top], md[top]))
+    turned = top[np.any(d_top != dirs[top], axis=1)]
     dirs[top] = d_top
     peak[top], rms[top], md[top] = scores
+    opened[turned] = _openness(mesh, points[turned], dirs[turned])
     # polish: the best few, moved a little across their view, re-screened and refined
     width = (n + 2 * quiet_zone) * module_size
     for step in POLISH_STEPS:
-        order = _rank(peak, rms, md, dirs, preferred_depth, _openness(mesh, points, dirs))
+        order = _rank(peak, rms, md, dirs, preferred_depth, opened)
         seeds = _spread(points, order, POLISH_TOP, POLISH_SPREAD * width)
         new_p, new_d = search.moved(points[seeds], dirs[seeds], step * width)
         if not len(new_p):
@@ -680,7 +684,8 @@ def find_region(
         points = np.vstack([points, new_p[ok]])
         dirs = np.vstack([dirs, d_new])
         peak, rms, md = (np.concatenate([a, b]) for a, b in zip((peak, rms, md), sc))
-    order = _rank(peak, rms, md, dirs, preferred_depth, _openness(mesh, points, dirs))
+        opened = np.concatenate([opened, _openness(mesh, new_p[ok], d_new)])
+    order = _rank(peak, rms, md, dirs, preferred_depth, opened)
 
     # verify at the requested samples: the best of the first VERIFY_TOP accepted, else the next
     found: list[tuple[Placement, SurfaceSamples, PlaneDeviation]] = []
@@ -697,7 +702,7 @@ def find_region(
         raise _nothing_carvable(n, module_size, quiet_zone, tried, reasons, fixed is not None,
                                 screened_ok=carvable)
     found_d = np.array([f[0].d for f in found])
-    open_found = _openness(mesh, np.array([f[0].point for f in found]), found_d)
+    open_found = _openness(mesh, np.array([f[0].point for f in found]), found_d)  # the snapped points
     pick = _rank(np.array([f[2].peak_mm for f in found]), np.array([f[2].rms_mm for f in found]),
                  np.array([f[1].max_depth_min for f in found]), found_d, preferred_depth, open_found)[0]
     placement, surface, deviation = found[pick]
