@@ -13,7 +13,7 @@ import trimesh
 
 from sim.errors import MeshError
 
-__all__ = ["MESH_SUFFIXES", "load_mesh", "to_manifold", "from_manifold"]
+__all__ = ["MESH_SUFFIXES", "load_mesh", "manifold_or_none", "to_manifold", "from_manifold"]
 
 #: File types accepted by :func:`load_mesh`.
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".3mf", ".glb", ".gltf")
@@ -58,25 +58,46 @@ def load_mesh(path: str | Path, *, scale: float = 1.0, merge: bool = True) -> tr
     return loaded
 
 
-def to_manifold(mesh: trimesh.Trimesh):
-    """Convert a closed trimesh to a ``manifold3d.Manifold`` (float64 vertices, Mesh64).
+def manifold_or_none(vertices: np.ndarray, faces: np.ndarray):
+    """A ``manifold3d.Manifold`` of a closed triangle mesh, or None where manifold3d refuses it.
 
-    Raises MeshError when manifold3d rejects the mesh (open or non-manifold): manifold
-    itself does not raise, it returns an empty result with a status.
+    manifold3d 3.x refuses an open or non-manifold mesh with an empty result and a status;
+    4.x raises ``ManifoldError``: both come back as None, so callers need one check.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float, mm (kept in float64: ``Mesh64``)
+    faces : (m, 3) int, indices into ``vertices``
     """
     import manifold3d
 
-    m = manifold3d.Manifold(
-        manifold3d.Mesh64(
-            # copies: the bindings refuse read-only arrays (trimesh's cached ones are)
-            vert_properties=np.array(mesh.vertices, dtype=np.float64, order="C"),
-            tri_verts=np.array(mesh.faces, dtype=np.uint32, order="C"),
-        )
+    mesh = manifold3d.Mesh64(
+        # copies: the bindings refuse read-only arrays (trimesh's cached ones are)
+        vert_properties=np.array(vertices, dtype=np.float64, order="C"),
+        tri_verts=np.array(faces, dtype=np.uint32, order="C"),
     )
-    status = m.status()
-    if status != manifold3d.Error.NoError or m.is_empty():
+    refused = getattr(manifold3d, "ManifoldError", None)
+    try:
+        m = manifold3d.Manifold(mesh)
+    except Exception as exc:  # manifold3d >= 4 raises; 3.x has no ManifoldError
+        if refused is not None and isinstance(exc, refused):
+            return None
+        raise
+    if m.status() != manifold3d.Error.NoError or m.is_empty():
+        return None
+    return m
+
+
+def to_manifold(mesh: trimesh.Trimesh):
+    """Convert a closed trimesh to a ``manifold3d.Manifold`` (float64 vertices, Mesh64).
+
+    Raises MeshError when manifold3d refuses the mesh (open or non-manifold), whichever way
+    its version refuses (:func:`manifold_or_none`).
+    """
+    m = manifold_or_none(mesh.vertices, mesh.faces)
+    if m is None:
         raise MeshError(
-            f"the mesh is not a closed manifold ({status.name}); repair it (close holes, "
+            "the mesh is not a closed manifold (NotManifold); repair it (close holes, "
             "remove self-intersections) before carving"
         )
     return m

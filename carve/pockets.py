@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from carve.mesh import from_manifold, to_manifold
-from sim.errors import InputError
+from carve.mesh import from_manifold, manifold_or_none, to_manifold
+from sim.errors import InputError, MeshError
 
 __all__ = [
     "connector_volume",
@@ -308,12 +308,12 @@ def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float):
         boxes.append((xy, np.full(4, corners[i, j] + depth + CONNECTOR_EXTRA_DEPTH_MM)))
     for xy, floor in boxes:
         verts = np.vstack([np.column_stack([xy, np.full(4, top)]), np.column_stack([xy, floor])])
-        tool = manifold3d.Manifold(manifold3d.Mesh64(vert_properties=verts, tri_verts=faces))
-        if tool.status() != manifold3d.Error.NoError or tool.is_empty():
+        tool = manifold_or_none(verts, faces)
+        if tool is None:
             # the winding convention above failed (a mirrored frame): flip it
-            tool = manifold3d.Manifold(
-                manifold3d.Mesh64(vert_properties=verts, tri_verts=np.ascontiguousarray(faces[:, ::-1]))
-            )
+            tool = manifold_or_none(verts, faces[:, ::-1])
+        if tool is None:
+            raise MeshError("a pocket prism is degenerate; check the placement's frame (u, v, d)")
         tools.append(tool)
     return tools
 
@@ -364,8 +364,6 @@ def surface_pockets(
         The mesh is not a closed manifold, or the carve left an empty or broken result.
     """
     import manifold3d
-
-    from sim.errors import MeshError
 
     depths = np.asarray(depths, dtype=np.float64)
     if depths.ndim != 2 or depths.shape[0] != depths.shape[1] or depths.size == 0:

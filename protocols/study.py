@@ -64,6 +64,11 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: tomli is the same parser
+    import tomli as tomllib
+
 from carve.files import atomic_write_bytes, atomic_write_text, check_not_input
 from sim.errors import BackendUnavailable, InputError
 from sim.validation import as_vector, check_positive_int, validate_method
@@ -178,8 +183,6 @@ def load_protocol(path: str | Path) -> Protocol:
     InputError
         Missing or malformed file, unknown keys, factors or levels out of range.
     """
-    import tomllib
-
     path = Path(path)
     if not path.is_file():
         raise InputError(f"protocol {path} does not exist; pass a study protocol TOML file")
