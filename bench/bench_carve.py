@@ -95,7 +95,7 @@ def bunny_placement(mesh, samples: int = 5, region: str = "centre"):
 
 
 def _readers(image_u8) -> list[str]:
-    from protocols.decoders import decode_all
+    from carve.decoders import decode_all
 
     return [name for name, r in decode_all(image_u8).items() if r.text == PAYLOAD]
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocols.decoders import DEFAULT_DECODER, available_decoders, decode_all
+from carve.decoders import DEFAULT_DECODER, available_decoders, decode_all
 
 __all__ = ["BenchRow", "PHOTO_SETS", "run"]
 

@@ -12,7 +12,7 @@ Three tables (``python -m bench.bench_qr``, or ``python -m bench qr``):
   (:class:`carve.modules.AOModel`, 5 x 5 samples a module, 256 rays) after each step,
   for the paper's flips alone and for mask + padding + flips; decode check.
 - ``decoders``: read rates of clean binary images of original and optimized codes
-  over versions and levels, for every decoder of :mod:`protocols.decoders`
+  over versions and levels, for every decoder of :mod:`carve.decoders`
   (reported, not asserted: OpenCV's detectors miss some clean codes).
 """
 
@@ -89,7 +89,7 @@ def timing(versions=TIMING_VERSIONS, ecc: str = TIMING_ECC) -> list[TimingRow]:
 
 
 def _decodes(matrix) -> dict[str, bool]:
-    from protocols.decoders import available_decoders, decode
+    from carve.decoders import available_decoders, decode
 
     img = to_image(matrix)
     return {name: decode(img, name).text for name in available_decoders()}

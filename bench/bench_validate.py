@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from protocols.decoders import DEFAULT_DECODER, available_decoders
+from carve.decoders import DEFAULT_DECODER, available_decoders
 from protocols.validate import validate
 
 __all__ = ["RateRow", "VARIANTS", "PHOTO_SETS", "run"]

@@ -41,7 +41,7 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
         The profile as the user named it (built-in name or file).
     render : sim.render.Render
         The final render (:func:`final_render`).
-    decoded : dict of str to protocols.decoders.DecodeResult
+    decoded : dict of str to carve.decoders.DecodeResult
         Every decoder's result on the render.
     sc_path, rms_path : float
         The render's SC (target units) and RMS against the prediction (:func:`final_render`).
@@ -200,7 +200,7 @@ def tilt_check(
         carve's path render) and ``printed_decoded_by`` (the same for the ink control).
     """
     from carve.carving import camera_along, printed_image
-    from protocols.decoders import decode_all
+    from carve.decoders import decode_all
     from sim.color import to_uint8_srgb
 
     views = []

@@ -238,7 +238,7 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
     InputError
         Unknown tables, keys or factors, bad levels, missing mesh, folder or manifest.
     """
-    from protocols.decoders import DECODERS, available_decoders
+    from carve.decoders import DECODERS, available_decoders
 
     _check_keys(data, ("study", "source", "factors"), "top level")
     study = dict(data.get("study", {}))
@@ -516,7 +516,7 @@ def run_trial(spec: TrialSpec) -> list[dict]:
         :data:`TRIAL_COLUMNS` and one column per factor; ``attempt`` is ``original``
         for a decoder alone, ``DECODER/RETRY`` for the validator's successful attempt.
     """
-    from protocols.decoders import decode_all
+    from carve.decoders import decode_all
     from protocols.validate import load_image, validate
 
     if spec.source["kind"] == "photos":

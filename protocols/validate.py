@@ -2,7 +2,7 @@
 
 :func:`validate` takes one photo or render (8-bit sRGB, gray or **RGB**) and
 
-1. decodes it with every decoder as given (:func:`protocols.decoders.decode_all`);
+1. decodes it with every decoder as given (:func:`carve.decoders.decode_all`);
 2. if none read it (or none read the expected text), retries on transformed images, in
    the order of :data:`DEFAULT_RETRIES` (contrast stretch, CLAHE, sharpening, smoothing,
    Otsu and adaptive binarization, up- and downscaling, inversion, and rectification of
@@ -77,7 +77,7 @@ from carve.qr import (
     with_codewords,
 )
 from carve.rs import rs_correct
-from protocols.decoders import (
+from carve.decoders import (
     DECODERS,
     DecodeResult,
     as_decoder_image,
@@ -196,7 +196,7 @@ class Attempt:
     method : str
         ``"original"`` or a key of :data:`RETRY_METHODS`.
     decoder : str
-        A key of :data:`protocols.decoders.DECODERS`.
+        A key of :data:`carve.decoders.DECODERS`.
     text : str or None
         What it read; None for a miss.
     matches : bool or None

@@ -22,7 +22,7 @@ from carve.placement import placement_for, read_placement
 from carve.pockets import pocketed_plate
 from carve.surface import project_grid
 from protocols.cli import main
-from protocols.decoders import decode_all
+from carve.decoders import decode_all
 from protocols.report import final_render
 from sim.errors import MeshError, PayloadError, PlacementError
 

@@ -1,4 +1,4 @@
-"""protocols.decoders against the real decoders: clean segno codes, real photos, bad input."""
+"""carve.decoders against the real decoders: clean segno codes, real photos, bad input."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import segno
 
-from protocols.decoders import (
+from carve.decoders import (
     DECODERS,
     DecodeResult,
     Decoder,
@@ -293,7 +293,7 @@ def test_missing_libraries_give_install_hints(monkeypatch):
     """Fresh adapters probed with the library made unimportable (None in sys.modules)."""
     import sys
 
-    from protocols.decoders import WeChatDecoder, ZBarDecoder, ZXingCppDecoder
+    from carve.decoders import WeChatDecoder, ZBarDecoder, ZXingCppDecoder
 
     monkeypatch.setitem(sys.modules, "pyzbar", None)
     monkeypatch.setitem(sys.modules, "cv2", None)

@@ -35,7 +35,7 @@ def proxy():
 
 
 def _read_all(matrix):
-    from protocols.decoders import decode
+    from carve.decoders import decode
 
     img = to_image(matrix)
     return decode(img, "zxing-cpp").text, decode(img, "zbar").text

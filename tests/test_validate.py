@@ -12,7 +12,7 @@ import segno
 from carve.qr import encode, to_image
 from carve.rs import ec_codewords, rs_correct
 from protocols.cli import main
-from protocols.decoders import available_decoders
+from carve.decoders import available_decoders
 from protocols.validate import (
     DEFAULT_RETRIES,
     Validation,

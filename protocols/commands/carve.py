@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     from carve.files import atomic_write_bytes, atomic_write_json, check_not_input
     from carve.mesh import load_mesh
     from carve.placement import placement_for, write_placement
-    from protocols.decoders import decode_all
+    from carve.decoders import decode_all
     from sim.color import to_uint8_srgb
     from sim.errors import InputError
     from sim.validation import check_positive_int

@@ -29,7 +29,7 @@ Linear gray images from ``sim.render`` must be encoded first with
 Examples
 --------
 >>> import numpy as np
->>> from protocols.decoders import decode
+>>> from carve.decoders import decode
 >>> result = decode(np.full((64, 64), 255, np.uint8))
 >>> bool(result), result.text
 (False, None)
