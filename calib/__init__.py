@@ -4,12 +4,14 @@ The technician's workflow, one module a step:
 
 - :mod:`calib.plate`: the reference plate (square pockets graded in size and depth,
   corner rings, an orientation bar, the carved plate id), its mesh and plate.json;
+- :mod:`calib.sheet`: the technician's sheet for a plate (protocol.html, plate.png);
 - :mod:`calib.photo`: photos as linear luminance (RAW through rawpy, JPEG/PNG/TIFF
   through colour-science's sRGB decoding), the plate found, rectified and measured;
 - :mod:`calib.fit`: the floor irradiance simulated on the plate's mesh and the response
   curve gray = f(E) fitted with lmfit (model chosen by BIC, scored on held-out pockets);
 - :mod:`calib.profile`: profile files (TOML) with validation, the shipped profiles
-  ``pla-white-measured`` and ``lambertian-0.87``, and :func:`resolve_profile`.
+  ``pla-white-measured`` and ``lambertian-0.87``, and :func:`resolve_profile`;
+- :mod:`calib.report`: the calibration report (HTML) filed with a profile.
 
 Depends on :mod:`sim` and :mod:`carve` only.
 """
@@ -17,6 +19,7 @@ Depends on :mod:`sim` and :mod:`carve` only.
 from calib.fit import Calibration, ResponseFit, calibrate_response, fit_response, pocket_irradiance
 from calib.photo import Photo, PlateLocation, PlateMeasurement, load_photo, locate_plate, measure_plate
 from calib.plate import Plate, make_plate, plate_mesh, read_plate, write_plate
+from calib.sheet import PrintSettings, protocol_html, write_sheet
 from calib.profile import (
     BUILTIN_PROFILES,
     Profile,
@@ -33,6 +36,9 @@ __all__ = [
     "plate_mesh",
     "read_plate",
     "write_plate",
+    "PrintSettings",
+    "protocol_html",
+    "write_sheet",
     "Photo",
     "PlateLocation",
     "PlateMeasurement",

@@ -59,6 +59,7 @@ __all__ = [
     "WHITE_CELL_MM",
     "GRADIENT_DEGREE",
     "ORIENT_CONTRAST",
+    "GRADIENT_WARNING",
     "ID_CLEAR",
     "Photo",
     "PlateLocation",
@@ -110,6 +111,8 @@ WHITE_CELL_MM = 4.0
 GRADIENT_DEGREE = 2
 #: The orientation bar must be darker than the next darkest candidate by this share of white.
 ORIENT_CONTRAST = 0.05
+#: A light gradient across the plate ((max - min) / mean of the white field) over this warns.
+GRADIENT_WARNING = 0.3
 #: An id cell within this share of (white - bar) of the threshold is unreadable.
 ID_CLEAR = 0.1
 
@@ -665,7 +668,7 @@ def measure_plate(
             f"the photo shows plate SQP-{id_read:04d}, but the plate file describes {plate.id}; "
             "pass the plate.json of the photographed plate"
         )
-    if gradient > 0.3:
+    if gradient > GRADIENT_WARNING:
         warnings.append(f"strong light gradient across the plate ({100 * gradient:.0f}%); use more even light")
     return PlateMeasurement(
         floor_gray=gray, floor_spread=spread, floor_pixels=count, white=white, gradient=gradient,

@@ -17,8 +17,12 @@ The plate is itself a carving (:func:`carve.pockets.pocketed_plate`). Plate fram
   pocket for 1. The id is a hash of the layout, so a photo of another plate is caught.
 - Flat margins round the grid: the white reference and the illumination gradient.
 
-:func:`write_plate` writes ``plate.stl``, ``plate.3mf``, ``plate.json`` (the exact
-geometry the analysis reads back with :func:`read_plate`) and ``protocol.html``.
+:func:`write_plate` writes ``plate.stl``, ``plate.3mf`` and ``plate.json`` (the exact
+geometry the analysis reads back with :func:`read_plate`); the technician's sheet
+(``protocol.html`` and ``plate.png``) is :mod:`calib.sheet`'s. A pocket narrower than
+:data:`MIN_POCKET_NOZZLES` nozzle widths does not print as a pocket
+(:func:`narrow_sizes`); sizes, depths and the plate's side are bounded
+(:data:`MAX_POCKET_MM`, :data:`MAX_DEPTH_MM`, :data:`MAX_PLATE_MM`).
 
 Examples
 --------
@@ -30,7 +34,6 @@ Examples
 from __future__ import annotations
 
 import hashlib
-import html
 import json
 import math
 from dataclasses import dataclass
@@ -40,7 +43,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from carve.export import export_mesh
-from carve.files import atomic_write_json, atomic_write_text
+from carve.files import atomic_write_json
 from carve.pockets import Pocket, pocketed_plate
 from sim.errors import InputError
 
@@ -69,7 +72,12 @@ __all__ = [
     "FLOOR_INNER_FRACTION",
     "PLATE_FORMAT",
     "PLATE_VERSION",
-    "PROTOCOL_PX_PER_MM",
+    "MAX_POCKET_MM",
+    "MAX_DEPTH_MM",
+    "MAX_PLATE_MM",
+    "MAX_THICKNESS_MM",
+    "DEFAULT_NOZZLE_MM",
+    "MIN_POCKET_NOZZLES",
     "PlatePocket",
     "Rect",
     "Plate",
@@ -80,8 +88,7 @@ __all__ = [
     "plate_from_dict",
     "read_plate",
     "write_plate",
-    "recommended_px_per_mm",
-    "protocol_html",
+    "narrow_sizes",
 ]
 
 #: Pocket sizes (mm), one column each: what carving uses, 0.6 to 3 mm modules.
@@ -121,9 +128,20 @@ ID_START_MM = 21.0
 #: Side of a pocket floor's measured region, as a fraction of the pocket side: its inner
 #: part, away from the walls (photo analysis and simulated irradiance use the same one).
 FLOOR_INNER_FRACTION = 0.5
-#: Fewest pixels per mm the lab protocol asks for (more where the smallest pockets need it,
-#: see :func:`recommended_px_per_mm`).
-PROTOCOL_PX_PER_MM = 8
+#: Largest pocket size (mm): well past the largest module carving uses (3 mm).
+MAX_POCKET_MM = 10.0
+#: Deepest pocket (mm): past the deepest a carve asks for; deeper floors see almost no sky.
+MAX_DEPTH_MM = 10.0
+#: Longest plate side (mm): the plate must fit a common print bed (and one photo).
+MAX_PLATE_MM = 200.0
+#: Thickest plate (mm).
+MAX_THICKNESS_MM = 30.0
+#: The nozzle a plate is laid out for unless told (mm): the common one, and the paper's.
+DEFAULT_NOZZLE_MM = 0.4
+#: A pocket narrower than this many nozzle widths does not print as a pocket: the slicer
+#: lays a perimeter along each of its walls, and with a 0.4 mm nozzle the paper's 0.6 mm
+#: modules failed while its 0.9 mm ones still read (noisily).
+MIN_POCKET_NOZZLES = 2.0
 #: ``format`` and ``version`` of plate.json.
 PLATE_FORMAT = "shadowqr-plate"
 PLATE_VERSION = 1
@@ -233,20 +251,22 @@ class PlateFiles:
     stl: Path
     three_mf: Path
     json: Path
-    protocol: Path
 
 
 def _round(v: float) -> float:
     return float(round(v / _GRID_MM) * _GRID_MM)
 
 
-def _as_lengths(values, name: str) -> tuple[float, ...]:
+def _as_lengths(values, name: str, most: float) -> tuple[float, ...]:
     try:
         arr = np.asarray(values, dtype=np.float64)
     except (TypeError, ValueError):
         raise InputError(f"{name} must be a list of numbers (mm)") from None
     if arr.ndim != 1 or arr.size == 0 or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
         raise InputError(f"{name} must be a non-empty list of finite numbers > 0 mm, got {values!r}")
+    if np.any(arr > most):
+        raise InputError(f"{name} must be at most {most:g} mm each, got {float(arr.max()):g}; "
+                         f"the defaults are {', '.join(f'{v:g}' for v in (DEFAULT_SIZES if name == 'sizes' else DEFAULT_DEPTHS))}")
     if len(set(arr.tolist())) != arr.size:
         raise InputError(f"{name} must not repeat a value, got {values!r}")
     return tuple(float(v) for v in np.sort(arr))
@@ -281,10 +301,12 @@ def make_plate(
     Raises
     ------
     InputError
-        Empty, repeated, non-positive values; a thickness that leaves no floor.
+        Empty, repeated, non-positive values; sizes over :data:`MAX_POCKET_MM`, depths
+        over :data:`MAX_DEPTH_MM`, a thickness that leaves no floor or is over
+        :data:`MAX_THICKNESS_MM`, a plate side over :data:`MAX_PLATE_MM`.
     """
-    sizes = _as_lengths(sizes, "sizes")
-    depths = _as_lengths(depths, "depths")
+    sizes = _as_lengths(sizes, "sizes", MAX_POCKET_MM)
+    depths = _as_lengths(depths, "depths", MAX_DEPTH_MM)
     if thickness is None:
         thickness = max(max(depths) + FLOOR_MM, MIN_THICKNESS_MM)
     try:
@@ -297,10 +319,17 @@ def make_plate(
             f"thickness {thickness!r} mm leaves too little floor under the {max(depths)} mm pockets "
             f"or the marks; use at least {least:g} mm (default max(max depth + {FLOOR_MM}, {MIN_THICKNESS_MM}))"
         )
+    if thickness > MAX_THICKNESS_MM:
+        raise InputError(f"thickness {thickness:g} mm is over {MAX_THICKNESS_MM:g} mm; leave it out "
+                         "(the default is the deepest pocket + 1.5 mm)")
     pitch = max(sizes) + WALL_MM
     grid_w, grid_h = pitch * len(sizes), pitch * len(depths)
     width = max(MIN_PLATE_MM, grid_w + 2 * MARGIN_MM)
     height = max(MIN_PLATE_MM, grid_h + 2 * MARGIN_MM)
+    if max(width, height) > MAX_PLATE_MM:
+        raise InputError(f"{len(sizes)} sizes up to {max(sizes):g} mm and {len(depths)} depths make a "
+                         f"{width:g} x {height:g} mm plate, over {MAX_PLATE_MM:g} mm a side; "
+                         "give fewer or smaller sizes or fewer depths")
     x0, y0 = _round((width - grid_w) / 2), _round((height - grid_h) / 2)
     pockets = tuple(
         PlatePocket(r * len(sizes) + c, (_round(x0 + (c + 0.5) * pitch), _round(y0 + (r + 0.5) * pitch)), s, d)
@@ -409,73 +438,23 @@ def read_plate(path: str | Path) -> Plate:
     return plate_from_dict(data, str(path))
 
 
-def recommended_px_per_mm(plate: Plate) -> int:
-    """Pixels per mm on the plate at which a photo measures every pocket, the smallest too.
+def narrow_sizes(sizes, nozzle_mm: float) -> tuple[float, ...]:
+    """The pocket sizes (mm) too narrow to print with a ``nozzle_mm`` nozzle.
 
-    The analysis (:mod:`calib.photo`) leaves out a pocket whose inner floor spans fewer
-    than ``MIN_FLOOR_SIDE_PX`` photo pixels a side; this is one pixel per mm more than
-    the smallest pocket needs, and at least :data:`PROTOCOL_PX_PER_MM`.
+    A size is too narrow under :data:`MIN_POCKET_NOZZLES` nozzle widths.
+
+    Examples
+    --------
+    >>> narrow_sizes(DEFAULT_SIZES, 0.4)
+    (0.6,)
     """
-    from calib.photo import MIN_FLOOR_SIDE_PX  # calib.photo imports this module
-
-    need = MIN_FLOOR_SIDE_PX / (min(plate.sizes_mm) * FLOOR_INNER_FRACTION)
-    return max(PROTOCOL_PX_PER_MM, math.ceil(need) + 1)
-
-
-def protocol_html(plate: Plate) -> str:
-    """A one-page lab protocol for printing and photographing ``plate`` (HTML text)."""
-    from calib.photo import CLIP_FRACTION, MIN_PX_PER_MM  # calib.photo imports this module
-
-    e = html.escape
-    px = recommended_px_per_mm(plate)
-    sizes = ", ".join(f"{s:g}" for s in plate.sizes_mm)
-    depths = ", ".join(f"{d:g}" for d in plate.depths_mm)
-    return f"""<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>shadowqr plate {e(plate.id)}: lab protocol</title>
-<style>body{{font-family:sans-serif;max-width:46em;margin:2em auto;line-height:1.4}}h2{{margin-top:1.2em}}</style>
-</head><body>
-<h1>Calibration plate {e(plate.id)}</h1>
-<p>{plate.width_mm:g} x {plate.height_mm:g} x {plate.thickness_mm:g} mm. {len(plate.pockets)} square pockets:
-sizes {sizes} mm (left to right), depths {depths} mm (bottom to top). Deep square rings mark the
-four corners; the bar beside the bottom-left ring gives the orientation; the row of small pockets
-along the bottom edge is the plate id {e(plate.id)}.</p>
-<h2>1. Print</h2>
-<ul>
-<li>Print <code>plate.3mf</code> (or <code>plate.stl</code>) flat, top face up, in the material and colour to calibrate.</li>
-<li>Layer height as for your parts (0.1-0.2 mm); note it, the nozzle and the printer: they go into the profile.</li>
-<li>No ironing, no supports (the pockets need none), no top-surface texture; 100% of the top skin solid.</li>
-<li>Do not sand, paint or clean the pockets out with tools; blow out loose strings.</li>
-</ul>
-<h2>2. Light</h2>
-<ul>
-<li>Diffuse light from all around: room light or an overcast window. No direct sun, no spot, no flash.</li>
-<li>Keep the same light for all photos; note it (it goes into the profile).</li>
-</ul>
-<h2>3. Photograph</h2>
-<ul>
-<li>Camera square to the plate (looking straight down), the whole plate in the frame and filling most of it,
-all four corner rings visible, on a darker background.</li>
-<li>RAW (DNG, CR2, NEF, ARW...) where the camera has it; else JPEG or PNG straight from the camera.</li>
-<li>Fixed exposure (nothing clipped on the plate: the flat top must not be pure white) and fixed white balance;
-focus on the plate; no digital zoom.</li>
-<li>At least {px} pixels per mm on the plate (the {plate.width_mm:g} mm width over {math.ceil(px * plate.width_mm)} pixels
-or more): fewer and the {min(plate.sizes_mm):g} mm pockets are left out; under {MIN_PX_PER_MM:g} the photo is refused.</li>
-</ul>
-<h2>4. Calibrate</h2>
-<pre>shadowqr calibrate PHOTO... --plate plate.json --out my-printer-material.toml --printer "..." --material "..."</pre>
-<p>The analysis finds the four rings and the orientation bar, reads the plate id (it must be {e(plate.id)}),
-rectifies the plate, measures each pocket floor (its inner half: the mean of its pixels, specks left out) and the flat margins
-(the white reference, and the slow light gradient across the plate, which it corrects).</p>
-<p>It rejects, with a message saying which: a photo where the plate or its marks cannot be found; a photo
-of another plate (id mismatch); a clipped photo (over {100 * CLIP_FRACTION:g}% of the margin at full scale); a photo with too few
-pixels per mm; too few measurable pockets; and it reports a fit that is poor instead of writing a
-profile that pretends to be good.</p>
-</body></html>
-"""
+    if not (isinstance(nozzle_mm, (int, float)) and math.isfinite(nozzle_mm) and nozzle_mm > 0):
+        raise InputError(f"the nozzle must be a diameter in mm > 0, got {nozzle_mm!r}")
+    return tuple(float(s) for s in sizes if s < MIN_POCKET_NOZZLES * nozzle_mm)
 
 
 def write_plate(plate: Plate, out_dir: str | Path) -> PlateFiles:
-    """Write ``plate.stl``, ``plate.3mf``, ``plate.json`` and ``protocol.html`` into ``out_dir``.
+    """Write ``plate.stl``, ``plate.3mf`` and ``plate.json`` into ``out_dir``.
 
     Every file is written atomically; the folder is created when missing.
 
@@ -490,11 +469,10 @@ def write_plate(plate: Plate, out_dir: str | Path) -> PlateFiles:
     try:
         out.mkdir(parents=True, exist_ok=True)
         mesh = plate_mesh(plate)
-        files = PlateFiles(out / "plate.stl", out / "plate.3mf", out / "plate.json", out / "protocol.html")
+        files = PlateFiles(out / "plate.stl", out / "plate.3mf", out / "plate.json")
         export_mesh(mesh, files.stl)
         export_mesh(mesh, files.three_mf)
         atomic_write_json(files.json, plate_to_dict(plate))
-        atomic_write_text(files.protocol, protocol_html(plate))
     except OSError as exc:
         raise InputError(f"cannot write the plate files into {out}: {exc.strerror or exc}; "
                          "give --out a folder you can write to") from None

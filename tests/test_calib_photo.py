@@ -321,7 +321,7 @@ def test_float_arrays_are_linear_by_default():
 
 def test_protocol_resolution_keeps_the_smallest_pockets(plate):
     """At the pixels per mm protocol.html asks for, every pocket is measured, 0.6 mm too."""
-    from calib.plate import protocol_html, recommended_px_per_mm
+    from calib.sheet import protocol_html, recommended_px_per_mm
 
     px = recommended_px_per_mm(plate)
     assert f"At least {px} pixels per mm" in protocol_html(plate)

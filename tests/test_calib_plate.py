@@ -100,11 +100,11 @@ def test_other_layouts_get_other_ids():
     assert make_plate(sizes=(1.0, 2.0)).id != make_plate(sizes=(1.0, 2.5)).id
 
 
-def test_plate_cli_writes_the_four_files(tmp_path, capsys):
+def test_plate_cli_writes_the_five_files(tmp_path, capsys):
     out = tmp_path / "plate"
     assert main(["plate", "--out", str(out), "--sizes", "1,2", "--depths", "0.5,1,2", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert sorted(p.name for p in out.iterdir()) == ["plate.3mf", "plate.json", "plate.stl", "protocol.html"]
+    assert sorted(p.name for p in out.iterdir()) == ["plate.3mf", "plate.json", "plate.png", "plate.stl", "protocol.html"]
     plate = read_plate(out / "plate.json")
     assert summary["id"] == plate.id and summary["pockets"] == 6
     html = (out / "protocol.html").read_text()

@@ -1,7 +1,10 @@
 """Write a printable calibration plate: square pockets graded in size and depth.
 
-Writes plate.stl, plate.3mf, plate.json (the exact geometry the analysis reads back)
-and protocol.html (how to print and photograph it) into --out DIR.
+Writes plate.stl, plate.3mf, plate.json (the exact geometry the analysis reads back),
+protocol.html (the technician's sheet: how to print, light and photograph it, and the
+calibrate command) and plate.png (the plate's picture, also in the sheet) into --out DIR.
+Pocket sizes narrower than two nozzle widths are left out with a warning unless
+--keep-narrow.
 """
 
 from __future__ import annotations
@@ -11,7 +14,18 @@ import json
 import math
 import sys
 
-from calib.plate import DEFAULT_DEPTHS, DEFAULT_SIZES, make_plate, write_plate
+from calib.plate import (
+    DEFAULT_DEPTHS,
+    DEFAULT_NOZZLE_MM,
+    DEFAULT_SIZES,
+    MIN_POCKET_NOZZLES,
+    make_plate,
+    narrow_sizes,
+    write_plate,
+)
+from calib.sheet import DEFAULT_LAYER_HEIGHT_MM, PrintSettings, write_sheet
+from protocols.commands.options import positive_mm
+from sim.errors import InputError
 
 __all__ = ["add_arguments", "run"]
 
@@ -34,22 +48,55 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"pocket depths, mm (default {','.join(f'{v:g}' for v in DEFAULT_DEPTHS)})")
     parser.add_argument("--thickness", type=float, default=None,
                         help="plate thickness, mm (default: deepest pocket + 1.5, at least 4)")
+    parser.add_argument("--nozzle", type=positive_mm(), default=DEFAULT_NOZZLE_MM,
+                        help=f"nozzle the plate is printed with, mm (default {DEFAULT_NOZZLE_MM:g}); sizes under "
+                             f"{MIN_POCKET_NOZZLES:g} nozzle widths are left out")
+    parser.add_argument("--keep-narrow", action="store_true",
+                        help="keep pocket sizes too narrow for the nozzle (they print closed up)")
+    parser.add_argument("--layer-height", type=positive_mm(), default=DEFAULT_LAYER_HEIGHT_MM,
+                        help=f"layer height the sheet names, mm (default {DEFAULT_LAYER_HEIGHT_MM:g})")
     parser.add_argument("--json", action="store_true", help="print a machine-readable summary")
 
 
+def _sizes(args: argparse.Namespace) -> tuple[tuple[float, ...], tuple[float, ...], list[str]]:
+    """The sizes to lay out, those left out and the warnings to say."""
+    narrow = narrow_sizes(args.sizes, args.nozzle)
+    if not narrow:
+        return tuple(args.sizes), (), []
+    listed = ", ".join(f"{s:g}" for s in narrow)
+    why = f"pocket sizes {listed} mm are narrower than {MIN_POCKET_NOZZLES:g} widths of the {args.nozzle:g} mm nozzle"
+    if args.keep_narrow:
+        return tuple(args.sizes), (), [f"{why} and print closed up; kept (--keep-narrow)"]
+    kept = tuple(s for s in args.sizes if s not in narrow)
+    if not kept:
+        raise InputError(f"every pocket size is narrower than {MIN_POCKET_NOZZLES:g} widths of the "
+                         f"{args.nozzle:g} mm nozzle; give larger --sizes, a finer --nozzle, or --keep-narrow")
+    return kept, narrow, [f"{why}; left out (--keep-narrow keeps them)"]
+
+
 def run(args: argparse.Namespace) -> int:
-    plate = make_plate(args.sizes, args.depths, args.thickness)
+    sizes, left_out, warnings = _sizes(args)
+    plate = make_plate(sizes, args.depths, args.thickness)
+    settings = PrintSettings(args.nozzle, args.layer_height, left_out)
     files = write_plate(plate, args.out)
+    sheet = write_sheet(plate, args.out, settings)
     summary = {
         "id": plate.id,
         "size_mm": [plate.width_mm, plate.height_mm, plate.thickness_mm],
         "pockets": len(plate.pockets),
+        "sizes_mm": list(plate.sizes_mm),
+        "left_out_mm": list(left_out),
+        "nozzle_mm": settings.nozzle_mm,
+        "layer_height_mm": settings.layer_height_mm,
+        "warnings": warnings,
         "files": {"stl": str(files.stl), "3mf": str(files.three_mf), "json": str(files.json),
-                  "protocol": str(files.protocol)},
+                  "protocol": str(sheet.protocol), "picture": str(sheet.picture)},
     }
     if args.json:
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")
     else:
+        for warning in warnings:
+            sys.stdout.write(f"warning: {warning}\n")
         sys.stdout.write(
             f"plate {plate.id}: {plate.width_mm:g} x {plate.height_mm:g} x {plate.thickness_mm:g} mm, "
             f"{len(plate.pockets)} pockets -> {args.out} (read protocol.html before printing)\n"
