@@ -19,7 +19,6 @@ Depends on :mod:`sim` and :mod:`carve` only.
 from calib.fit import Calibration, ResponseFit, calibrate_response, fit_response, pocket_irradiance
 from calib.photo import Photo, PlateLocation, PlateMeasurement, load_photo, locate_plate, measure_plate
 from calib.plate import Plate, make_plate, plate_mesh, read_plate, write_plate
-from calib.sheet import PrintSettings, protocol_html, write_sheet
 from calib.profile import (
     BUILTIN_PROFILES,
     Profile,
@@ -29,6 +28,7 @@ from calib.profile import (
     resolve_profile,
     write_profile,
 )
+from calib.sheet import PrintSettings, protocol_html, write_sheet
 
 __all__ = [
     "Plate",

@@ -50,6 +50,7 @@ __all__ = [
     "fit_response",
     "calibrate_response",
     "holdout_split",
+    "curve_sigma",
     "pocket_irradiance",
 ]
 
@@ -500,9 +501,59 @@ def calibrate_response(
     elif h_rms > poor_rms:
         message = f"poor prediction: held-out RMS {h_rms:.4f} > {poor_rms} gray"
     else:
+        n_held = len(np.unique(_as_groups(groups, len(E))[held]))  # a pocket in several photos counts once
         message = (f"{best.method} chosen by {criterion.upper()}; fit RMS {final.rms:.4f}, "
-                   f"held-out RMS {h_rms:.4f} on {len(held)} pockets")
+                   f"held-out RMS {h_rms:.4f} on {n_held} pockets")
     return Calibration(final, candidates, criterion, held, h_rms, h_max, ok, message)
+
+
+def curve_sigma(fit: ResponseFit, irradiance) -> np.ndarray:
+    """Standard error of a fitted curve's gray at ``irradiance`` (delta method).
+
+    The gradient of gray(E) in the curve's parameters (central differences; the knot
+    grays for the spline) through :attr:`ResponseFit.covariance`, which lmfit scales by
+    the reduced chi-square: the band widens with the scatter actually seen.
+
+    Parameters
+    ----------
+    fit : ResponseFit
+    irradiance : (m,) float >= 0, relative to open sky
+
+    Returns
+    -------
+    (m,) float, linear gray
+        nan everywhere when the fit has no curve or no covariance.
+
+    Examples
+    --------
+    >>> E = np.linspace(0.1, 1.0, 10)
+    >>> fit = fit_response(E, 0.8 * E + 0.01 * np.sin(40 * E), "linear")
+    >>> bool(np.allclose(curve_sigma(fit, E), E * fit.stderr["a"]))
+    True
+    """
+    E = np.atleast_1d(np.asarray(irradiance, dtype=np.float64))
+    if fit.curve is None or fit.covariance is None:
+        return np.full(E.shape, np.nan)
+    method, params = fit.curve.method, dict(fit.curve.params)
+    jac = np.empty((len(E), len(fit.covariance_names)))
+    for j, name in enumerate(fit.covariance_names):
+        if name.startswith("knots_gray["):
+            key, index = "knots_gray", int(name[len("knots_gray["):-1])
+            base = float(params[key][index])
+        else:
+            key, index, base = name, None, float(params[name])
+        step = 1e-6 * max(abs(base), 1e-3)
+
+        def shifted(delta: float) -> np.ndarray:
+            if index is None:
+                return response_curve(method, **dict(params, **{key: base + delta})).gray(E)
+            knots = list(params[key])
+            knots[index] = base + delta
+            return response_curve(method, **dict(params, **{key: knots})).gray(E)
+
+        jac[:, j] = (shifted(step) - shifted(-step)) / (2 * step)
+    variance = np.einsum("ij,jk,ik->i", jac, np.asarray(fit.covariance), jac)
+    return np.sqrt(np.maximum(variance, 0.0))
 
 
 def pocket_irradiance(

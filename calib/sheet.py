@@ -61,6 +61,7 @@ __all__ = [
     "PICTURE_PX_PER_MM",
     "PICTURE_RAYS",
     "COMMAND_PLACEHOLDERS",
+    "PAGE_STYLE",
     "PrintSettings",
     "Refusal",
     "REFUSALS",
@@ -70,6 +71,7 @@ __all__ = [
     "max_view_angle_deg",
     "min_distance_mm",
     "calibrate_command",
+    "png_data_uri",
     "plate_picture",
     "protocol_html",
     "write_sheet",
@@ -273,35 +275,35 @@ def plate_picture(plate: Plate) -> bytes:
 
     image = srgb_encode(np.clip(_render_top(plate), 0.0, 1.0))
     w, h = plate.width_mm, plate.height_mm
-    xlim, ylim = (-44.0, w + 24.0), (-22.0, h + 14.0)
-    fig = Figure(figsize=(8.0, 8.0 * (ylim[1] - ylim[0]) / (xlim[1] - xlim[0])), dpi=110)
+    xlim, ylim = (-40.0, w + 22.0), (-19.0, h + 12.0)
+    fig = Figure(figsize=(6.5, 6.5 * (ylim[1] - ylim[0]) / (xlim[1] - xlim[0])), dpi=130)
     ax = fig.add_axes((0, 0, 1, 1))
     ax.imshow(image, cmap="gray", vmin=0, vmax=1, extent=(0, w, 0, h), interpolation="antialiased")
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_axis_off()
     ax.plot([0, w, w, 0, 0], [0, 0, h, h, 0], color="0.3", lw=0.8)
-    style = dict(fontsize=8, color="#003d80", va="center",
+    style = dict(fontsize=9, color="#003d80", va="center",
                  arrowprops=dict(arrowstyle="->", color="#003d80", lw=0.8, shrinkB=4))
     tl = plate.mark_centers_mm[3]
-    ax.annotate("corner ring\n(one in each corner)", tl, (-43, tl[1]), **style)
-    ax.annotate("flat margin:\nthe white reference", (3.0, 0.5 * h), (-43, 0.5 * h), **style)
+    ax.annotate("corner ring\n(one in each corner)", tl, (-39, tl[1]), **style)
+    ax.annotate("flat margin:\nthe white reference", (3.0, 0.5 * h), (-39, 0.5 * h), **style)
     ax.annotate("orientation bar:\nthis corner goes\nbottom-left", plate.orientation.center_mm,
-                (-43, plate.orientation.center_mm[1]), **style)
+                (-39, plate.orientation.center_mm[1]), **style)
     cells = [c.center_mm for c in plate.id_cells]
     mid = (0.5 * (cells[0][0] + cells[-1][0]), cells[0][1] - 1.0)
     ax.annotate(f"plate id {plate.id}: {len(cells)} places, a pocket for a 1 (bit 0 at left)", mid,
-                (mid[0], -9), ha="center", **{k: v for k, v in style.items() if k != "va"}, va="center")
+                (mid[0], -8), ha="center", **{k: v for k, v in style.items() if k != "va"}, va="center")
     gx, gy = plate.grid_origin_mm
     pitch = plate.pitch_mm
     for c, size in enumerate(plate.sizes_mm):
-        ax.text(gx + (c + 0.5) * pitch, h + 1.5, f"{size:g}", ha="center", va="bottom", fontsize=7)
-    ax.text(w / 2, h + 6.5, "pocket size, mm (columns)", ha="center", va="bottom", fontsize=8)
+        ax.text(gx + (c + 0.5) * pitch, h + 1.5, f"{size:g}", ha="center", va="bottom", fontsize=8)
+    ax.text(w / 2, h + 6.5, "pocket size, mm (columns)", ha="center", va="bottom", fontsize=9)
     for r, depth in enumerate(plate.depths_mm):
-        ax.text(w + 1.5, gy + (r + 0.5) * pitch, f"{depth:g}", ha="left", va="center", fontsize=7)
-    ax.text(w + 8, gy + 0.5 * len(plate.depths_mm) * pitch, "depth, mm\n(rows)", ha="left", va="center", fontsize=8)
-    ax.text(w / 2, -17, f"{plate.id}: {w:g} x {h:g} x {plate.thickness_mm:g} mm, seen from above, top face up",
-            ha="center", va="center", fontsize=8, color="0.25")
+        ax.text(w + 1.5, gy + (r + 0.5) * pitch, f"{depth:g}", ha="left", va="center", fontsize=8)
+    ax.text(w + 8, gy + 0.5 * len(plate.depths_mm) * pitch, "depth, mm\n(rows)", ha="left", va="center", fontsize=9)
+    ax.text(w / 2, -15, f"{plate.id}: {w:g} x {h:g} x {plate.thickness_mm:g} mm, seen from above, top face up",
+            ha="center", va="center", fontsize=9, color="0.25")
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     return buf.getvalue()
@@ -309,30 +311,36 @@ def plate_picture(plate: Plate) -> bytes:
 
 # ------------------------------------------------------------------------ the page
 
-_STYLE = """
+
+def png_data_uri(png: bytes) -> str:
+    """A ``data:`` URI of PNG bytes: the image inside the page, which then works offline alone."""
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+
+
+#: The page style (CSS) of the sheet, and of the calibration report (calib.report).
+PAGE_STYLE = """
 body{font-family:sans-serif;max-width:48em;margin:1.5em auto;padding:0 1em;line-height:1.45;color:#111}
 h1{font-size:1.6em;margin-bottom:0.2em}h2{margin-top:1.4em;border-bottom:1px solid #ccc}
-img.plate{width:100%;max-width:44em;display:block;margin:0.5em auto}
+img.plate{width:100%;display:block;margin:0.5em auto}
 table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #bbb;padding:3px 8px;vertical-align:top;text-align:left}
-th{background:#eee}pre{background:#f4f4f4;padding:0.7em;white-space:pre-wrap;word-break:break-all;font-size:0.95em}
+th{background:#eee}pre{background:#f4f4f4;padding:0.7em;white-space:pre-wrap;overflow-wrap:break-word;font-size:0.95em}
 ol.steps>li{margin-bottom:0.45em}ul.checks{list-style:none;padding-left:0.3em}ul.checks li{margin:0.3em 0}
 .note{background:#fff6d6;border-left:4px solid #e0b000;padding:0.4em 0.8em}
-var{font-style:normal;background:#e6f0ff;padding:0 2px}
+var{font-style:normal;background:#e6f0ff;padding:0 2px}.nowrap{white-space:nowrap}
 @media print{body{max-width:none;margin:0}h2{break-after:avoid}table,pre,img,li{break-inside:avoid}}
 """
 
 
-def _command_text(argv: list[str]) -> str:
-    """The command as one shell line broken into readable lines (backslash continued)."""
-    words = [shlex.quote(w) for w in argv]
-    lines, line = [], []
-    for w in words:
-        if w.startswith("--") and line:
-            lines.append(" ".join(line))
-            line = []
-        line.append(w)
-    lines.append(" ".join(line))
-    return " \\\n    ".join(lines)
+def _command_html(argv: list[str]) -> str:
+    """The command as one shell line of HTML: each option with its value kept on one line
+    where the page wraps it (the text, tags aside, is ``shlex.join(argv)``)."""
+    groups: list[list[str]] = []
+    for word in argv:
+        if groups and len(groups[-1]) == 1 and groups[-1][0].startswith("--") and not word.startswith("--"):
+            groups[-1].append(word)  # an option's value
+        else:
+            groups.append([word])
+    return " ".join(f'<span class="nowrap">{html.escape(shlex.join(g))}</span>' for g in groups)
 
 
 def _checks(plate: Plate) -> list[str]:
@@ -373,9 +381,7 @@ def protocol_html(plate: Plate, settings: PrintSettings = PrintSettings(), pictu
     argv = calibrate_command(plate, settings)
     img = ""
     if picture is not None:
-        data = base64.b64encode(picture).decode("ascii")
-        img = (f'<img class="plate" src="data:image/png;base64,{data}" '
-               f'alt="plate {e(plate.id)} seen from above, marks labelled">')
+        img = f'<img class="plate" src="{png_data_uri(picture)}" alt="plate {e(plate.id)} seen from above, marks labelled">'
     narrow = ""
     if settings.left_out_mm:
         narrow = (f'<p class="note">Sizes {", ".join(f"{s:g}" for s in settings.left_out_mm)} mm are left out of this '
@@ -393,7 +399,7 @@ def protocol_html(plate: Plate, settings: PrintSettings = PrintSettings(), pictu
 <html lang="en"><head><meta charset="utf-8">
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>shadowqr plate {e(plate.id)}: calibration sheet</title>
-<style>{_STYLE}</style>
+<style>{PAGE_STYLE}</style>
 </head><body>
 <h1>Calibration plate {e(plate.id)}</h1>
 <p>Follow this sheet from top to bottom: print the plate, light it, photograph it {PROTOCOL_PHOTOS} times,
@@ -451,7 +457,7 @@ photo is refused as clipped.</li>
 <h2>4. Calibrate</h2>
 <p>Copy the photos beside <code>plate.json</code>, name them <code>photo-1.jpg</code> ... (or put your file names in
 the command), replace {placeholders} with what you wrote down, and run:</p>
-<pre id="calibrate-command">{e(_command_text(argv))}</pre>
+<pre id="calibrate-command">{_command_html(argv)}</pre>
 <p>It writes the profile (<code>.toml</code>), a plot of the fit (<code>.png</code>) and the calibration report
 (<code>.html</code>) beside it. File the report with the profile. Carve with <code>--profile
 my-printer-material.toml</code>.</p>

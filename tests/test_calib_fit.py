@@ -10,6 +10,7 @@ import pytest
 from calib.fit import (
     FIT_METHODS,
     calibrate_response,
+    curve_sigma,
     fit_response,
     holdout_split,
     pocket_irradiance,
@@ -25,6 +26,8 @@ VIEW_FACTOR_TOL = 0.02
 #: Noise of the synthetic measurements (linear gray) and the RMS a good fit must reach.
 NOISE = 0.004
 GOOD_RMS = 1.5 * NOISE
+#: The curve's standard error by central differences against the analytic delta method (relative).
+SIGMA_RTOL = 1e-5
 
 E = np.linspace(0.04, 1.0, 40)
 
@@ -157,7 +160,7 @@ def test_holdout_by_group_keeps_a_pocket_seen_twice_on_one_side():
 
 def test_plotted_heldout_residuals_are_the_prediction_errors():
     """The plot's held-out residuals are those of the fit without them: their RMS is heldout_rms."""
-    from protocols.commands.calibrate import plot_fit, plot_residuals
+    from calib.report import plot_fit, plot_residuals
 
     rng = np.random.default_rng(4)
     g = 0.8 * E**0.9 + rng.normal(0, NOISE, E.shape)
@@ -166,3 +169,23 @@ def test_plotted_heldout_residuals_are_the_prediction_errors():
     assert len(predicted) == len(cal.heldout) and len(fitted) + len(predicted) == len(E)
     assert np.sqrt(np.mean(predicted**2)) == pytest.approx(cal.heldout_rms, rel=1e-12)
     assert plot_fit(E, g, cal)[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_curve_sigma_is_the_delta_method_of_the_covariance():
+    """gamma: d gray / d a = E^g, d gray / d g = a E^g ln E, through the fit's covariance."""
+    rng = np.random.default_rng(6)
+    g = 0.8 * E**0.6 + rng.normal(0.0, NOISE, E.shape)
+    fit = fit_response(E, g, "gamma")
+    a, gm = fit.params["a"], fit.params["gamma"]
+    jac = np.column_stack([E**gm, a * E**gm * np.log(E)])
+    expected = np.sqrt(np.einsum("ij,jk,ik->i", jac, fit.covariance, jac))
+    np.testing.assert_allclose(curve_sigma(fit, E), expected, rtol=SIGMA_RTOL)
+    linear = fit_response(E, 0.8 * E + rng.normal(0.0, NOISE, E.shape), "linear")
+    np.testing.assert_allclose(curve_sigma(linear, E), E * linear.stderr["a"], rtol=SIGMA_RTOL)
+    # the spline: through the covariance of its knot grays; at a knot, that knot's own error
+    spline = fit_response(E, g, "spline")
+    knots = np.asarray(spline.curve.params["knots_irradiance"])
+    np.testing.assert_allclose(curve_sigma(spline, knots), np.sqrt(np.diag(spline.covariance)), rtol=SIGMA_RTOL)
+    # no covariance, no band
+    failed = fit_response(E[:1], g[:1], "gamma")
+    assert np.isnan(curve_sigma(failed, E)).all()

@@ -299,6 +299,7 @@ def test_calibrate_cli_two_exposures_and_a_poor_fit(plate, tmp_path, capsys):
 
     assert profile.fit.n_heldout == 2 * round(HOLDOUT_FRACTION * summary["photos"][0]["pockets_measured"])
     assert (tmp_path / "poor.png").is_file()
+    assert "<b>NOT OK</b>: no model fitted well" in (tmp_path / "poor.html").read_text()  # the report says so
     assert main(["calibrate", str(tmp_path / "a.tif"), "--plate", str(tmp_path / "plate.json"),
                  "--out", str(tmp_path / "a.tif")]) == 2
     # the plot must not land on the profile (it would replace it)

@@ -3,14 +3,15 @@
 Finds the plate in each photo, measures the pocket floors and the white margin,
 simulates each floor's irradiance on the plate's mesh (bounces at --albedo), fits the
 response curve (several models, chosen by an information criterion, scored on
-held-out pockets) and writes PROFILE.toml and a plot of the fit (PNG). Exit 1 when the
-fit is poor (the profile is still written, its fit message says so).
+held-out pockets) and writes PROFILE.toml, a plot of the fit (PNG) and the calibration
+report (HTML: the photos with the plate as found, the fit with its band, residuals,
+held-out error, the models compared, the valid range, the verdict). Exit 1 when the
+fit is poor (the profile and report are still written, marked so).
 """
 
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import math
 import sys
@@ -31,13 +32,14 @@ from calib.fit import (
 )
 from calib.photo import TRANSFERS, load_photo, measure_plate
 from calib.plate import plate_mesh, read_plate
-from calib.profile import CONVERGED, Printer, calibration_profile, write_profile
+from calib.profile import CONVERGED, Printer, calibration_profile, read_profile, write_profile
+from calib.report import plot_fit, report_html, write_report
 from carve.files import atomic_write_bytes, check_not_input
 from protocols.commands.options import bounces_type, positive_mm
 from sim.errors import InputError
 from sim.material import PLA_WHITE_ALBEDO
 
-__all__ = ["add_arguments", "run", "plot_fit", "plot_residuals"]
+__all__ = ["add_arguments", "run"]
 
 
 def _count(text: str) -> int:
@@ -102,6 +104,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plate", required=True, help="plate.json of the photographed plate")
     parser.add_argument("--out", required=True, help="profile to write (.toml); the plot goes beside it (.png)")
     parser.add_argument("--plot", default=None, help="plot of the fit (default: --out with .png)")
+    parser.add_argument("--report", default=None, help="calibration report (default: --out with .html)")
     parser.add_argument("--name", type=_name, default=None, help="profile name (default: the --out file's stem)")
     about = parser.add_argument_group("what was printed and how it was lit")
     about.add_argument("--printer", default="", help="printer name")
@@ -130,71 +133,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print a machine-readable summary")
 
 
-def plot_residuals(E: np.ndarray, gray: np.ndarray, calibration) -> tuple[np.ndarray, np.ndarray]:
-    """Model - measured gray (linear) of the fitted and of the held-out pockets, as plotted.
-
-    The fitted ones against the final curve; the held-out ones against the chosen model
-    fitted without them (their prediction error, whose RMS is ``calibration.heldout_rms``),
-    not against the final curve, which was refitted on them too. Empty where no curve.
-    """
-    held = np.zeros(len(E), dtype=bool)
-    held[calibration.heldout] = True
-    curve = calibration.fit.curve
-    if curve is None:
-        return np.zeros(0), np.zeros(0)
-    chosen = next((c.curve for c in calibration.candidates
-                   if c.method == calibration.fit.method and c.curve is not None), curve)
-    return curve.gray(E[~held]) - gray[~held], chosen.gray(E[held]) - gray[held]
-
-
-def plot_fit(E: np.ndarray, gray: np.ndarray, calibration) -> bytes:
-    """PNG bytes: measured points (held-out marked), the fitted curve and the residuals."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7, 6), dpi=100)
-    ax, rax = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-    held = np.zeros(len(E), dtype=bool)
-    held[calibration.heldout] = True
-    ax.plot(E[~held], gray[~held], "o", ms=4, label="fitted pockets")
-    ax.plot(E[held], gray[held], "s", ms=5, mfc="none", label="held-out pockets (predicted without them)")
-    curve = calibration.fit.curve
-    if curve is not None:
-        grid = np.linspace(0.0, max(1.0, float(E.max())), 200)
-        ax.plot(grid, curve.gray(grid), "-", label=f"{curve.method} ({calibration.criterion.upper()} choice)")
-        fitted, predicted = plot_residuals(E, gray, calibration)
-        rax.plot(E[~held], fitted, "o", ms=3)
-        rax.plot(E[held], predicted, "s", ms=4, mfc="none")
-    rax.axhline(0.0, color="k", lw=0.5)
-    ax.set_ylabel("floor gray (linear)")
-    ax.set_title(calibration.message, fontsize=8)
-    ax.legend(fontsize=8)
-    rax.set_xlabel("simulated floor irradiance E (relative to open sky)")
-    rax.set_ylabel("model - measured")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()
-
-
-def run(args: argparse.Namespace) -> int:
+def _outputs(args: argparse.Namespace, inputs: list[str]) -> tuple[Path, Path, Path]:
+    """The profile, plot and report paths, checked apart from each other and from the inputs."""
     out = Path(args.out)
     if out.suffix.lower() != ".toml":
         raise InputError(f"--out {out} must end in .toml (a profile file)")
-    plot = Path(args.plot) if args.plot else out.with_suffix(".png")
-    if plot.resolve() == out.resolve():
-        raise InputError(f"--plot {plot} is the profile's own path; give the plot a .png path of its own")
-    inputs = [*args.photos, args.plate]
     check_not_input(out, inputs)
-    try:
-        check_not_input(plot, inputs)
-    except InputError:
-        if args.plot:
-            raise
-        raise InputError(f"the plot's default path {plot} (--out with .png) is one of the photos; "
-                         "give --plot another path") from None
-    for target in (out, plot):  # before the work: a folder that cannot be made fails now
+    paths = [out]
+    for option, given, suffix in (("--plot", args.plot, ".png"), ("--report", args.report, ".html")):
+        path = Path(given) if given else out.with_suffix(suffix)
+        taken = next((p for p in paths if p.resolve() == path.resolve()), None)
+        if taken is not None:
+            raise InputError(f"{option} {path} is the path of another output ({taken}); give it a path of its own")
+        try:
+            check_not_input(path, inputs)
+        except InputError:
+            if given:
+                raise
+            raise InputError(f"the default {option[2:]} path {path} (--out with {suffix}) is one of the inputs; "
+                             f"give {option} another path") from None
+        paths.append(path)
+    return paths[0], paths[1], paths[2]
+
+
+def run(args: argparse.Namespace) -> int:
+    inputs = [*args.photos, args.plate]
+    out, plot, report = _outputs(args, inputs)
+    for target in (out, plot, report):  # before the work: a folder that cannot be made fails now
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
         except FileExistsError:
@@ -204,10 +169,8 @@ def run(args: argparse.Namespace) -> int:
     if not (0 < args.albedo <= 1):
         raise InputError(f"--albedo must lie in (0, 1], got {args.albedo}")
     plate = read_plate(args.plate)
-    measurements = [
-        measure_plate(load_photo(p, transfer=args.transfer), plate, white_reference=args.white_reference)
-        for p in args.photos
-    ]
+    photos = [load_photo(p, transfer=args.transfer) for p in args.photos]
+    measurements = [measure_plate(ph, plate, white_reference=args.white_reference) for ph in photos]
     E_all = pocket_irradiance(plate, plate_mesh(plate), albedo=args.albedo, bounces=args.bounces,
                               n_rays=args.rays, seed=args.seed)
     # photos at other exposures: scale each to the first one's white
@@ -234,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
                         "message": c.message} for c in calibration.candidates],
         "heldout_rms": calibration.heldout_rms,
     }
-    written = {}
+    written, profile = {}, None
     if calibration.fit.curve is not None:
         profile = calibration_profile(
             calibration, name=args.name or out.stem, albedo=args.albedo, bounces=args.bounces, irradiance=E,
@@ -244,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
             material_name=args.material, colour=args.colour, lighting=args.lighting,
         )
         written["profile"] = str(write_profile(profile, out, inputs=inputs))
+        profile = read_profile(out)  # as filed: with its time of creation
         summary["method"] = calibration.fit.method
         summary["params"] = calibration.fit.params
         summary["rms"] = calibration.fit.rms
@@ -251,6 +215,14 @@ def run(args: argparse.Namespace) -> int:
         written["plot"] = str(atomic_write_bytes(plot, plot_fit(E, gray, calibration)))
     except OSError as exc:
         raise InputError(f"cannot write the plot {plot}: {exc.strerror or exc}") from None
+    written["report"] = str(report)
+    settings = {"albedo": f"{args.albedo:g}",
+                "bounces": CONVERGED if args.bounces is None else str(args.bounces),
+                "models compared": ", ".join(args.methods), "criterion": args.criterion,
+                "held-out share": f"{args.holdout:g}", "paths per floor point": str(args.rays), "seed": str(args.seed)}
+    write_report(report, report_html(plate=plate, photos=photos, measurements=measurements, irradiance=E, gray=gray,
+                                     pockets=pockets, calibration=calibration, profile=profile, files=written,
+                                     settings=settings))
     summary["files"] = written
     if args.json:
         sys.stdout.write(json.dumps(_finite(summary), indent=2, allow_nan=False) + "\n")
