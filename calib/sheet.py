@@ -324,7 +324,7 @@ h1{font-size:1.6em;margin-bottom:0.2em}h2{margin-top:1.4em;border-bottom:1px sol
 img.plate{width:100%;display:block;margin:0.5em auto}
 table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #bbb;padding:3px 8px;vertical-align:top;text-align:left}
 th{background:#eee}pre{background:#f4f4f4;padding:0.7em;white-space:pre-wrap;overflow-wrap:break-word;font-size:0.95em}
-ol.steps>li{margin-bottom:0.45em}ul.checks{list-style:none;padding-left:0.3em}ul.checks li{margin:0.3em 0}
+ol.steps>li{margin-bottom:0.45em}ul.checks{list-style:none;padding-left:0.3em}ul.checks li{margin:0.3em 0}ul.checks label{display:flex;gap:0.5em;align-items:baseline}
 .note{background:#fff6d6;border-left:4px solid #e0b000;padding:0.4em 0.8em}
 var{font-style:normal;background:#e6f0ff;padding:0 2px}.nowrap{white-space:nowrap}
 @media print{body{max-width:none;margin:0}h2{break-after:avoid}table,pre,img,li{break-inside:avoid}}
