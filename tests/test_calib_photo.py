@@ -299,6 +299,7 @@ def test_calibrate_cli_two_exposures_and_a_poor_fit(plate, tmp_path, capsys):
 
     assert profile.fit.n_heldout == 2 * round(HOLDOUT_FRACTION * summary["photos"][0]["pockets_measured"])
     assert (tmp_path / "poor.png").is_file()
+    assert "<b>NOT OK</b>: no model fitted well" in (tmp_path / "poor.html").read_text()  # the report says so
     assert main(["calibrate", str(tmp_path / "a.tif"), "--plate", str(tmp_path / "plate.json"),
                  "--out", str(tmp_path / "a.tif")]) == 2
     # the plot must not land on the profile (it would replace it)
@@ -321,7 +322,7 @@ def test_float_arrays_are_linear_by_default():
 
 def test_protocol_resolution_keeps_the_smallest_pockets(plate):
     """At the pixels per mm protocol.html asks for, every pocket is measured, 0.6 mm too."""
-    from calib.plate import protocol_html, recommended_px_per_mm
+    from calib.sheet import protocol_html, recommended_px_per_mm
 
     px = recommended_px_per_mm(plate)
     assert f"At least {px} pixels per mm" in protocol_html(plate)
