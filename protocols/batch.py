@@ -15,8 +15,10 @@ of studies (:func:`protocols.study.run_tasks`): a local process pool, or a Dask 
 A payload that cannot be carved (too long for the version, say) is a row with
 ``status = "error"`` and its message, not the end of the batch.
 
-The payload file is CSV with a ``payload`` column and an optional ``id`` column (letters,
-digits, ``.``, ``_``, ``-``; default the row number, zero-padded), read as UTF-8.
+The payload file is CSV with a ``payload`` column and an optional ``id`` column (a plain
+file name: letters, digits, ``.``, ``_``, ``-``, starting with a letter or digit, so never
+``.`` or ``..``, and not one of the batch's own files; default the row number,
+zero-padded), read as UTF-8 (a byte-order mark, as Excel writes, is allowed).
 """
 
 from __future__ import annotations
@@ -40,15 +42,19 @@ from carve.files import (
     png_bytes,
 )
 from sim.errors import InputError, ShadowQRError
-from sim.validation import check_positive_int, validate_method
+from sim.validation import check_positive_int, check_seed, validate_method
 
 __all__ = [
     "BatchSettings",
     "BatchTask",
     "BatchResult",
     "SUMMARY_COLUMNS",
+    "BATCH_FILES",
+    "MIN_PX_PER_MODULE",
+    "MAX_SEED",
     "RENDER_ENGINES",
     "RowOutput",
+    "check_row_id",
     "read_payloads",
     "compute_row",
     "write_row",
@@ -61,8 +67,14 @@ SUMMARY_COLUMNS = ("id", "payload", "status", "meets_target", "decoded", "read_b
                    "mean_depth_mm", "sc_simulated", "seconds", "message")
 #: Engines for the per-row render (path: what the carve command renders; ao: faster).
 RENDER_ENGINES = ("path", "ao")
-#: Row ids: safe as folder names.
-_ID_PATTERN = re.compile(r"^[A-Za-z0-9._-]{1,80}$")
+#: Row ids: plain file names, safe as folder names (no '.', '..' or hidden folders).
+_ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,79}$")
+#: Files a batch writes in its output folder, beside the row folders.
+BATCH_FILES = ("summary.csv", "summary.json")
+#: Fewest pixels a module of the check render (what ``shadowqr carve`` asks of its render).
+MIN_PX_PER_MODULE = 8
+#: Largest seed: the path engine (Mitsuba) takes 32-bit seeds.
+MAX_SEED = 2**32 - 1
 
 
 @dataclass(frozen=True)
@@ -115,7 +127,11 @@ class BatchSettings:
         if self.n_rays is not None:
             check_positive_int(self.n_rays, "n_rays")
         check_positive_int(self.spp, "spp")
-        check_positive_int(self.px_per_module, "px_per_module")
+        if check_positive_int(self.px_per_module, "px_per_module") < MIN_PX_PER_MODULE:
+            raise InputError(f"px_per_module must be at least {MIN_PX_PER_MODULE} (the check render needs it), "
+                             f"got {self.px_per_module}")
+        if check_seed(self.seed) > MAX_SEED:
+            raise InputError(f"seed must be an integer in [0, {MAX_SEED}] (32 bits), got {self.seed}")
         if not Path(self.mesh).is_file():
             raise InputError(f"mesh {self.mesh} does not exist")
         if not Path(self.placement).is_file():
@@ -133,6 +149,20 @@ class BatchTask:
     settings: BatchSettings
 
 
+def check_row_id(row_id: str, where: str = "") -> str:
+    """Return ``row_id`` if it is a plain folder name inside the batch's output folder.
+
+    Raises
+    ------
+    InputError
+        ``.``, ``..``, a path, a hidden name, other characters, or one of :data:`BATCH_FILES`.
+    """
+    if not isinstance(row_id, str) or not _ID_PATTERN.match(row_id) or row_id in BATCH_FILES:
+        raise InputError(f"{where}id {row_id!r} is not a plain folder name: it may hold only letters, digits, "
+                         f"'.', '_' and '-', must start with a letter or digit, and not be {' or '.join(BATCH_FILES)}")
+    return row_id
+
+
 def read_payloads(path: str | Path) -> list[tuple[str, str]]:
     """(id, payload) of every row of a payload CSV.
 
@@ -144,8 +174,15 @@ def read_payloads(path: str | Path) -> list[tuple[str, str]]:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"payload file {path} does not exist")
-    with path.open(newline="", encoding="utf-8-sig") as fh:
-        rows = list(csv.DictReader(fh))
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.DictReader(fh))
+    except UnicodeDecodeError as exc:
+        raise InputError(f"payload file {path} is not UTF-8 text (byte {exc.start}: {exc.reason}); "
+                         "save it as CSV UTF-8") from None
+    except csv.Error as exc:
+        raise InputError(f"payload file {path} is not a CSV file ({exc}); write a header 'id,payload' "
+                         "and one row per part") from None
     if not rows:
         raise InputError(f"payload file {path} has no rows; write a header 'id,payload' and one row per part")
     if "payload" not in rows[0]:
@@ -154,13 +191,12 @@ def read_payloads(path: str | Path) -> list[tuple[str, str]]:
     out, seen = [], set()
     for i, r in enumerate(rows, start=1):
         row_id = (r.get("id") or "").strip() or str(i).zfill(width)
-        if not _ID_PATTERN.match(row_id):
-            raise InputError(f"row {i} of {path}: id {row_id!r} may hold only letters, digits, '.', '_' and '-'")
-        if row_id in seen:
+        check_row_id(row_id, f"row {i} of {path}: ")
+        if row_id.lower() in seen:  # case-blind: on macOS and Windows 'A' and 'a' are one folder
             raise InputError(f"row {i} of {path}: id {row_id!r} is repeated; ids name the output folders")
         if not r["payload"]:
             raise InputError(f"row {i} of {path} (id {row_id}) has an empty payload")
-        seen.add(row_id)
+        seen.add(row_id.lower())
         out.append((row_id, r["payload"]))
     return out
 
@@ -388,21 +424,24 @@ def run_batch(
     BatchResult
     """
     from calib.profile import resolve_profile
+    from carve.carving import check_closed
     from carve.targets import get_target
     from protocols.study import run_tasks
 
     start = time.perf_counter()
     # what every row shares is checked here, once: a bad mesh, placement or profile is the
     # user's input (exit 2), not a batch of failed rows
-    _mesh(settings.mesh, settings.scale)
+    check_closed(_mesh(settings.mesh, settings.scale))
     _placement(settings.placement)
     resolve_profile(settings.profile)
     get_target(settings.target)
+    for row_id, _ in payloads:
+        check_row_id(row_id)  # a row folder never lands outside --out, nor on its root
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} is a file; give a folder")
     out.mkdir(parents=True, exist_ok=True)
-    for name in ("summary.csv", "summary.json"):
+    for name in BATCH_FILES:
         check_not_input(out / name, [settings.mesh, settings.placement])
     done: dict[str, dict] = {}
     todo = []

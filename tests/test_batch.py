@@ -32,7 +32,7 @@ def _settings(plate):
     mesh_path, place_path = plate
     # uniform 3 mm pockets, a matte material, a quick ao check render
     return BatchSettings(mesh=str(mesh_path), placement=str(place_path), profile="lambertian-0.87", uniform=3.0,
-                         n_rays=8, engine="ao", spp=8, px_per_module=6)
+                         n_rays=8, engine="ao", spp=8, px_per_module=8)
 
 
 def test_batch_carves_validates_and_resumes(tmp_path, plate):
@@ -134,17 +134,80 @@ def test_batch_on_a_dask_local_cluster(tmp_path, plate):
     assert (tmp_path / "out" / "SN-1" / "carved.stl").is_file() and (tmp_path / "out" / "long" / "report.json").is_file()
 
 
-@pytest.mark.parametrize("change, words", [({"profile": "nonsense"}, "built-in profile"), ("junk-mesh", "no triangles")])
+@pytest.mark.parametrize(
+    "change, words",
+    [(["--profile", "nonsense"], "built-in profile"), ("junk-mesh", "no triangles"),
+     ("open-mesh", "not a closed volume (3 open edges)"), (["--px-per-module", "1"], "at least 8"),
+     (["--seed", "4294967296"], "seed must be an integer in [0, 4294967295]"), (["--seed", "-1"], "seed must be")],
+)
 def test_cli_bad_shared_input_is_exit_2_not_failed_rows(tmp_path, plate, capsys, change, words):
+    # before: an open mesh failed every row (exit 1), --px-per-module 1 was accepted, and
+    # --seed 4294967296 was a traceback from Mitsuba (path engine) or a failed row
     mesh_path, place_path = plate
     if change == "junk-mesh":
         mesh_path = tmp_path / "junk.stl"
         mesh_path.write_text("junk\n")
+    elif change == "open-mesh":
+        mesh = trimesh.load(mesh_path)
+        mesh.update_faces(list(range(1, len(mesh.faces))))  # one triangle of the box left out
+        mesh_path = tmp_path / "open.stl"
+        mesh.export(mesh_path)
     payloads = tmp_path / "payloads.csv"
     payloads.write_text("payload\nA\n", encoding="utf-8")
-    extra = ["--profile", change["profile"]] if isinstance(change, dict) else []
+    extra = change if isinstance(change, list) else []
     code = main(["batch", str(payloads), "--mesh", str(mesh_path), "--placement", str(place_path),
                  "--out", str(tmp_path / "out"), "--engine", "ao", "--no-progress", *extra])
     err = capsys.readouterr().err
     assert code == 2 and words in err and err.count("\n") == 1, err
     assert not (tmp_path / "out").exists(), "nothing is written for input that cannot be processed"
+
+
+@pytest.mark.parametrize("row_id", ["..", ".", ".hidden", "summary.csv", "-x"])
+def test_cli_batch_refuses_ids_that_are_not_plain_folder_names(tmp_path, plate, capsys, row_id):
+    # before: id '..' wrote its carve into the folder above --out, over what was there (exit 0),
+    # and '.' wrote it into the --out root beside summary.csv
+    mesh_path, place_path = plate
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "carved.stl").write_text("an earlier carve\n")
+    payloads = tmp_path / "payloads.csv"
+    payloads.write_text(f"id,payload\n{row_id},SN-0001\n", encoding="utf-8")
+    code = main(["batch", str(payloads), "--mesh", str(mesh_path), "--placement", str(place_path),
+                 "--out", str(work / "out"), "--engine", "ao", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and "not a plain folder name" in err and err.count("\n") == 1, err
+    assert sorted(p.name for p in work.iterdir()) == ["carved.stl"], "nothing is written, outside --out or in it"
+    assert (work / "carved.stl").read_text() == "an earlier carve\n"
+
+
+def test_run_batch_refuses_a_path_as_row_id(tmp_path, plate):
+    with pytest.raises(InputError, match="not a plain folder name"):
+        run_batch([("../x", "SN-0001")], _settings(plate), tmp_path / "out", workers=1, progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+def test_ids_differing_only_in_case_are_repeated(tmp_path):
+    path = tmp_path / "p.csv"
+    path.write_text("id,payload\nSN-a,x\nsn-A,y\n", encoding="utf-8")
+    with pytest.raises(InputError, match="repeated"):
+        read_payloads(path)
+
+
+@pytest.mark.parametrize("content, words", [(b"id,payload\nA,caf\xe9\n", "not UTF-8 text"),
+                                            (b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR", "not UTF-8 text"),
+                                            (b"id,payload\nA," + b"x" * 200_000 + b"\n", "not a CSV file")])
+def test_cli_batch_payload_file_that_is_not_utf8_csv(tmp_path, plate, capsys, content, words):
+    # before: a Latin-1 payload file was a UnicodeDecodeError traceback
+    mesh_path, place_path = plate
+    payloads = tmp_path / "payloads.csv"
+    payloads.write_bytes(content)
+    code = main(["batch", str(payloads), "--mesh", str(mesh_path), "--placement", str(place_path),
+                 "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and words in err and err.count("\n") == 1, err
+
+
+def test_payload_file_with_a_byte_order_mark(tmp_path):
+    path = tmp_path / "p.csv"
+    path.write_bytes("\ufeffid,payload\nSN-1,café\n".encode("utf-8"))
+    assert read_payloads(path) == [("SN-1", "café")]

@@ -13,7 +13,7 @@ import argparse
 import json
 import sys
 
-from protocols.batch import RENDER_ENGINES, BatchSettings, read_payloads, run_batch
+from protocols.batch import BATCH_FILES, MIN_PX_PER_MODULE, RENDER_ENGINES, BatchSettings, read_payloads, run_batch
 from protocols.commands.options import positive_mm
 
 __all__ = ["add_arguments", "run"]
@@ -41,8 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="rays a sample in the depth loop (default 64; 96 for materials with inter-reflection)")
     parser.add_argument("--engine", choices=RENDER_ENGINES, default="path", help="engine of the check render")
     parser.add_argument("--spp", type=int, default=64, help="samples per pixel of the check render (default 64)")
-    parser.add_argument("--px-per-module", type=int, default=8, help="pixels a module of the check render")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
+    parser.add_argument("--px-per-module", type=int, default=8,
+                        help=f"pixels a module of the check render (>= {MIN_PX_PER_MODULE}; default 8)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every random choice (0 to 2**32 - 1; default 0)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
@@ -53,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from carve.files import check_not_input
 
     payloads = read_payloads(args.payloads)
-    for name in ("summary.csv", "summary.json"):  # the payload list is never overwritten
+    for name in BATCH_FILES:  # the payload list is never overwritten
         check_not_input(Path(args.out) / name, [args.payloads])
     settings = BatchSettings(mesh=args.mesh, placement=args.placement, scale=args.scale, profile=args.profile,
                              target=args.target, version=args.version, ecc=args.ecc, uniform=args.uniform,
