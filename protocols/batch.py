@@ -10,7 +10,7 @@ folder), per row, ``DIR/ROW_ID/carved.stl``, ``render.png``, ``validation.json``
 skips it; a folder holding the carve of another payload, or one made with other
 settings, is an error rather than a silent mix), then ``DIR/summary.csv`` and
 ``DIR/summary.json`` with which rows met the target and decoded. Rows run on the runner
-of studies (:func:`protocols.study.run_tasks`): a local process pool, or a Dask cluster.
+of studies (:func:`protocols.runner.run_tasks`): a local process pool, or a Dask cluster.
 
 A payload that cannot be carved (too long for the version, say) is a row with
 ``status = "error"`` and its message, not the end of the batch.
@@ -417,7 +417,7 @@ def run_batch(
     out : path
         Output folder; rows with a ``report.json`` already there are skipped.
     workers, dask_address, progress
-        As :func:`protocols.study.run_tasks`.
+        As :func:`protocols.runner.run_tasks`.
 
     Returns
     -------
@@ -426,7 +426,7 @@ def run_batch(
     from calib.profile import resolve_profile
     from carve.carving import check_closed
     from carve.targets import get_target
-    from protocols.study import run_tasks
+    from protocols.runner import run_tasks
 
     start = time.perf_counter()
     # what every row shares is checked here, once: a bad mesh, placement or profile is the

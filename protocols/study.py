@@ -59,8 +59,9 @@ import time
 import zlib
 from dataclasses import dataclass, field
 from functools import lru_cache
+from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Mapping
 
 import numpy as np
 
@@ -69,8 +70,9 @@ try:
 except ModuleNotFoundError:  # Python 3.10: tomli is the same parser
     import tomli as tomllib
 
-from carve.files import atomic_write_bytes, atomic_write_text, check_not_input
-from sim.errors import BackendUnavailable, InputError
+from carve.files import atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input
+from protocols.runner import run_tasks
+from sim.errors import InputError
 from sim.validation import as_vector, check_positive_int, validate_method
 
 __all__ = [
@@ -117,18 +119,34 @@ DESIGNS = ("grid", "one-at-a-time")
 SOURCE_KINDS = ("render", "photos")
 #: Name of the validator's line (every decoder, then the retries) in tables and plots.
 VALIDATOR_LINE = "validator"
-#: Columns of trials.csv before the factor columns.
-TRIAL_COLUMNS = ("trial_id", "cell", "trial", "seed", "decoder", "read", "correct", "attempt", "seconds", "text")
-#: z of the two-sided 95 % Wilson interval.
-WILSON_Z = 1.959963984540054
+#: Columns of trials.csv; the factor columns come after the first four. ``error`` is the
+#: decoder's own message when it raised on the image (a plain miss leaves it empty).
+TRIAL_COLUMNS = ("trial_id", "cell", "trial", "seed", "decoder", "read", "correct", "attempt", "seconds", "text",
+                 "error")
+#: Names a photo manifest's condition columns may not take: the columns of trials.csv, and
+#: ``all``, the factor of the overall rates in summary.csv.
+RESERVED_COLUMNS = (*TRIAL_COLUMNS, "all")
+#: Confidence level of the Wilson intervals.
+CONFIDENCE = 0.95
+#: Module sizes and pocket depths a study may ask, mm (closed ranges).
+MODULE_MM_RANGE = (0.1, 100.0)
+DEPTH_MM_RANGE = (0.001, 1000.0)
+#: Largest side of a trial's image, px (supersampling included), and fewest pixels a module.
+MAX_IMAGE_PX = 4096
+MIN_PX_PER_MODULE = 1.0
+#: Most trials one study may hold (cells x trials, or manifest rows).
+MAX_TRIALS = 100_000
+#: Version of the layout of study.json.
+STUDY_SCHEMA_VERSION = 2
+#: Protocol entries that may change when a study folder is resumed: its name (a label), more trials per cell
+#: run the new ones, another decoder or the validator runs the trials again with every line.
+RESUMABLE_CHANGES = ("name", "trials", "decoders", "validator")
 #: Defaults of a generated plate and of renders.
 DEFAULT_PLATE = {"payload": "SHADOWQR", "version": 1, "ecc": "M", "quiet_zone": 4}
 DEFAULT_RENDER = {"engine": "ao", "material": "lambertian-0.87", "n_rays": 32, "spp": 32, "supersample": 1,
                   "background": 0.5}
 #: Quiet-zone modules around the symbol that the camera's view keeps in the image.
 VIEW_MARGIN_MODULES = 5
-#: Seconds to wait for a Dask scheduler before giving up.
-DASK_CONNECT_TIMEOUT_S = 10
 #: Seconds between atomic rewrites of trials.csv while a study runs.
 CHECKPOINT_SECONDS = 2.0
 
@@ -162,6 +180,8 @@ class Protocol:
         Factor -> levels, in file order.
     path : str or None
         The protocol file.
+    text : str or None
+        The protocol file's content as it was read (recorded with the results).
     """
 
     name: str
@@ -173,24 +193,53 @@ class Protocol:
     source: dict = field(repr=False)
     factors: dict = field(repr=False)
     path: str | None = None
+    text: str | None = field(default=None, repr=False)
+
+
+def shipped_protocols() -> tuple[str, ...]:
+    """File names of the protocols shipped in the package (``protocols/studies/``)."""
+    folder = resources.files("protocols").joinpath("studies")
+    return tuple(sorted(p.name for p in folder.iterdir() if p.name.endswith(".toml")))
+
+
+def protocol_file(name: str | Path) -> Path:
+    """The protocol file ``name`` names: a path, else a protocol shipped with the package.
+
+    A bare name (``quick.toml`` or ``quick``) that is no file here is looked up in the
+    package's ``protocols/studies/`` (through importlib.resources, so an installed wheel
+    finds it wherever it is run).
+
+    Raises
+    ------
+    InputError
+        Neither a file nor a shipped protocol.
+    """
+    path = Path(name)
+    if path.is_file():
+        return path
+    if path.parent == Path(".") and path.name:
+        shipped = resources.files("protocols").joinpath("studies", path.name if path.suffix else f"{path.name}.toml")
+        if shipped.is_file():
+            return Path(str(shipped))
+    raise InputError(f"protocol {name} does not exist; pass a study protocol TOML file or the name of a shipped "
+                     f"one: {', '.join(shipped_protocols())}")
 
 
 def load_protocol(path: str | Path) -> Protocol:
-    """Read and check a protocol TOML file.
+    """Read and check a protocol TOML file (a path, or the name of a shipped protocol).
 
     Raises
     ------
     InputError
         Missing or malformed file, unknown keys, factors or levels out of range.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"protocol {path} does not exist; pass a study protocol TOML file")
+    path = protocol_file(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"protocol {path} is not valid TOML: {exc}") from None
-    return parse_protocol(data, base=path.parent, path=str(path))
+    return parse_protocol(data, base=path.parent, path=str(path), text=text)
 
 
 def _check_keys(table: Mapping, allowed: Iterable[str], where: str) -> None:
@@ -212,12 +261,16 @@ def _levels(name: str, values: Any) -> tuple:
         raise InputError(f"tilt_deg levels must lie in [0, {MAX_TILT_DEG:g}] degrees, got {out}")
     if factor in ("px_per_module", "module_mm", "depth_mm") and any(v <= 0 for v in out):
         raise InputError(f"{name} levels must be > 0, got {out}")
+    for what, (lo, hi) in (("module_mm", MODULE_MM_RANGE), ("depth_mm", DEPTH_MM_RANGE)):
+        if factor == what and any(not lo <= v <= hi for v in out):
+            raise InputError(f"{name} levels must lie in [{lo:g}, {hi:g}] mm, got {out}")
     if factor in ("ambient", "light_irradiance", "noise_sigma", "blur_sigma_px") and any(v < 0 for v in out):
         raise InputError(f"{name} levels must be >= 0, got {out}")
     return tuple(out)
 
 
-def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = None) -> Protocol:
+def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = None,
+                   text: str | None = None) -> Protocol:
     """Check a protocol given as a mapping (the parsed TOML).
 
     Parameters
@@ -228,6 +281,8 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
         Folder relative paths in ``source`` are resolved against.
     path : str, optional
         The file it came from, for reports.
+    text : str, optional
+        That file's content, recorded with the results.
 
     Returns
     -------
@@ -236,7 +291,8 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
     Raises
     ------
     InputError
-        Unknown tables, keys or factors, bad levels, missing mesh, folder or manifest.
+        Unknown tables, keys or factors, bad levels, missing mesh, folder or manifest,
+        images too large (:data:`MAX_IMAGE_PX`) or too many trials (:data:`MAX_TRIALS`).
     """
     from carve.decoders import DECODERS, available_decoders
 
@@ -293,6 +349,7 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
 
             sym = encode(plate["payload"], version=plate["version"], ecc=plate["ecc"])  # PayloadError if too long
             plate["version"] = sym.version
+            plate["size"] = sym.size
             src["plate"] = plate
             src["expected"] = str(plate["payload"])
         else:
@@ -327,16 +384,57 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
         columns = [c for c in rows[0] if c not in ("file", "expected")]
         factors = {c: tuple(dict.fromkeys(r[c] for r in rows)) for c in columns}
         src = {"kind": "photos", "folder": str(folder), "manifest": str(manifest), "rows": rows}
-    return Protocol(name=name, trials=trials, seed=int(seed), decoders=tuple(decoders), validator=validator,
-                    design=design, source=src, factors=factors, path=path)
+    protocol = Protocol(name=name, trials=trials, seed=int(seed), decoders=tuple(decoders), validator=validator,
+                        design=design, source=src, factors=factors, path=path, text=text)
+    _check_size(protocol)
+    return protocol
+
+
+def _n_cells(protocol: Protocol) -> int:
+    counts = [len(v) for v in protocol.factors.values()]
+    if protocol.design == "grid":
+        return math.prod(counts)
+    return 1 + sum(c - 1 for c in counts)
+
+
+def _check_size(protocol: Protocol) -> None:
+    """Refuse a study too large to run: too many trials, or images too large or too coarse."""
+    src = protocol.source
+    if src["kind"] == "photos":
+        n = len(src["rows"])
+    else:
+        n = _n_cells(protocol) * protocol.trials
+    if n > MAX_TRIALS:
+        raise InputError(f"this protocol holds {n} trials, more than {MAX_TRIALS}; lower study.trials or the "
+                         "number of levels, or split it into several studies")
+    if src["kind"] == "photos":
+        return
+    for levels in _cells(protocol):
+        side, px_module = _image_side(src, {**RENDER_FACTORS, **levels})
+        if side * src["supersample"] > MAX_IMAGE_PX:
+            raise InputError(f"a trial at {_cell_key(levels) or 'the baseline'} renders {side} px a side x "
+                             f"supersample {src['supersample']}, more than {MAX_IMAGE_PX}; lower px_per_module, "
+                             "module_mm or supersample")
+        if px_module < MIN_PX_PER_MODULE:
+            raise InputError(f"a trial at {_cell_key(levels) or 'the baseline'} sees {px_module:.3g} px a module, "
+                             f"fewer than {MIN_PX_PER_MODULE:g}; raise px_per_module")
 
 
 def _read_manifest(manifest: Path, folder: Path, expected: str | None) -> list[dict]:
-    """Rows of a photo manifest, checked: files exist, expected text known."""
+    """Rows of a photo manifest, checked: files exist, expected text known, condition columns usable."""
     if not manifest.is_file():
         raise InputError(f"manifest {manifest} does not exist")
-    with manifest.open(newline="", encoding="utf-8") as fh:
-        rows = [dict(r) for r in csv.DictReader(fh)]
+    try:  # utf-8-sig: Excel's "CSV UTF-8" starts with a byte-order mark
+        with manifest.open(newline="", encoding="utf-8-sig") as fh:
+            reader = csv.DictReader(fh)
+            rows = [dict(r) for r in reader]
+            header = list(reader.fieldnames or [])
+    except UnicodeDecodeError as exc:
+        raise InputError(f"manifest {manifest} is not UTF-8 text (byte {exc.start}: {exc.reason}); "
+                         "save it as CSV UTF-8") from None
+    except csv.Error as exc:
+        raise InputError(f"manifest {manifest} is not a CSV file ({exc})") from None
+    _check_manifest_header(manifest, header)
     if not rows:
         images = [p for p in folder.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".tif", ".tiff")]
         what = "the folder holds no images either" if not images else f"the folder holds {len(images)} images"
@@ -352,10 +450,27 @@ def _read_manifest(manifest: Path, folder: Path, expected: str | None) -> list[d
     from protocols.validate import check_image_file
 
     for r in rows:
+        if None in r:
+            raise InputError(f"manifest {manifest}: the row of {r['file']!r} has more fields than the header")
         check_image_file(folder / r["file"])  # an unreadable photo is found now, not mid-study
         if expected is not None and not r.get("expected"):
             r["expected"] = expected
     return rows
+
+
+def _check_manifest_header(manifest: Path, header: list[str]) -> None:
+    """Condition columns must be named, once each, and not clash with the columns the study writes."""
+    conditions = [c for c in header if c not in ("file", "expected")]
+    if any(not c.strip() for c in conditions):
+        raise InputError(f"manifest {manifest} has a column without a name; name every column in the header")
+    repeated = sorted({c for c in header if header.count(c) > 1})
+    if repeated:
+        raise InputError(f"manifest {manifest} names column(s) {', '.join(map(repr, repeated))} more than once")
+    clash = [c for c in conditions if c.strip().lower() in RESERVED_COLUMNS]
+    if clash:
+        raise InputError(f"manifest {manifest} has condition column(s) {', '.join(map(repr, clash))}, names the "
+                         f"study's own columns take ({', '.join(RESERVED_COLUMNS)}); rename them, e.g. "
+                         f"{clash[0]}_level")
 
 
 # ----------------------------------------------------------------------------- trials
@@ -460,6 +575,22 @@ def _mesh_file(path: str):
     return load_mesh(path)
 
 
+def _image_side(src: Mapping, levels: Mapping) -> tuple[int, float]:
+    """Pixels a side of a rendered trial's image, and pixels a module, at these levels.
+
+    One camera for every module size: its pixels a mm are fixed at the plate's own module.
+    """
+    if "plate" in src:
+        own_mm = float(src["plate"]["module_mm"])
+        module_mm = float(levels.get("module_mm", own_mm))
+        n = src["plate"]["size"]
+    else:
+        own_mm = module_mm = float(src["module_mm"])
+        n = int(src["size_modules"])
+    px_per_mm = float(levels["px_per_module"]) / own_mm
+    return int(math.ceil((n + 2 * VIEW_MARGIN_MODULES) * module_mm * px_per_mm)), module_mm * px_per_mm
+
+
 def render_trial_image(spec: TrialSpec) -> tuple[np.ndarray, str]:
     """The sRGB 8-bit image of a rendered trial and its expected text.
 
@@ -482,15 +613,12 @@ def render_trial_image(spec: TrialSpec) -> tuple[np.ndarray, str]:
         mesh, centre, n = _plate_mesh(str(p["payload"]), int(p["version"]), str(p["ecc"]), int(p["quiet_zone"]),
                                       float(p["module_mm"]), float(p["depth_mm"]))
         module_mm = float(p["module_mm"])
-        # one camera for every module size: its pixels a mm are fixed at the plate's own module
-        px_per_mm = lv["px_per_module"] / float(src["plate"]["module_mm"])
     else:
         mesh = _mesh_file(src["mesh"])
         n, module_mm = int(src["size_modules"]), float(src["module_mm"])
         centre = src.get("center") or (*mesh.bounds.mean(axis=0)[:2], float(mesh.bounds[1, 2]))
-        px_per_mm = lv["px_per_module"] / module_mm
     modules_in_view = n + 2 * VIEW_MARGIN_MODULES
-    px = int(math.ceil(modules_in_view * module_mm * px_per_mm))
+    px, _ = _image_side(src, lv)
     extent = float(np.linalg.norm(mesh.extents))
     camera = Camera.view_along(centre, (0.0, 0.0, -1.0), distance=2.0 * extent + 10.0, tilt_deg=lv["tilt_deg"],
                                width_mm=modules_in_view * module_mm, resolution=(px, px))
@@ -514,7 +642,9 @@ def run_trial(spec: TrialSpec) -> list[dict]:
     list of dict
         One row per decoder (and one for the validator when asked), with the
         :data:`TRIAL_COLUMNS` and one column per factor; ``attempt`` is ``original``
-        for a decoder alone, ``DECODER/RETRY`` for the validator's successful attempt.
+        for a decoder alone, ``DECODER/RETRY`` for the validator's successful attempt;
+        ``error`` the decoder's exception when it raised on the image (for the
+        validator, those of its attempts when it read nothing), empty for a plain miss.
     """
     from carve.decoders import decode_all
     from protocols.validate import load_image, validate
@@ -528,125 +658,40 @@ def run_trial(spec: TrialSpec) -> list[dict]:
     rows = []
     for name, r in decode_all(image, spec.decoders).items():
         rows.append({**base, "decoder": name, "read": r.text is not None, "correct": r.text == expected,
-                     "attempt": "original", "seconds": round(r.seconds, 5), "text": r.text or ""})
+                     "attempt": "original", "seconds": round(r.seconds, 5), "text": r.text or "",
+                     "error": r.error or ""})
     if spec.validator:
         t0 = time.perf_counter()
         v = validate(image, expected=expected, decoders=spec.decoders, measure=False)
+        errors = dict.fromkeys(f"{a.decoder}/{a.method}: {a.error}" for a in v.attempts if a.error)
         rows.append({**base, "decoder": VALIDATOR_LINE, "read": v.text is not None, "correct": bool(v),
                      "attempt": f"{v.read_by.decoder}/{v.read_by.method}" if v else "",
-                     "seconds": round(time.perf_counter() - t0, 5), "text": v.text or ""})
+                     "seconds": round(time.perf_counter() - t0, 5), "text": v.text or "",
+                     "error": "" if v else "; ".join(errors)})
     return rows
 
 
-# ----------------------------------------------------------------------------- runner
-def run_tasks(
-    func: Callable[[Any], Any],
-    tasks: Sequence[Any],
-    *,
-    workers: int | None = None,
-    dask_address: str | None = None,
-    progress: bool = True,
-    desc: str = "",
-    unit: str = "task",
-    on_result: Callable[[Any], None] | None = None,
-) -> None:
-    """Run ``func`` on every task, locally or on Dask, handing each result to ``on_result``.
-
-    Results arrive as tasks finish (not in order). The shared runner of studies and
-    batches.
-
-    Parameters
-    ----------
-    func : callable
-        A module-level function (picklable) of one task.
-    tasks : sequence
-        Picklable tasks.
-    workers : int >= 1, optional
-        Local worker processes (spawned); default the CPU count; 1 runs here, in order.
-    dask_address : str, optional
-        A Dask scheduler address; tasks are mapped with ``distributed.Client.map``.
-    progress : bool
-        A tqdm progress bar on stderr.
-    desc, unit : str
-        Progress bar label and unit.
-    on_result : callable, optional
-        Called in this process with each result.
-    """
-    import os
-
-    from tqdm import tqdm
-
-    if not tasks:
-        return
-    handle = on_result or (lambda result: None)
-    client = None
-    if dask_address is not None:  # connect before the progress bar: a bad address is one line on stderr
-        try:
-            from distributed import Client, as_completed
-        except ImportError as exc:
-            raise BackendUnavailable(f"Dask is not installed here ({exc}); `pip install distributed`") from None
-        try:
-            client = Client(dask_address, timeout=DASK_CONNECT_TIMEOUT_S)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise InputError(f"cannot reach the Dask scheduler at {dask_address!r} ({type(exc).__name__}: {exc}); "
-                             "check the address (tcp://host:port) and that `dask scheduler` runs there") from None
-    else:
-        n_workers = (os.cpu_count() or 1) if workers is None else check_positive_int(workers, "workers")
-    bar = tqdm(total=len(tasks), desc=desc, unit=unit, disable=not progress)
-    try:
-        if client is not None:
-            with client:
-                futures = client.map(func, list(tasks), pure=False)
-                for fut in as_completed(futures):
-                    handle(fut.result())
-                    bar.update()
-            return
-        if n_workers == 1 or len(tasks) == 1:
-            for task in tasks:
-                handle(func(task))
-                bar.update()
-            return
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed as done_first
-
-        # spawn, not fork: this process may hold embree's and OpenCV's threads
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(n_workers, len(tasks)), mp_context=context) as pool:
-            futures = [pool.submit(func, t) for t in tasks]
-            try:
-                for fut in done_first(futures):
-                    handle(fut.result())
-                    bar.update()
-            except BaseException:
-                for fut in futures:  # a task failed or the run was interrupted: start no more
-                    fut.cancel()
-                raise
-    finally:
-        bar.close()
-
-
 # ----------------------------------------------------------------------------- summary
-def wilson_interval(successes: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion.
+def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (``scipy.stats.binomtest``).
 
     Parameters
     ----------
     successes, n : int
         Successes out of ``n`` trials (n >= 1).
-    z : float
-        Normal quantile (default two-sided 95 %).
+    confidence : float in (0, 1)
+        Two-sided confidence level (default 95 %).
 
     Returns
     -------
     (low, high) : floats in [0, 1]
     """
-    if n < 1 or not 0 <= successes <= n:
+    from scipy.stats import binomtest
+
+    if isinstance(n, bool) or isinstance(successes, bool) or n < 1 or not 0 <= successes <= n:
         raise InputError(f"need 0 <= successes <= n and n >= 1, got {successes} of {n}")
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    ci = binomtest(int(successes), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return max(0.0, float(ci.low)), min(1.0, float(ci.high))
 
 
 def _as_bool(value: Any) -> bool:
@@ -702,16 +747,161 @@ def _sort_level(level: str):
 OUTPUT_FILES = ("trials.csv", "summary.csv", "report.html", "study.json")
 
 
-def _check_not_inputs(protocol: Protocol, out: Path) -> None:
-    """Refuse an output folder where an output would replace the protocol, manifest or mesh."""
-    inputs = [p for p in (protocol.path, protocol.source.get("manifest"), protocol.source.get("mesh")) if p]
-    for name in OUTPUT_FILES:
+def _input_files(protocol: Protocol) -> list[Path]:
+    """Every file a study reads: the protocol, the mesh, the manifest and each photo."""
+    src = protocol.source
+    files = [Path(p) for p in (protocol.path, src.get("manifest"), src.get("mesh")) if p]
+    if src["kind"] == "photos":
+        files += [Path(src["folder"]) / r["file"] for r in src["rows"]]
+    return files
+
+
+def _check_not_inputs(protocol: Protocol, out: Path, plots: Iterable[str]) -> None:
+    """Refuse an output folder where an output (a table, the report, a plot) would replace an input."""
+    inputs = _input_files(protocol)
+    for name in (*OUTPUT_FILES, *plots):
         check_not_input(out / name, inputs)
 
 
-def _plot_name(factor: str) -> str:
-    """plots/FACTOR.png, the factor (a manifest column, for photos) made safe as a file name."""
-    return "plots/" + (re.sub(r"[^A-Za-z0-9._-]", "_", factor).lstrip(".") or "factor") + ".png"
+def _sha256(path: str | Path) -> str:
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+#: Source entries that are paths: recorded, but a study folder moved with its inputs still resumes.
+_PATH_KEYS = ("mesh", "folder", "manifest")
+
+
+def protocol_record(protocol: Protocol) -> dict:
+    """The protocol as run, JSON-ready: every setting, the file's text, and the inputs' content hashes.
+
+    Returns
+    -------
+    dict
+        ``name``, ``trials``, ``seed``, ``decoders``, ``validator``, ``design``,
+        ``factors`` (factor -> levels), ``source`` (the checked ``[source]`` with, for a
+        mesh, ``mesh_sha256``; for photos, the manifest's ``rows`` and ``photo_sha256``,
+        file -> hash), ``path`` and ``text`` (the protocol file and its content; None for
+        a protocol not read from a file).
+    """
+    src = dict(protocol.source)
+    if "mesh" in src:
+        src["mesh_sha256"] = _sha256(src["mesh"])
+    if src["kind"] == "photos":
+        src["photo_sha256"] = {r["file"]: _sha256(Path(src["folder"]) / r["file"]) for r in src["rows"]}
+    record = {"name": protocol.name, "trials": protocol.trials, "seed": protocol.seed,
+              "decoders": list(protocol.decoders), "validator": protocol.validator, "design": protocol.design,
+              "factors": {k: list(v) for k, v in protocol.factors.items()}, "source": src,
+              "path": protocol.path, "text": protocol.text}
+    return json.loads(json.dumps(record))  # tuples as lists: as read back from study.json
+
+
+def _resume_key(record: Mapping) -> dict:
+    """What must be equal for a study folder to be resumed (:data:`RESUMABLE_CHANGES` may differ)."""
+    key = {k: v for k, v in record.items() if k not in ("path", "text", *RESUMABLE_CHANGES)}
+    key["source"] = {k: v for k, v in dict(record.get("source") or {}).items() if k not in _PATH_KEYS}
+    return key
+
+
+def _differences(before: Any, now: Any, where: str = "") -> list[str]:
+    """Where two JSON-like values differ, as 'key: old -> new' lines (nested keys joined by dots)."""
+    if isinstance(before, dict) and isinstance(now, dict):
+        out = []
+        for k in dict.fromkeys([*before, *now]):
+            out += _differences(before.get(k), now.get(k), f"{where}.{k}" if where else str(k))
+        return out
+    if before == now:
+        return []
+    shown = [repr(v) if len(repr(v)) <= 40 else repr(v)[:37] + "..." for v in (before, now)]
+    return [f"{where or 'protocol'} {shown[0]} -> {shown[1]}"]
+
+
+def _check_same_protocol(out: Path, record: Mapping) -> None:
+    """Refuse to resume a study folder whose trials were made by another protocol.
+
+    Raises
+    ------
+    InputError
+        trials.csv is there but study.json is missing, unreadable, or records another protocol.
+    """
+    study_json = out / "study.json"
+    try:
+        stored = json.loads(study_json.read_text(encoding="utf-8"))["protocol"]
+        if not isinstance(stored, dict):
+            raise TypeError("protocol is not a table")
+    except FileNotFoundError:
+        raise InputError(f"{out} holds a trials.csv but no study.json saying which protocol made it; "
+                         "use another --out folder") from None
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
+        raise InputError(f"{study_json} is not a study record ({type(exc).__name__}: {exc}); "
+                         "use another --out folder") from None
+    changed = _differences(_resume_key(stored), _resume_key(record))
+    if changed:
+        shown = "; ".join(changed[:4]) + (f" and {len(changed) - 4} more" if len(changed) > 4 else "")
+        raise InputError(f"{out} holds the trials of another protocol ({shown}); use another --out folder "
+                         f"(only {', '.join(RESUMABLE_CHANGES)} may change when a study is resumed)")
+
+
+def _decoder_versions(decoders: Iterable[str]) -> dict[str, str | None]:
+    """The library behind each decoder, with its version (None where it is not installed)."""
+    from importlib import metadata
+
+    def zbar() -> str:
+        import ctypes
+
+        from pyzbar import zbar_library
+
+        lib, _ = zbar_library.load()
+        v = [ctypes.c_uint() for _ in range(3)]
+        lib.zbar_version(*map(ctypes.byref, v))
+        return f"libzbar {'.'.join(str(x.value) for x in v)} (pyzbar {metadata.version('pyzbar')})"
+
+    def opencv() -> str:
+        import cv2
+
+        return f"OpenCV {cv2.__version__}"
+
+    which = {"zxing-cpp": lambda: f"zxing-cpp {metadata.version('zxing-cpp')}", "zbar": zbar}
+    out = {}
+    for name in decoders:
+        try:
+            out[name] = which.get(name, opencv)()
+        except Exception:  # noqa: BLE001 - a decoder library that cannot say its version is recorded as None
+            out[name] = None
+    return out
+
+
+def _made_with(protocol: Protocol) -> dict:
+    """Software, decoders and machine of this run (what study.json and the report record)."""
+    from sim.versions import machine, software_versions
+
+    return {"software": software_versions(), "decoders": _decoder_versions(protocol.decoders), "machine": machine()}
+
+
+def _plot_names(factors: Iterable[str]) -> dict[str, str]:
+    """plots/FACTOR.png for each factor: a name safe as a file name, one file a factor.
+
+    A factor (a manifest column, for photos) that is not already a safe name gets the safe
+    form plus a short hash of the original, so ``a b`` and ``a_b`` never share a plot; names
+    that differ only in case are told apart too (one file on macOS and Windows).
+    """
+    out: dict[str, str] = {}
+    taken: set[str] = set()
+    for factor in factors:
+        stem = re.sub(r"[^A-Za-z0-9._-]", "_", factor).lstrip(".") or "factor"
+        if stem != factor:
+            stem = f"{stem}-{zlib.crc32(factor.encode('utf-8')):08x}"
+        name, k = stem, 2
+        while name.lower() in taken:
+            name, k = f"{stem}-{k}", k + 1
+        taken.add(name.lower())
+        out[factor] = f"plots/{name}.png"
+    return out
 
 
 def _csv_text(rows: list[dict], columns: list[str]) -> str:
@@ -723,10 +913,19 @@ def _csv_text(rows: list[dict], columns: list[str]) -> str:
 
 
 def _read_trials(path: Path) -> list[dict]:
+    """The rows of a study folder's trials.csv ([] when there is none)."""
     if not path.is_file():
         return []
-    with path.open(newline="", encoding="utf-8") as fh:
-        return [dict(r) for r in csv.DictReader(fh)]
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = [dict(r) for r in csv.DictReader(fh)]
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{path} is not a trials.csv a study wrote ({type(exc).__name__}: {exc}); "
+                         "use another --out folder, or remove it") from None
+    if any(None in r or None in r.values() for r in rows):
+        raise InputError(f"{path} has rows whose fields do not match its header; use another --out folder, "
+                         "or remove it")
+    return rows
 
 
 def _plot(summary: list[dict], factor: str, title: str) -> bytes:
@@ -740,9 +939,11 @@ def _plot(summary: list[dict], factor: str, title: str) -> bytes:
     fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=100)
     numeric = all(_sort_level(r["level"])[0] == 0 for r in rows)
     levels = sorted(dict.fromkeys(r["level"] for r in rows), key=_sort_level)
+    positions = [float(lv) for lv in levels] if numeric else list(range(len(levels)))
     for i, d in enumerate(decoders):
         pts = {r["level"]: r for r in rows if r["decoder"] == d}
-        xs = [float(lv) if numeric else levels.index(lv) for lv in levels if lv in pts]
+        shift = _dodge(positions, i, len(decoders))  # side by side, so no interval hides another
+        xs = [x + shift for x, lv in zip(positions, levels) if lv in pts]
         ys = [pts[lv]["rate"] for lv in levels if lv in pts]
         lo = [pts[lv]["rate"] - pts[lv]["ci_low"] for lv in levels if lv in pts]
         hi = [pts[lv]["ci_high"] - pts[lv]["rate"] for lv in levels if lv in pts]
@@ -762,19 +963,36 @@ def _plot(summary: list[dict], factor: str, title: str) -> bytes:
     return buf.getvalue()
 
 
-def _report_html(protocol: Protocol, summary: list[dict], plots: dict[str, str], n_trials: int, seconds: float) -> str:
+#: Share of the narrowest gap between levels that the decoders' points spread over.
+DODGE_SHARE = 0.5
+
+
+def _dodge(positions: list[float], index: int, count: int) -> float:
+    """Offset along x of decoder ``index`` of ``count``: centred on the level, within DODGE_SHARE of a gap."""
+    if count < 2:
+        return 0.0
+    gaps = [b - a for a, b in zip(positions, positions[1:]) if b > a]
+    width = DODGE_SHARE * (min(gaps) if gaps else 1.0)
+    return (index / (count - 1) - 0.5) * width
+
+
+def _report_html(protocol: Protocol, summary: list[dict], plots: dict[str, str], record: Mapping) -> str:
+    """report.html: the rates, one plot a factor, and how the study was made (record: study.json)."""
     esc = html.escape
     overall = [r for r in summary if r["factor"] == "all"]
     lines = [
         "<!doctype html>", "<html><head><meta charset='utf-8'>",
         f"<title>{esc(protocol.name)}: decode-rate study</title>",
         "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto}table{border-collapse:collapse}"
-        "td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}th{background:#eee}</style></head><body>",
+        "td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}th{background:#eee}"
+        "pre{background:#f6f6f6;padding:0.5em;overflow-x:auto}</style></head><body>",
         f"<h1>{esc(protocol.name)}</h1>",
-        f"<p>Protocol {esc(protocol.path or '(not from a file)')}; source: {esc(protocol.source['kind'])}; design {esc(protocol.design)}; "
-        f"{n_trials} trials; seed {protocol.seed}; this run {seconds:.1f} s.</p>",
+        f"<p>Protocol {esc(protocol.path or '(not from a file)')}; source: {esc(protocol.source['kind'])}; "
+        f"design {esc(protocol.design)}; {record['trials']} trials ({record['run']} run now, {record['skipped']} "
+        f"resumed); seed {protocol.seed}; this run {record['seconds']:.1f} s, {esc(record['started_utc'])} to "
+        f"{esc(record['finished_utc'] or '')}.</p>",
         "<h2>Success rate per decoder</h2><table><tr><th>decoder</th><th>n</th><th>correct</th><th>rate</th>"
-        "<th>95 % CI</th></tr>",
+        f"<th>{CONFIDENCE:.0%} Wilson interval</th></tr>",
     ]
     for r in overall:
         lines.append(f"<tr><td>{esc(r['decoder'])}</td><td>{r['n']}</td><td>{r['correct']}</td><td>{r['rate']:.3f}</td>"
@@ -783,14 +1001,40 @@ def _report_html(protocol: Protocol, summary: list[dict], plots: dict[str, str],
     for factor, rel in plots.items():
         lines.append(f"<h2>{esc(factor)}</h2><img src='{esc(rel)}' alt='success rate against {esc(factor)}'>")
     lines.append("<h2>All rates</h2><table><tr><th>factor</th><th>level</th><th>decoder</th><th>n</th><th>rate</th>"
-                 "<th>95 % CI</th></tr>")
+                 f"<th>{CONFIDENCE:.0%} CI</th></tr>")
     for r in summary:
         if r["factor"] == "all":
             continue
         lines.append(f"<tr><td>{esc(r['factor'])}</td><td>{esc(r['level'])}</td><td>{esc(r['decoder'])}</td>"
                      f"<td>{r['n']}</td><td>{r['rate']:.3f}</td><td>{r['ci_low']:.3f}-{r['ci_high']:.3f}</td></tr>")
-    lines.append("</table></body></html>")
+    lines.append("</table>")
+    lines += _made_with_html(record)
+    lines.append("</body></html>")
     return "\n".join(lines) + "\n"
+
+
+def _made_with_html(record: Mapping) -> list[str]:
+    """The report's record of software, decoders, machine and the protocol as run."""
+    esc = html.escape
+    lines = ["<h2>How this study was made</h2><table><tr><th>software</th><th>version</th></tr>"]
+    for name, version in record["software"].items():
+        if version is not None:
+            lines.append(f"<tr><td>{esc(name)}</td><td>{esc(version)}</td></tr>")
+    for name, version in record["decoders"].items():
+        lines.append(f"<tr><td>decoder {esc(name)}</td><td>{esc(version or 'unknown')}</td></tr>")
+    lines.append("</table><table><tr><th>machine</th><th></th></tr>")
+    for key, value in record["machine"].items():
+        lines.append(f"<tr><td>{esc(key)}</td><td>{esc(str(value))}</td></tr>")
+    runner = record["runner"]
+    where = f"Dask scheduler {runner['dask']}" if runner["dask"] else f"{runner['workers'] or 'all'} local worker(s)"
+    lines.append(f"</table><p>Trials ran on {esc(where)}.</p>")
+    protocol = record["protocol"]
+    if protocol["text"] is not None:
+        lines.append(f"<h3>Protocol as run ({esc(protocol['path'] or '')})</h3><pre>{esc(protocol['text'])}</pre>")
+    else:
+        shown = {k: v for k, v in protocol.items() if k not in ("path", "text")}
+        lines.append(f"<h3>Protocol as run</h3><pre>{esc(json.dumps(shown, indent=2))}</pre>")
+    return lines
 
 
 @dataclass(frozen=True)
@@ -812,6 +1056,8 @@ class StudyResult:
     seconds : float
     summary : tuple of dict
         The rows of summary.csv.
+    study_json : str
+        The record of the run: protocol as run, software, decoders, machine, times.
     """
 
     out: str
@@ -824,6 +1070,7 @@ class StudyResult:
     n_skipped: int
     seconds: float
     summary: tuple = field(repr=False, default=())
+    study_json: str = ""
 
     def rate(self, decoder: str, factor: str = "all", level: Any = "") -> float:
         """Success rate of ``decoder`` (overall, or at one level of a factor)."""
@@ -842,13 +1089,14 @@ def run_study(
     dask_address: str | None = None,
     progress: bool = True,
 ) -> StudyResult:
-    """Run every trial of a protocol not yet done, then write the CSVs, plots and report.
+    """Run every trial of a protocol not yet done, then write the CSVs, plots, record and report.
 
     Parameters
     ----------
     protocol : Protocol
     out : path
-        Output folder (created); its trials.csv, if any, is resumed.
+        Output folder (created); its trials.csv, if any, is resumed when its study.json
+        records the same protocol (all but :data:`RESUMABLE_CHANGES`).
     workers : int >= 1, optional
         Local worker processes; default the CPU count; 1 runs in this process.
         Ignored with ``dask_address``.
@@ -861,20 +1109,31 @@ def run_study(
     Returns
     -------
     StudyResult
+
+    Raises
+    ------
+    InputError
+        ``out`` is a file, an output would replace an input, or ``out`` holds the trials of
+        another protocol (or a trials.csv this tool did not write).
     """
-    start = time.perf_counter()
+    from sim.versions import utc_now
+
+    start, started_utc = time.perf_counter(), utc_now()
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} is a file; give a folder for the study's outputs")
-    out.mkdir(parents=True, exist_ok=True)
-    trials_path = out / "trials.csv"
-    _check_not_inputs(protocol, out)
+    factor_cols = list(protocol.factors)
+    plot_names = {f: rel for f, rel in _plot_names(factor_cols).items() if len(protocol.factors[f]) > 1}
+    _check_not_inputs(protocol, out, plot_names.values())
     if "mesh" in protocol.source:
         _mesh_file(protocol.source["mesh"])  # a mesh that cannot be loaded is found before any trial
+    record = protocol_record(protocol)
+    trials_path = out / "trials.csv"
     specs = trial_specs(protocol)
-    factor_cols = list(protocol.factors)
     columns = [*TRIAL_COLUMNS[:4], *factor_cols, *TRIAL_COLUMNS[4:]]
     rows = _read_trials(trials_path)
+    if trials_path.is_file():
+        _check_same_protocol(out, record)
     if rows and set(columns) - set(rows[0]):
         raise InputError(f"{trials_path} has columns {list(rows[0])}, not this protocol's {columns}; "
                          "use another --out folder or remove it")
@@ -893,7 +1152,17 @@ def run_study(
     rows = [r for r in rows if r["trial_id"] in done]  # a trial cut short is run again
     todo = [s for s in specs if s.trial_id not in done]
     skipped = len(specs) - len(todo)
+    made_with = _made_with(protocol)
+    runner = {"workers": workers, "dask": dask_address}
 
+    def study_record(complete: bool, seconds: float) -> dict:
+        return {"schema_version": STUDY_SCHEMA_VERSION, "name": protocol.name, "complete": complete,
+                "trials": len(specs), "run": len(todo), "skipped": skipped, "seconds": round(seconds, 3),
+                "started_utc": started_utc, "finished_utc": utc_now() if complete else None, "runner": runner,
+                **made_with, "protocol": record}
+
+    # the record of what this folder holds comes first: an interrupted run is resumed against it
+    atomic_write_json(out / "study.json", study_record(False, time.perf_counter() - start))
     last_write = time.perf_counter()
 
     def checkpoint(force: bool = False) -> None:
@@ -920,18 +1189,13 @@ def run_study(
     atomic_write_text(trials_path, _csv_text(rows, columns))
     summary = summarize(rows, factor_cols, line_order)
     summary_path = atomic_write_text(out / "summary.csv", _csv_text(summary, list(summary[0]) if summary else ["factor"]))
-    plots = {}
-    for f in factor_cols:
-        if len(protocol.factors[f]) > 1:
-            rel = _plot_name(f)
-            atomic_write_bytes(out / rel, _plot(summary, f, f"{protocol.name}: success rate against {f}"))
-            plots[f] = rel
+    for f, rel in plot_names.items():
+        atomic_write_bytes(out / rel, _plot(summary, f, f"{protocol.name}: success rate against {f}"))
     seconds = time.perf_counter() - start
-    report = atomic_write_text(out / "report.html", _report_html(protocol, summary, plots, len(specs), seconds))
-    atomic_write_text(out / "study.json", json.dumps({"name": protocol.name, "protocol": protocol.path,
-                                                      "trials": len(specs), "run": len(todo), "skipped": skipped,
-                                                      "seconds": round(seconds, 3)}, indent=2) + "\n")
+    final = study_record(True, seconds)
+    report = atomic_write_text(out / "report.html", _report_html(protocol, summary, plot_names, final))
+    study_json = atomic_write_json(out / "study.json", final)
     return StudyResult(out=str(out), trials_csv=str(trials_path), summary_csv=str(summary_path),
-                       report_html=str(report), plots=tuple(str(out / p) for p in plots.values()),
+                       report_html=str(report), plots=tuple(str(out / p) for p in plot_names.values()),
                        n_trials=len(specs), n_run=len(todo), n_skipped=skipped, seconds=seconds,
-                       summary=tuple(summary))
+                       summary=tuple(summary), study_json=str(study_json))
