@@ -18,27 +18,41 @@ phones (50 scans per condition). A protocol file (TOML) names:
     (``payload``, ``version``, ``ecc``, ``depth_mm``, ``module_mm``); ``engine``
     (``"ao"`` or ``"path"``), ``material``, ``n_rays``, ``spp``, ``supersample``,
     ``background``.
-    ``kind = "photos"``: ``folder`` and ``manifest`` (CSV: a ``file`` column, an
-    ``expected`` column unless ``expected`` is given here, and one column per
-    condition, which become the factors); every manifest row is one trial.
+    ``kind = "photos"``: ``folder`` and ``manifest`` (CSV, UTF-8 with or without a
+    byte-order mark: a ``file`` column, an ``expected`` column unless ``expected`` is
+    given here, and one column per condition, which become the factors; a condition may
+    not take a name of :data:`RESERVED_COLUMNS`); every manifest row is one trial.
 ``[factors]``
     Levels of each factor (:data:`FACTORS`): ``ambient``, ``light_irradiance`` (0: no
     directional light), ``light_elevation_deg``, ``light_azimuth_deg``, ``tilt_deg``
     (0-60), ``px_per_module``, ``noise_sigma``, ``blur_sigma_px`` and, for generated
-    plates, ``module_mm`` and ``depth_mm``. An unknown factor is an error. The camera
+    plates, ``module_mm`` and ``depth_mm`` (within :data:`MODULE_MM_RANGE` and
+    :data:`DEPTH_MM_RANGE`). An unknown factor is an error. The camera
     stays where it is when ``module_mm`` varies: ``px_per_module`` counts pixels a module
     at the plate's own ``module_mm``, and a smaller module gets proportionally fewer
     (0.6 mm modules at 6 px a 1.2 mm module: 3 px), as a phone at one distance sees it.
+    A study holds at most :data:`MAX_TRIALS` trials, and images of at most
+    :data:`MAX_IMAGE_PX` pixels a side with at least :data:`MIN_PX_PER_MODULE` a module.
+
+A protocol is a file, or the name of one shipped in ``protocols/studies/``
+(:func:`shipped_protocols`: ``quick.toml``, a first study in under a minute on two
+cores, and ``paper_fig11.toml``), found through importlib.resources.
 
 :func:`run_study` runs every trial not yet in ``trials.csv`` (re-running resumes), on a
 local process pool (``workers``) or on a Dask cluster (``dask_address``, through
-``distributed.Client``), with a progress bar (the runner, :func:`run_tasks`, is shared
-with production batches, :mod:`protocols.batch`), and writes ``trials.csv`` (one row per
-trial and decoder), ``summary.csv`` (success rate with Wilson 95 % intervals per
-factor level and decoder), one plot per factor with more than one level
-(``plots/FACTOR.png``) and ``report.html``. Every output is written atomically. Each
-trial's seed follows from the study seed and the trial's conditions, so a trial gives
-the same image wherever and whenever it runs.
+``distributed.Client``), with a progress bar (the runner, :func:`protocols.runner.run_tasks`,
+is shared with production batches, :mod:`protocols.batch`), and writes ``trials.csv``
+(one row per trial and decoder, with the decoder's error message when it raised),
+``summary.csv`` (success rate with Wilson 95 % intervals per factor level and decoder),
+one plot per factor with more than one level (``plots/FACTOR.png``: a line a decoder
+with its interval, the decoders set side by side), ``study.json`` (the protocol as run:
+its text and every setting, with content hashes of the mesh or photos; the software and
+decoder versions, the machine, the times) and ``report.html`` (the same record below the
+rates). Every output is written atomically, and none replaces an input (protocol,
+manifest, mesh, photo). A folder resumes only the protocol its study.json records: all
+but :data:`RESUMABLE_CHANGES` must be the same. Each trial's seed follows from the
+study seed and the trial's conditions, so a trial gives the same image wherever and
+whenever it runs.
 
 Examples
 --------
@@ -57,7 +71,7 @@ import math
 import re
 import time
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -86,8 +100,16 @@ __all__ = [
     "Protocol",
     "TrialSpec",
     "StudyResult",
+    "RESERVED_COLUMNS",
+    "RESUMABLE_CHANGES",
+    "MAX_TRIALS",
+    "MAX_IMAGE_PX",
     "load_protocol",
     "parse_protocol",
+    "protocol_file",
+    "protocol_record",
+    "shipped_protocols",
+    "with_trials",
     "trial_specs",
     "run_trial",
     "render_trial_image",
@@ -388,6 +410,21 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
                         design=design, source=src, factors=factors, path=path, text=text)
     _check_size(protocol)
     return protocol
+
+
+def with_trials(protocol: Protocol, trials: int) -> Protocol:
+    """The protocol with another number of trials per cell (a rendered study), checked.
+
+    Raises
+    ------
+    InputError
+        ``trials`` not an integer >= 1, a photo study (one trial a manifest row), or too many trials.
+    """
+    if protocol.source["kind"] == "photos":
+        raise InputError("a photo study has one trial per manifest row; leave out trials")
+    changed = replace(protocol, trials=check_positive_int(trials, "trials"))
+    _check_size(changed)
+    return changed
 
 
 def _n_cells(protocol: Protocol) -> int:
@@ -1030,7 +1067,11 @@ def _made_with_html(record: Mapping) -> list[str]:
     lines.append(f"</table><p>Trials ran on {esc(where)}.</p>")
     protocol = record["protocol"]
     if protocol["text"] is not None:
-        lines.append(f"<h3>Protocol as run ({esc(protocol['path'] or '')})</h3><pre>{esc(protocol['text'])}</pre>")
+        lines.append(f"<h3>Protocol as run ({esc(protocol['path'] or '')})</h3>")
+        in_file = tomllib.loads(protocol["text"]).get("study", {}).get("trials", 1)
+        if in_file != protocol["trials"]:
+            lines.append(f"<p>Run with {protocol['trials']} trial(s) a cell instead of the file's {esc(str(in_file))}.</p>")
+        lines.append(f"<pre>{esc(protocol['text'])}</pre>")
     else:
         shown = {k: v for k, v in protocol.items() if k not in ("path", "text")}
         lines.append(f"<h3>Protocol as run</h3><pre>{esc(json.dumps(shown, indent=2))}</pre>")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import html
 import json
 import time
 from pathlib import Path
@@ -99,7 +100,7 @@ def test_resume_refuses_trials_of_another_protocol(tmp_path):
     before = (out / "trials.csv").read_bytes()
     reseeded = parse_protocol({"study": {"trials": 1, "seed": 4, "decoders": ["zbar"]}, "source": TINY_SOURCE,
                                "factors": {"tilt_deg": [0]}})
-    with pytest.raises(InputError, match="seed [0-9]+, decoder 'zbar'.*another protocol"):
+    with pytest.raises(InputError, match="trials of another protocol .*seed 3 -> 4"):
         run_study(reseeded, out, workers=1, progress=False)
     with pytest.raises(InputError, match="decoder 'zbar'.*another protocol"):
         run_study(_protocol({"tilt_deg": [0]}, validator=False, decoders=["opencv"]), out, workers=1, progress=False)
@@ -150,18 +151,18 @@ def test_dask_local_cluster_gives_the_same_trials(tmp_path):
 
 
 def test_unreachable_dask_scheduler_is_a_clear_error(tmp_path, monkeypatch):
-    import protocols.study as study
+    import protocols.runner as runner
 
-    monkeypatch.setattr(study, "DASK_CONNECT_TIMEOUT_S", 1)
+    monkeypatch.setattr(runner, "DASK_CONNECT_TIMEOUT_S", 1)
     protocol = _protocol({"tilt_deg": [0]}, validator=False, decoders=["zbar"])
     with pytest.raises(InputError, match="cannot reach the Dask scheduler"):
         run_study(protocol, tmp_path / "out", dask_address="tcp://127.0.0.1:9", progress=False)
 
 
 def test_cli_unreachable_dask_scheduler_is_one_line_on_stderr(tmp_path, monkeypatch, capsys):
-    import protocols.study as study
+    import protocols.runner as runner
 
-    monkeypatch.setattr(study, "DASK_CONNECT_TIMEOUT_S", 1)
+    monkeypatch.setattr(runner, "DASK_CONNECT_TIMEOUT_S", 1)
     toml = tmp_path / "tiny.toml"
     toml.write_text('[study]\ndecoders = ["zbar"]\n[source]\nkind = "render"\n[source.plate]\npayload = "HI"\n'
                     '[factors]\ntilt_deg = [0]\n')
@@ -340,13 +341,16 @@ def test_study_of_a_mesh_file(tmp_path):
     assert not (tmp_path / "junk-out" / "trials.csv").exists(), "a mesh that cannot load stops the study before any trial"
 
 
-def test_plot_names_of_manifest_columns_stay_in_plots():
-    from protocols.study import _plot_name
+def test_plot_names_of_manifest_columns_stay_in_plots_one_file_each():
+    from protocols.study import _plot_names
 
-    assert _plot_name("tilt_deg") == "plots/tilt_deg.png"
-    for column in ("light/dir", "../../escape", "a b"):
-        name = _plot_name(column)
+    columns = ["tilt_deg", "light/dir", "../../escape", "a b", "a_b", "A_B", "a?b"]
+    names = _plot_names(columns)
+    assert names["tilt_deg"] == "plots/tilt_deg.png" and names["a_b"] == "plots/a_b.png"
+    for name in names.values():
         assert Path(name).parent == Path("plots") and Path(name).suffix == ".png", name
+    # before: 'a b' and 'a_b' shared plots/a_b.png, the second plot replacing the first
+    assert len({n.lower() for n in names.values()}) == len(columns), names
 
 
 def test_module_size_factor_keeps_the_camera():
@@ -357,3 +361,275 @@ def test_module_size_factor_keeps_the_camera():
         image, expected = render_trial_image(spec)
         sizes[spec.levels["module_mm"]] = image.shape
     assert sizes[1.2][0] == pytest.approx(2 * sizes[0.6][0], abs=1)
+
+
+# ----------------------------------------------------------------------------- issue 10: resume, inputs, bounds
+TINY_TOML = ('[study]\nname = "cli"\ndecoders = ["zbar"]\n\n[source]\nkind = "render"\nengine = "ao"\nn_rays = 8\n'
+             'supersample = 1\n[source.plate]\npayload = "HI"\ndepth_mm = 3.0\n\n[factors]\ntilt_deg = [0]\n')
+
+
+def _cli(args, capsys):
+    """Exit code and stderr of one ``shadowqr`` run (stdout dropped)."""
+    code = main(args)
+    return code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ('payload = "HI"', 'payload = "HO"', "source.plate.payload 'HI' -> 'HO'"),
+    ("depth_mm = 3.0", "depth_mm = 0.5", "source.plate.depth_mm 3.0 -> 0.5"),
+    ('engine = "ao"', 'engine = "path"', "source.engine 'ao' -> 'path'"),
+])
+def test_cli_resume_refuses_a_folder_of_another_protocol(tmp_path, capsys, old, new, words):
+    # before: payload, depth or engine changed, the old trials were reused (0 run, exit 0)
+    toml = tmp_path / "p.toml"
+    toml.write_text(TINY_TOML)
+    out = tmp_path / "out"
+    assert main(["study", str(toml), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    before = (out / "trials.csv").read_bytes()
+    toml.write_text(TINY_TOML.replace(old, new))
+    code, err = _cli(["study", str(toml), "--out", str(out), "--workers", "1", "--no-progress"], capsys)
+    assert code == 2 and "trials of another protocol" in err and words in err and err.count("\n") == 1, err
+    assert (out / "trials.csv").read_bytes() == before
+
+
+def test_cli_resume_with_more_trials_runs_only_the_new_ones(tmp_path, capsys):
+    toml = tmp_path / "p.toml"
+    toml.write_text(TINY_TOML)
+    out = tmp_path / "out"
+    args = ["study", str(toml), "--out", str(out), "--workers", "1", "--no-progress", "--json"]
+    assert main(args) == 0
+    capsys.readouterr()
+    assert main([*args, "--trials", "3"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary["trials"], summary["run"], summary["skipped"]) == (3, 2, 1)
+
+
+@pytest.mark.parametrize("content, words", [
+    (bytes(range(256)) * 8, "is not a trials.csv a study wrote"),
+    (b"trial_id,cell\nx,y,z\n", "do not match its header"),
+])
+def test_cli_a_trials_csv_this_tool_did_not_write(tmp_path, capsys, content, words):
+    # before: a binary trials.csv in the folder was a UnicodeDecodeError traceback
+    toml = tmp_path / "p.toml"
+    toml.write_text(TINY_TOML)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "trials.csv").write_bytes(content)
+    code, err = _cli(["study", str(toml), "--out", str(out), "--workers", "1", "--no-progress"], capsys)
+    assert code == 2 and words in err and err.count("\n") == 1, err
+    assert (out / "trials.csv").read_bytes() == content
+
+
+def test_trials_csv_without_its_study_json_is_not_resumed(tmp_path):
+    out = tmp_path / "out"
+    protocol = _protocol({"tilt_deg": [0]}, validator=False, decoders=["zbar"])
+    run_study(protocol, out, workers=1, progress=False)
+    (out / "study.json").unlink()
+    with pytest.raises(InputError, match="no study.json"):
+        run_study(protocol, out, workers=1, progress=False)
+
+
+def _manifest_study(tmp_path, header, rows, encoding="utf-8"):
+    """A photo study over the shared photos 01.png and 10.png: its protocol file."""
+    folder = _photo_folder(tmp_path)
+    texts = {n: (SHARED / "photos" / "zxing-qrcode-3" / n).with_suffix(".txt").read_text(encoding="utf-8")
+             for n in ("01.png", "10.png")}
+    lines = [header] + [row.format(**{f"t{n[:2]}": texts[n].replace('"', '""') for n in texts}) for row in rows]
+    (folder / "m.csv").write_bytes(("\n".join(lines) + "\n").encode(encoding))
+    toml = folder / "p.toml"
+    toml.write_text('[study]\ndecoders = ["zbar"]\n[source]\nkind = "photos"\nfolder = "."\nmanifest = "m.csv"\n')
+    return toml
+
+
+def test_cli_photo_manifest_with_a_byte_order_mark_is_read(tmp_path, capsys):
+    # before: Excel's CSV UTF-8 (a BOM) was refused, "needs a 'file' column, got ['\ufefffile', ...]"
+    toml = _manifest_study(tmp_path, "file,expected,angle", ['01.png,"{t01}",0', '10.png,"{t10}",30'],
+                           encoding="utf-8-sig")
+    code, err = _cli(["study", str(toml), "--out", str(tmp_path / "out"), "--workers", "1", "--no-progress"], capsys)
+    assert code == 0, err
+    assert load_protocol(toml).factors == {"angle": ("0", "30")}
+
+
+def test_cli_photo_manifest_that_is_not_utf8(tmp_path, capsys):
+    # before: a UnicodeDecodeError traceback
+    toml = _manifest_study(tmp_path, "file,expected,place", ['01.png,"{t01}",café', '10.png,"{t10}",x'],
+                           encoding="latin-1")
+    code, err = _cli(["study", str(toml), "--out", str(tmp_path / "out")], capsys)
+    assert code == 2 and "is not UTF-8 text" in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize("column", ["decoder", "read", "correct", "all", "Seed", "error"])
+def test_manifest_columns_named_like_the_studys_own_are_refused(tmp_path, column):
+    # before: a 'correct' column wrote two 'correct' columns into trials.csv, and the
+    # summary counted the manifest's values
+    toml = _manifest_study(tmp_path, f"file,expected,{column}", ['01.png,"{t01}",no', '10.png,"{t10}",yes'])
+    with pytest.raises(InputError, match=f"condition column\\(s\\) '{column}'.*rename"):
+        load_protocol(toml)
+
+
+@pytest.mark.parametrize("header, words", [("file,expected,a,a", "more than once"), ("file,expected,", "without a name")])
+def test_manifest_columns_must_be_named_once(tmp_path, header, words):
+    toml = _manifest_study(tmp_path, header, ['01.png,"{t01}",1,2', '10.png,"{t10}",1,2'])
+    with pytest.raises(InputError, match=words):
+        load_protocol(toml)
+
+
+def test_cli_out_in_the_photo_folder_never_replaces_a_photo(tmp_path, capsys):
+    # before: a photo at plots/angle.png was overwritten by the angle plot (exit 0)
+    toml = _manifest_study(tmp_path, "file,expected,angle", ['plots/angle.png,"{t01}",0', '10.png,"{t10}",30'])
+    folder = toml.parent
+    (folder / "plots").mkdir()
+    (folder / "01.png").rename(folder / "plots" / "angle.png")
+    before = (folder / "plots" / "angle.png").read_bytes()
+    code, err = _cli(["study", str(toml), "--out", str(folder), "--workers", "1", "--no-progress"], capsys)
+    assert code == 2 and "angle.png is an input file" in err and err.count("\n") == 1, err
+    assert (folder / "plots" / "angle.png").read_bytes() == before
+    assert not (folder / "trials.csv").exists()
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"factors": {"px_per_module": [1e6]}}, "more than 4096"),
+    ({"factors": {"px_per_module": [0.01]}}, "fewer than 1"),
+    ({"factors": {"module_mm": [1e-9]}}, r"module_mm levels must lie in \[0.1, 100\] mm"),
+    ({"factors": {"module_mm": [1000.0]}}, "module_mm levels must lie"),
+    ({"factors": {"depth_mm": [1e-9]}}, "depth_mm levels must lie"),
+    ({"study": {"trials": 10**9}}, "holds 1000000000 trials, more than 100000"),
+    ({"factors": {f: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7] for f in ("ambient", "noise_sigma", "blur_sigma_px",
+                                                                     "light_azimuth_deg", "light_irradiance", "tilt_deg")}},
+     "holds 262144 trials"),
+])
+def test_sizes_out_of_bounds_are_refused_before_any_trial(change, words):
+    # before: px_per_module = [1e6] was a MemoryError traceback, huge trials a runaway, and
+    # module_mm = [1e-9] "normals[0] is a zero vector"
+    data = {"study": {"decoders": ["zbar"]}, "source": TINY_SOURCE, "factors": {"tilt_deg": [0]}}
+    data.update(change)
+    with pytest.raises(InputError, match=words):
+        parse_protocol(data)
+
+
+def test_cli_huge_px_per_module_is_one_line(tmp_path, capsys):
+    toml = tmp_path / "p.toml"
+    toml.write_text(TINY_TOML.replace("tilt_deg = [0]", "px_per_module = [1e6]"))
+    code, err = _cli(["study", str(toml), "--out", str(tmp_path / "out")], capsys)
+    assert code == 2 and "more than 4096" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "out").exists()
+
+
+# ----------------------------------------------------------------------------- Dask address that is no scheduler
+#: Seconds the Dask check may wait in these tests, and the most a refusal may take.
+DASK_TEST_TIMEOUT_S = 1.0
+DASK_REFUSAL_LIMIT_S = 15.0
+
+
+@pytest.fixture(params=["silent", "garbage"])
+def not_a_scheduler(request):
+    """A loopback TCP service that is not Dask: one that accepts and stays silent (as an HTTP
+    server waiting for a request does), or one that answers garbage. Yields its address."""
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    server.settimeout(0.2)
+    stop, accepted = threading.Event(), []
+
+    def serve():
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                continue
+            accepted.append(conn)
+            if request.param == "garbage":
+                conn.sendall(b"HTTP/1.1 400 Bad Request\r\n\r\n" + bytes(range(256)) * 4)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    yield f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    stop.set()
+    thread.join(2)
+    for conn in accepted:
+        conn.close()
+    server.close()
+
+
+def test_cli_study_and_batch_refuse_a_service_that_is_not_dask(tmp_path, capsys, monkeypatch, not_a_scheduler):
+    # before: a MemoryError traceback (garbage) or a hang past 100 s (silence)
+    import protocols.runner as runner
+    import trimesh
+
+    from carve.placement import placement_for, write_placement
+
+    monkeypatch.setattr(runner, "DASK_CONNECT_TIMEOUT_S", DASK_TEST_TIMEOUT_S)
+    toml = tmp_path / "p.toml"
+    toml.write_text(TINY_TOML)
+    plate = trimesh.creation.box((40.0, 40.0, 8.0))
+    plate.apply_translation((0.0, 0.0, -4.0))
+    plate.export(tmp_path / "plate.stl")
+    write_placement(placement_for(plate, (0.0, 0.0, 0.0), direction=(0.0, 0.0, -1.0), module_size=1.2, samples=3),
+                    tmp_path / "placement.json")
+    (tmp_path / "payloads.csv").write_text("payload\nA\n", encoding="utf-8")
+    for args in (["study", str(toml), "--out", str(tmp_path / "study")],
+                 ["batch", str(tmp_path / "payloads.csv"), "--mesh", str(tmp_path / "plate.stl"), "--placement",
+                  str(tmp_path / "placement.json"), "--out", str(tmp_path / "batch"), "--engine", "ao"]):
+        t0 = time.perf_counter()
+        code, err = _cli([*args, "--dask", not_a_scheduler, "--no-progress"], capsys)
+        seconds = time.perf_counter() - t0
+        assert code == 2 and "Dask scheduler" in err and err.count("\n") == 1, err
+        assert "Traceback" not in err and seconds < DASK_REFUSAL_LIMIT_S, (seconds, err)
+
+
+# ----------------------------------------------------------------------------- issue 15: records, quick study
+def test_cli_shipped_protocol_by_name_from_anywhere_records_how_it_was_made(tmp_path, capsys, monkeypatch):
+    # before: `shadowqr study paper_fig11.toml` outside the repo: "does not exist"
+    monkeypatch.chdir(tmp_path)
+    code = main(["study", "quick.toml", "--out", "out", "--trials", "1", "--workers", "1", "--no-progress", "--json"])
+    assert code == 0, capsys.readouterr().err
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["trials"] == 6 and summary["run"] == 6
+    record = json.loads((tmp_path / "out" / "study.json").read_text(encoding="utf-8"))
+    assert record["schema_version"] >= 2 and record["complete"] is True
+    shipped = (STUDIES / "quick.toml").read_text(encoding="utf-8")
+    assert record["protocol"]["text"] == shipped and record["protocol"]["trials"] == 1
+    for name in ("shadowqr", "mitsuba", "embreex", "zxing-cpp", "pyzbar", "numpy"):
+        assert record["software"][name], name
+    assert set(record["decoders"]) == {"zxing-cpp", "zbar", "opencv", "opencv-aruco", "wechat"}
+    assert record["decoders"]["zbar"].startswith("libzbar ") and record["decoders"]["opencv"].startswith("OpenCV ")
+    assert record["machine"]["cpu_count"] >= 1 and record["started_utc"] <= record["finished_utc"]
+    report = (tmp_path / "out" / "report.html").read_text(encoding="utf-8")
+    assert "How this study was made" in report and "mitsuba" in report and html.escape('name = "quick"') in report
+    assert "Run with 1 trial(s) a cell instead of the file's 3" in report
+    assert summary["rates"][0]["decoder"] == "zxing-cpp"
+
+
+def test_shipped_quick_protocol_is_small():
+    protocol = load_protocol(STUDIES / "quick.toml")
+    assert protocol.source["engine"] == "ao" and len(trial_specs(protocol)) <= 24
+    with pytest.raises(InputError, match="does not exist.*quick.toml"):
+        load_protocol("no-such-study.toml")
+
+
+def test_trials_csv_keeps_a_decoders_error_message(tmp_path, monkeypatch):
+    # a decoder that raises on an image is a miss with its message, not a silent miss
+    from carve.decoders import DECODERS
+
+    def broken(self, backend, image):
+        raise RuntimeError("zbar_scan_image failed on purpose")
+
+    monkeypatch.setattr(type(DECODERS["zbar"]), "_read", broken)
+    protocol = _protocol({"tilt_deg": [0]}, validator=True, decoders=["zbar", "opencv"])
+    result = run_study(protocol, tmp_path / "out", workers=1, progress=False)
+    rows = {r["decoder"]: r for r in _rows(result.trials_csv)}
+    assert rows["zbar"]["read"] == "False" and rows["zbar"]["error"] == "RuntimeError: zbar_scan_image failed on purpose"
+    assert rows["opencv"]["error"] == ""
+
+
+def test_plot_sets_the_decoders_side_by_side():
+    from protocols.study import DODGE_SHARE, _dodge
+
+    positions = [0.0, 30.0, 60.0]
+    shifts = [_dodge(positions, i, 4) for i in range(4)]
+    assert shifts == sorted(shifts) and len(set(shifts)) == 4
+    assert shifts[-1] - shifts[0] == pytest.approx(DODGE_SHARE * 30.0) and sum(shifts) == pytest.approx(0.0)
+    assert _dodge(positions, 0, 1) == 0.0
