@@ -426,7 +426,7 @@ def run_batch(
     from calib.profile import resolve_profile
     from carve.carving import check_closed
     from carve.targets import get_target
-    from protocols.runner import run_tasks
+    from protocols.runner import check_dask_scheduler, run_tasks
 
     start = time.perf_counter()
     # what every row shares is checked here, once: a bad mesh, placement or profile is the
@@ -437,6 +437,8 @@ def run_batch(
     get_target(settings.target)
     for row_id, _ in payloads:
         check_row_id(row_id)  # a row folder never lands outside --out, nor on its root
+    if dask_address is not None:
+        check_dask_scheduler(dask_address)  # before anything is written
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} is a file; give a folder")

@@ -85,7 +85,7 @@ except ModuleNotFoundError:  # Python 3.10: tomli is the same parser
     import tomli as tomllib
 
 from carve.files import atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input
-from protocols.runner import run_tasks
+from protocols.runner import check_dask_scheduler, run_tasks
 from sim.errors import InputError
 from sim.validation import as_vector, check_positive_int, validate_method
 
@@ -1202,8 +1202,12 @@ def run_study(
                 "started_utc": started_utc, "finished_utc": utc_now() if complete else None, "runner": runner,
                 **made_with, "protocol": record}
 
-    # the record of what this folder holds comes first: an interrupted run is resumed against it
-    atomic_write_json(out / "study.json", study_record(False, time.perf_counter() - start))
+    if dask_address is not None and todo:
+        check_dask_scheduler(dask_address)  # before anything is written
+    if not trials_path.is_file():
+        # a new study's record comes first: an interrupted run is resumed against it (a resumed
+        # folder's study.json already records this protocol, and stays until the new one is complete)
+        atomic_write_json(out / "study.json", study_record(False, time.perf_counter() - start))
     last_write = time.perf_counter()
 
     def checkpoint(force: bool = False) -> None:

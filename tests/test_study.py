@@ -578,6 +578,7 @@ def test_cli_study_and_batch_refuse_a_service_that_is_not_dask(tmp_path, capsys,
         seconds = time.perf_counter() - t0
         assert code == 2 and "Dask scheduler" in err and err.count("\n") == 1, err
         assert "Traceback" not in err and seconds < DASK_REFUSAL_LIMIT_S, (seconds, err)
+    assert not (tmp_path / "study").exists() and not (tmp_path / "batch").exists(), "refused: nothing is written"
 
 
 # ----------------------------------------------------------------------------- issue 15: records, quick study
