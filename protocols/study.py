@@ -487,8 +487,9 @@ def _read_manifest(manifest: Path, folder: Path, expected: str | None) -> list[d
     from protocols.validate import check_image_file
 
     for r in rows:
-        if None in r:
-            raise InputError(f"manifest {manifest}: the row of {r['file']!r} has more fields than the header")
+        if None in r or None in r.values():
+            raise InputError(f"manifest {manifest}: the row of {r.get('file')!r} has {'more' if None in r else 'fewer'} "
+                             "fields than the header; give every row one value a column")
         check_image_file(folder / r["file"])  # an unreadable photo is found now, not mid-study
         if expected is not None and not r.get("expected"):
             r["expected"] = expected
@@ -846,7 +847,7 @@ def _resume_key(record: Mapping) -> dict:
 
 
 def _differences(before: Any, now: Any, where: str = "") -> list[str]:
-    """Where two JSON-like values differ, as 'key: old -> new' lines (nested keys joined by dots)."""
+    """Where two JSON-like values differ, as 'key old -> new' lines (nested keys joined by dots)."""
     if isinstance(before, dict) and isinstance(now, dict):
         out = []
         for k in dict.fromkeys([*before, *now]):
@@ -869,6 +870,9 @@ def _check_same_protocol(out: Path, record: Mapping) -> None:
     study_json = out / "study.json"
     try:
         stored = json.loads(study_json.read_text(encoding="utf-8"))["protocol"]
+        if isinstance(stored, str) or stored is None:
+            raise InputError(f"{study_json} names its protocol only by path (an older shadowqr wrote it), so its "
+                             "trials cannot be matched to this protocol; use another --out folder")
         if not isinstance(stored, dict):
             raise TypeError("protocol is not a table")
     except FileNotFoundError:

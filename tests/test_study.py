@@ -420,10 +420,13 @@ def test_cli_a_trials_csv_this_tool_did_not_write(tmp_path, capsys, content, wor
     assert (out / "trials.csv").read_bytes() == content
 
 
-def test_trials_csv_without_its_study_json_is_not_resumed(tmp_path):
+def test_trials_csv_without_its_protocol_record_is_not_resumed(tmp_path):
     out = tmp_path / "out"
     protocol = _protocol({"tilt_deg": [0]}, validator=False, decoders=["zbar"])
     run_study(protocol, out, workers=1, progress=False)
+    (out / "study.json").write_text(json.dumps({"name": "tiny", "protocol": "/old/tiny.toml"}))
+    with pytest.raises(InputError, match="names its protocol only by path"):
+        run_study(protocol, out, workers=1, progress=False)
     (out / "study.json").unlink()
     with pytest.raises(InputError, match="no study.json"):
         run_study(protocol, out, workers=1, progress=False)
