@@ -637,3 +637,11 @@ def test_plot_sets_the_decoders_side_by_side():
     assert shifts == sorted(shifts) and len(set(shifts)) == 4
     assert shifts[-1] - shifts[0] == pytest.approx(DODGE_SHARE * 30.0) and sum(shifts) == pytest.approx(0.0)
     assert _dodge(positions, 0, 1) == 0.0
+
+
+@pytest.mark.parametrize("rows, words", [(['01.png,"{t01}"', '10.png,"{t10}",1'], "fewer fields"),
+                                         (['01.png,"{t01}",1,2', '10.png,"{t10}",1'], "more fields")])
+def test_manifest_rows_must_match_the_header(tmp_path, rows, words):
+    toml = _manifest_study(tmp_path, "file,expected,angle", rows)
+    with pytest.raises(InputError, match=words):
+        load_protocol(toml)
