@@ -37,6 +37,7 @@ from carve.depth import (
     shallowest_uniform_depths,
     uniform_depths,
 )
+from carve.mesh import check_closed
 from carve.modules import DEFAULT_RESERVE, ModuleResult, NeighbourhoodModel, optimize
 from carve.placement import Placement
 from carve.pockets import grid_corner_depths
@@ -50,7 +51,7 @@ from carve.surface import (
 )
 from carve.targets import DEFAULT_TARGET, Target, get_target
 from sim.camera import Camera
-from sim.errors import InputError, MeshError
+from sim.errors import InputError
 from sim.material import DEFAULT_MATERIAL, Material, get_material
 from sim.validation import check_mesh
 
@@ -231,29 +232,6 @@ class CarveResult:
         if len(out) == (1 if len(fails) else 0) and not n_max:
             out.append("more iterations of the depth loop, or larger modules, may help")
         return tuple(out)
-
-
-def check_closed(mesh: trimesh.Trimesh) -> None:
-    """Refuse a mesh that is not a closed volume, offering the repair.
-
-    Raises
-    ------
-    MeshError
-        Not watertight, inconsistently wound, or enclosing no positive volume.
-    """
-    check_mesh(mesh)
-    repair = (
-        "repair it first: merge vertices (mesh.merge_vertices()), fill holes "
-        "(trimesh.repair.fill_holes), fix winding (trimesh.repair.fix_winding, fix_normals), "
-        "or in a mesh tool (e.g. Meshmixer, PrusaSlicer's repair)"
-    )
-    if not mesh.is_watertight:
-        open_edges = len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1))
-        raise MeshError(f"the mesh is not a closed volume ({open_edges} open edges), so pockets cannot be cut: {repair}")
-    if not mesh.is_winding_consistent:
-        raise MeshError(f"the mesh's faces are not consistently wound: {repair}")
-    if not mesh.volume > 0:
-        raise MeshError(f"the mesh's normals point inward (volume {mesh.volume:.3g} mm^3): {repair}")
 
 
 def carve(

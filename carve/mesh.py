@@ -1,7 +1,13 @@
-"""Mesh loading and the trimesh <-> manifold3d bridge.
+"""Mesh loading, the checks a mesh to carve must pass, and the trimesh <-> manifold3d bridge.
 
 Files are read here and nowhere else in ``carve`` (the numerical core works on
 meshes in memory). Units are millimetres; ``scale`` converts a file's own units.
+
+:func:`load_mesh` refuses what cannot be a part (a file that is not of its type, a NaN
+or infinite coordinate) and repairs, with a note, the two faults CAD exports often
+have and that have one right repair: exact duplicate faces (dropped) and a closed mesh
+wound inward (inverted). The notes are kept with the mesh (:func:`mesh_repairs`) for the
+report. :func:`check_closed` names what keeps a mesh in memory from being a closed volume.
 """
 
 from __future__ import annotations
@@ -12,14 +18,36 @@ import numpy as np
 import trimesh
 
 from sim.errors import MeshError
+from sim.validation import check_mesh
 
-__all__ = ["MESH_SUFFIXES", "load_mesh", "manifold_or_none", "to_manifold", "from_manifold"]
+__all__ = [
+    "MESH_SUFFIXES",
+    "REPAIRS_KEY",
+    "load_mesh",
+    "mesh_repairs",
+    "check_closed",
+    "duplicate_faces",
+    "manifold_or_none",
+    "to_manifold",
+    "from_manifold",
+]
 
 #: File types accepted by :func:`load_mesh`.
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".3mf", ".glb", ".gltf")
+#: Key of ``mesh.metadata`` under which :func:`load_mesh` keeps its repair notes.
+REPAIRS_KEY = "shadowqr_repairs"
+
+# a binary STL: 80-byte header, uint32 triangle count, 50 bytes a triangle
+_STL_HEADER, _STL_TRIANGLE = 84, 50
+# what the message offers for a mesh that is not a closed volume
+_REPAIR = (
+    "repair it first: merge vertices (mesh.merge_vertices()), fill holes "
+    "(trimesh.repair.fill_holes), fix winding (trimesh.repair.fix_winding, fix_normals), "
+    "or in a mesh tool (e.g. Meshmixer, PrusaSlicer's repair)"
+)
 
 
-def load_mesh(path: str | Path, *, scale: float = 1.0, merge: bool = True) -> trimesh.Trimesh:
+def load_mesh(path: str | Path, *, scale: float = 1.0, merge: bool = True, repair: bool = True) -> trimesh.Trimesh:
     """Load one triangle mesh from a file, in millimetres.
 
     Parameters
@@ -29,33 +57,154 @@ def load_mesh(path: str | Path, *, scale: float = 1.0, merge: bool = True) -> tr
         Factor from the file's units to millimetres (e.g. 1000 for metres).
     merge : bool
         Merge vertices by position (OBJ files split them at UV seams).
+    repair : bool
+        Drop exact duplicate faces, and invert a closed mesh whose faces are wound inward
+        (negative volume), each with a note in :func:`mesh_repairs`.
+
+    Returns
+    -------
+    trimesh.Trimesh, mm
+        ``mesh_repairs(mesh)`` says what was repaired (empty when nothing was).
 
     Raises
     ------
     MeshError
-        The file is missing, of an unknown type, unreadable, or holds no triangles.
+        The file is missing, of an unknown type, not a valid file of its type, holds no
+        triangles, or has a NaN or infinite coordinate.
     """
     path = Path(path)
     if not path.is_file():
         raise MeshError(f"mesh file {str(path)!r} not found; give the path to an existing mesh")
-    if path.suffix.lower() not in MESH_SUFFIXES:
+    suffix = path.suffix.lower()
+    if suffix not in MESH_SUFFIXES:
         raise MeshError(
             f"{path.name}: unknown mesh type {path.suffix!r}; use one of {', '.join(MESH_SUFFIXES)}"
         )
     if not (np.isfinite(scale) and scale > 0):
         raise MeshError(f"scale must be a positive number, got {scale!r}")
+    if suffix == ".stl":
+        _check_stl(path)
     try:
-        loaded = trimesh.load(path, force="mesh", process=merge)
+        # unprocessed: trimesh's processing drops NaN vertices silently, and they must be named
+        # (its face normals of them would warn on the terminal)
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            loaded = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for broken files
-        raise MeshError(f"{path.name}: cannot read the mesh ({exc}); check that the file is a valid mesh") from exc
+        raise MeshError(f"{path.name}: not a valid {suffix[1:].upper()} file ({_why(exc)}); "
+                        "check the file, or export the mesh again") from exc
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise MeshError(f"{path.name}: the file holds no triangles")
+    _check_finite(loaded, path.name)
     if merge:
         # by position: OBJ files split vertices at UV and normal seams
         loaded.merge_vertices(merge_tex=True, merge_norm=True)
     if scale != 1.0:
         loaded.apply_scale(scale)
+    loaded.metadata[REPAIRS_KEY] = _repair(loaded) if repair else ()
     return loaded
+
+
+def mesh_repairs(mesh: trimesh.Trimesh) -> tuple[str, ...]:
+    """What :func:`load_mesh` repaired on ``mesh``, one sentence each (empty: nothing)."""
+    return tuple(mesh.metadata.get(REPAIRS_KEY, ()))
+
+
+def _why(exc: Exception) -> str:
+    """A reader's exception in words (a missing text-encoding guesser means: not text)."""
+    if isinstance(exc, ImportError):
+        if exc.name == "charset_normalizer":  # trimesh asks it only for bytes that are not UTF-8
+            return "its contents are neither the binary format nor text"
+        return f"reading it needs the Python package {exc.name!r}, which is not installed"
+    return str(exc) or type(exc).__name__
+
+
+def _check_stl(path: Path) -> None:
+    """Refuse a file that is neither binary STL (size matching its count) nor ASCII STL."""
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        head = f.read(_STL_HEADER)
+    count = int.from_bytes(head[80:84], "little") if len(head) == _STL_HEADER else None
+    if count is not None and size == _STL_HEADER + _STL_TRIANGLE * count:
+        return
+    if head.lstrip().lower().startswith(b"solid"):
+        return
+    declared = (f"its {size} bytes do not match the {count} triangles its header declares"
+                if count is not None else f"it has only {size} bytes")
+    raise MeshError(
+        f"{path.name}: not a valid STL file: not binary STL ({declared}) and not ASCII STL "
+        "(text starting with 'solid'); check the file, or export the mesh again"
+    )
+
+
+def _check_finite(mesh: trimesh.Trimesh, name: str) -> None:
+    """Refuse vertices with a NaN or infinite coordinate, naming how many and the first."""
+    bad = ~np.all(np.isfinite(np.asarray(mesh.vertices)), axis=1)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        faces = int(bad[np.asarray(mesh.faces)].any(axis=1).sum())
+        count = int(bad.sum())
+        raise MeshError(
+            f"{name}: {count} {'vertex has' if count == 1 else 'vertices have'} a NaN or infinite coordinate "
+            f"(first: vertex {first} = "
+            f"{tuple(float(c) for c in mesh.vertices[first])}, in {faces} triangles); fix or delete them in "
+            "a mesh tool and export the mesh again"
+        )
+
+
+def duplicate_faces(mesh: trimesh.Trimesh) -> np.ndarray:
+    """(m,) bool: faces whose three vertices an earlier face already has (in any order)."""
+    faces = np.sort(np.asarray(mesh.faces), axis=1)
+    first = np.zeros(len(faces), dtype=bool)
+    first[trimesh.grouping.unique_rows(faces)[0]] = True
+    return ~first
+
+
+def _repair(mesh: trimesh.Trimesh) -> tuple[str, ...]:
+    """Drop duplicate faces and invert an inward-wound closed mesh, in place; the notes."""
+    notes = []
+    dup = duplicate_faces(mesh)
+    if dup.any():
+        mesh.update_faces(~dup)
+        notes.append(f"dropped {int(dup.sum())} duplicated faces (the same three vertices as another face)")
+    if mesh.is_watertight and mesh.is_winding_consistent and mesh.volume < 0:
+        volume = float(mesh.volume)
+        mesh.invert()
+        notes.append(f"the faces were wound inward (normals into the part, volume {volume:.4g} mm^3): "
+                     "inverted them")
+    return tuple(notes)
+
+
+def check_closed(mesh: trimesh.Trimesh) -> None:
+    """Refuse a mesh that is not a closed volume, naming why and offering the repair.
+
+    Raises
+    ------
+    MeshError
+        A NaN or infinite coordinate, duplicated faces, open or non-manifold edges,
+        inconsistent winding, or no positive volume (normals pointing inward).
+    """
+    check_mesh(mesh)
+    if not np.all(np.isfinite(np.asarray(mesh.vertices))):
+        _check_finite(mesh, "the mesh")
+    if not mesh.is_watertight:
+        dup = int(duplicate_faces(mesh).sum())
+        if dup:
+            raise MeshError(
+                f"the mesh has {dup} duplicated faces (the same three vertices as another face), so it is not a "
+                "closed volume: drop them (carve.mesh.load_mesh does; in trimesh "
+                "mesh.update_faces(mesh.unique_faces())) or repair it in a mesh tool"
+            )
+        _, uses = np.unique(np.asarray(mesh.edges_sorted), axis=0, return_counts=True)
+        open_edges, shared = int((uses == 1).sum()), int((uses > 2).sum())
+        where = f"{open_edges} open edges" if open_edges else f"{shared} edges shared by more than two faces"
+        raise MeshError(f"the mesh is not a closed volume ({where}), so pockets cannot be cut: {_REPAIR}")
+    if not mesh.is_winding_consistent:
+        raise MeshError(f"the mesh's faces are not consistently wound: {_REPAIR}")
+    if not mesh.volume > 0:
+        raise MeshError(
+            f"the mesh's normals point inward (volume {mesh.volume:.3g} mm^3): invert it (carve.mesh.load_mesh "
+            f"does; in trimesh mesh.invert()), or {_REPAIR}"
+        )
 
 
 def manifold_or_none(vertices: np.ndarray, faces: np.ndarray):

@@ -30,6 +30,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from carve.mesh import check_closed
 from carve.placement import (
     _NORMAL_AGREEMENT_COS,
     DEFAULT_MODULE_SIZE,
@@ -54,7 +55,7 @@ from carve.surface import (
 )
 from sim.errors import PlacementError
 from sim.rays import engine_for
-from sim.validation import as_direction, check_mesh, check_positive_int, check_seed
+from sim.validation import as_direction, check_positive_int, check_seed
 
 __all__ = [
     "DEFAULT_CANDIDATES",
@@ -531,7 +532,7 @@ def find_region(
     Parameters
     ----------
     mesh : trimesh.Trimesh, mm
-        A closed mesh with outward normals.
+        A closed mesh with outward normals (:func:`carve.mesh.check_closed`).
     modules : int, >= 1
         Symbol side in modules (``17 + 4 * version``).
     module_size : float, mm, > 0
@@ -560,6 +561,8 @@ def find_region(
 
     Raises
     ------
+    MeshError
+        The mesh is not a closed volume with outward normals (the message says why).
     PlacementError
         No candidate region can be carved; the message says what refused most and what
         to change (a lower version, smaller modules, a point given with ``--at``). Also
@@ -580,7 +583,8 @@ def find_region(
     (1.0, True, 0.0)
     """
     t0 = time.perf_counter()
-    check_mesh(mesh)
+    # a mesh wound inward hides every candidate behind its own faces: name that, not the hiding
+    check_closed(mesh)
     if isinstance(modules, bool) or not isinstance(modules, (int, np.integer)) or modules < 1:
         raise PlacementError(f"modules must be an integer >= 1 (21 for QR Version 1), got {modules!r}")
     n_candidates = check_positive_int(n_candidates, "n_candidates")

@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     from carve.carving import carve, predicted_image
     from carve.export import export_mesh
     from carve.files import atomic_write_bytes, atomic_write_json, check_not_input
-    from carve.mesh import load_mesh
+    from carve.mesh import load_mesh, mesh_repairs
     from carve.placement import placement_for, write_placement
     from carve.decoders import decode_all
     from sim.color import to_uint8_srgb
@@ -139,6 +139,8 @@ def run(args: argparse.Namespace) -> int:
     t = time.perf_counter()
     mesh = load_mesh(args.mesh, scale=args.scale)
     load_s = time.perf_counter() - t
+    for note in mesh_repairs(mesh):
+        sys.stderr.write(f"shadowqr carve: note: {Path(args.mesh).name}: {note}\n")
 
     progress = None
     if not args.json and sys.stderr.isatty():
@@ -201,6 +203,7 @@ def run(args: argparse.Namespace) -> int:
                           sc_path=sc_path, rms_path=rms, timings=timings)
     if where is not None:
         report["placement_chosen"] = where
+    report["mesh_repairs"] = list(mesh_repairs(mesh))
     if views is not None:
         report["tilt_check"] = views
     atomic_write_json(out / "report.json", report)

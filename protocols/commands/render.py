@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from carve.files import atomic_write_bytes, check_not_input, png_bytes
-from carve.mesh import load_mesh
+from carve.mesh import load_mesh, mesh_repairs
 from protocols.commands.options import bounces_type, vector3
 from sim.camera import Camera
 from sim.errors import InputError
@@ -161,6 +161,8 @@ def run(args: argparse.Namespace) -> int:
         if value is not None and not (math.isfinite(value) and value > 0):
             raise InputError(f"--{name.replace('_', '-')} must be > 0 mm, got {value}")
     mesh = load_mesh(args.mesh, scale=args.scale)
+    for note in mesh_repairs(mesh):
+        sys.stderr.write(f"shadowqr render: note: {Path(args.mesh).name}: {note}\n")
     camera = default_camera(
         mesh.bounds, size=args.size, view_dir=args.view_dir, target=args.target, distance=args.distance,
         tilt_deg=args.tilt, azimuth_deg=args.azimuth, ortho_width=args.ortho_width, fov_deg=args.fov,
