@@ -31,6 +31,7 @@ from sim.validation import UNIT_TOLERANCE, as_direction, as_vector, check_mesh
 
 __all__ = [
     "DEFAULT_MODULE_SIZE",
+    "MODULE_SIZE_RANGE_MM",
     "DEFAULT_QUIET_ZONE",
     "DEFAULT_SAMPLES",
     "NORMAL_RADIUS_MODULES",
@@ -39,6 +40,7 @@ __all__ = [
     "PLACEMENT_FORMAT",
     "PLACEMENT_SCHEMA_VERSION",
     "Placement",
+    "check_module_size",
     "placement_for",
     "default_up",
     "closest_surface_point",
@@ -49,6 +51,10 @@ __all__ = [
 
 #: Module size (mm): the paper's 1.2 mm, three widths of a 0.4 mm nozzle.
 DEFAULT_MODULE_SIZE = 1.2
+#: Module sizes a code may have (mm, inclusive). Below 0.1 mm no printer forms a module
+#: (the paper's 0.6 mm ones already fail on a 0.4 mm nozzle) and the sample grid nears the
+#: float32 spacing rays are cast at; above 100 mm a Version 1 code is 2.9 m wide.
+MODULE_SIZE_RANGE_MM = (0.1, 100.0)
 #: Quiet zone around the symbol (modules), read as uncarved surface; ISO/IEC 18004 asks 4.
 DEFAULT_QUIET_ZONE = 4
 #: Samples per module along each side (the paper's 5 x 5).
@@ -89,6 +95,19 @@ def _unit(value, name: str) -> tuple[float, float, float]:
     return tuple(float(c) for c in as_direction(value, name, PlacementError))
 
 
+def check_module_size(size, name: str = "module_size") -> float:
+    """``size`` as a float in :data:`MODULE_SIZE_RANGE_MM`, or PlacementError naming ``name``.
+
+    The one check of a module size, wherever one enters (a placement, a plate, the CLI).
+    """
+    low, high = MODULE_SIZE_RANGE_MM
+    if isinstance(size, bool) or not isinstance(size, (int, float, np.floating, np.integer)) or not (
+        math.isfinite(size) and low <= size <= high
+    ):
+        raise PlacementError(f"{name} must be a number of mm from {low:g} to {high:g}, got {size!r}")
+    return float(size)
+
+
 def default_up(direction) -> np.ndarray:
     """The default up vector for a view along ``direction``: world +Z, or +Y near the Z axis.
 
@@ -119,7 +138,7 @@ class Placement:
         View direction ``d``: the camera looks along it, so it points into the surface.
     up : (3,) float, unit
         Image up ``v``, perpendicular to ``d`` (a given up vector is orthogonalised).
-    module_size : float, mm, > 0
+    module_size : float, mm, in MODULE_SIZE_RANGE_MM
         Side of one module in the grid plane (the surface stretches it where it tilts).
     quiet_zone : int, modules, >= 0
         Uncarved margin around the symbol.
@@ -152,11 +171,7 @@ class Placement:
             v = v / np.linalg.norm(v)
         else:
             v = up
-        size = self.module_size
-        if isinstance(size, bool) or not isinstance(size, (int, float, np.floating, np.integer)) or not (
-            math.isfinite(size) and size > 0
-        ):
-            raise PlacementError(f"module_size must be a positive number of mm, got {size!r}")
+        size = check_module_size(self.module_size)
         for name, value, low in (("quiet_zone", self.quiet_zone, 0), ("samples", self.samples, 1)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise PlacementError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -494,8 +509,7 @@ def placement_for(
             f"surface (at most {max_snap} mm); give a point on the surface, e.g. "
             f"{tuple(round(float(c), 3) for c in closest)}, or check the mesh's scale (--scale)"
         )
-    if not (isinstance(module_size, (int, float)) and math.isfinite(module_size) and module_size > 0):
-        raise PlacementError(f"module_size must be a positive number of mm, got {module_size!r}")
+    module_size = check_module_size(module_size)
     if direction is None:
         radius = NORMAL_RADIUS_MODULES * module_size if normal_radius is None else float(normal_radius)
         d = -surface_normal_near(mesh, closest, face, radius)

@@ -12,6 +12,7 @@ import numpy as np
 import trimesh
 
 from carve.mesh import from_manifold, manifold_or_none, to_manifold
+from carve.placement import check_module_size
 from sim.errors import InputError, MeshError
 
 __all__ = [
@@ -125,7 +126,7 @@ def module_pocket_plate(
     ----------
     depths : (h, w) float, mm
         Pocket depth per module; 0 leaves the module uncarved.
-    module_size : float, mm
+    module_size : float, mm, in :data:`carve.placement.MODULE_SIZE_RANGE_MM`
     quiet_zone : int, modules
     thickness : float, mm
         Plate thickness; default: the deepest pocket + 2 mm.
@@ -141,8 +142,7 @@ def module_pocket_plate(
         raise InputError(f"depths must be a non-empty (h, w) array, got shape {depths.shape}")
     if not np.all(np.isfinite(depths)) or np.any(depths < 0):
         raise InputError("depths must be finite and >= 0 mm")
-    if not module_size > 0:
-        raise InputError(f"module_size must be > 0 mm, got {module_size!r}")
+    module_size = check_module_size(module_size)
     if quiet_zone < 0:
         raise InputError(f"quiet_zone must be >= 0 modules, got {quiet_zone!r}")
     if thickness is None:

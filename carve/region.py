@@ -39,6 +39,7 @@ from carve.placement import (
     NORMAL_RADIUS_MODULES,
     UP_SWITCH_COS,
     Placement,
+    check_module_size,
     placement_for,
 )
 from carve.surface import (
@@ -535,7 +536,7 @@ def find_region(
         A closed mesh with outward normals (:func:`carve.mesh.check_closed`).
     modules : int, >= 1
         Symbol side in modules (``17 + 4 * version``).
-    module_size : float, mm, > 0
+    module_size : float, mm, in :data:`carve.placement.MODULE_SIZE_RANGE_MM`
     quiet_zone : int, modules, >= 0
     samples : int, >= 1
         Samples a module side of the returned placement and surface.
@@ -592,8 +593,7 @@ def find_region(
     rounds = int(refine_rounds)
     if rounds < 0:
         raise PlacementError(f"refine_rounds must be >= 0, got {refine_rounds!r}")
-    if not (isinstance(module_size, (int, float)) and math.isfinite(module_size) and module_size > 0):
-        raise PlacementError(f"module_size must be a positive number of mm, got {module_size!r}")
+    module_size = check_module_size(module_size)
     if not (np.isfinite(max_jump_modules) and max_jump_modules > 0):
         raise PlacementError(f"max_jump_modules must be > 0, got {max_jump_modules!r}")
     if not (np.isfinite(preferred_depth) and preferred_depth >= 0):

@@ -25,8 +25,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from protocols.commands.options import positive_mm, vector3
 from protocols.report import RENDER_SPP, build_report, final_render, tilt_check
 
@@ -114,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     from carve.export import export_mesh
     from carve.files import atomic_write_bytes, atomic_write_json, check_not_input
     from carve.mesh import load_mesh, mesh_repairs
-    from carve.placement import placement_for, write_placement
+    from carve.placement import check_module_size, placement_for, write_placement
     from carve.decoders import decode_all
     from sim.color import to_uint8_srgb
     from sim.errors import InputError
@@ -127,8 +125,7 @@ def run(args: argparse.Namespace) -> int:
     spp = check_positive_int(args.spp, "--spp")
     samples = check_positive_int(args.samples, "--samples")
     rays = None if args.rays is None else check_positive_int(args.rays, "--rays")
-    if not (np.isfinite(args.module_size) and args.module_size > 0):
-        raise InputError(f"--module-size must be > 0 mm, got {args.module_size}")
+    check_module_size(args.module_size, "--module-size")
     out = Path(args.out)
     inputs = [args.mesh]
     if out.exists() and not out.is_dir():
