@@ -62,6 +62,8 @@ __all__ = [
     "SCHEMA_VERSION",
     "BUILTIN_PROFILES",
     "CONVERGED",
+    "MAX_WHITE_GRAY",
+    "MAX_PRINTER_MM",
     "Printer",
     "PhotoRecord",
     "FitQuality",
@@ -89,6 +91,11 @@ BUILTIN_PROFILES: Mapping[str, str] = {
 }
 #: How a profile file writes ``bounces=None`` (TOML has no null).
 CONVERGED = "converged"
+#: Largest linear gray a response curve may give an open surface (E = 1): gray is reflected
+#: light relative to a perfect white.
+MAX_WHITE_GRAY = 1.0
+#: Largest nozzle and layer height (mm) a printer field may hold (pellet extruders reach 8).
+MAX_PRINTER_MM = 10.0
 
 _TOP_KEYS = {
     "schema_version", "name", "description", "created", "provenance", "printer", "material",
@@ -240,16 +247,21 @@ class _Fields:
             raise self.fail(key, "must be a string")
         return value
 
-    def number(self, key: str, *, positive: bool = False, optional: bool = False) -> float | None:
+    def number(self, key: str, *, positive: bool = False, minimum: float | None = None,
+               maximum: float | None = None, optional: bool = False) -> float | None:
         if key not in self.table:
             if optional:
                 return None
             raise self.fail(key, "is required (a number)")
         value = self.table[key]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if not _is_number(value):
             raise self.fail(key, "must be a finite number")
         if positive and value <= 0:
             raise self.fail(key, "must be > 0")
+        if minimum is not None and value < minimum:
+            raise self.fail(key, f"must be >= {minimum:g}")
+        if maximum is not None and value > maximum:
+            raise self.fail(key, f"must be <= {maximum:g}")
         return float(value)
 
     def integer(self, key: str, *, minimum: int = 0, optional: bool = False) -> int | None:
@@ -266,14 +278,27 @@ class _Fields:
         if key not in self.table:
             return None
         value = self.table[key]
-        ok = (
-            isinstance(value, list) and len(value) == 2
-            and all(not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in value)
-            and value[0] <= value[1]
-        )
+        ok = isinstance(value, list) and len(value) == 2 and all(_is_number(v) for v in value) \
+            and 0 <= value[0] <= value[1]
         if not ok:
-            raise self.fail(key, "must be [low, high] with low <= high")
+            raise self.fail(key, "must be [low, high] with 0 <= low <= high")
         return float(value[0]), float(value[1])
+
+
+def _is_number(value: Any) -> bool:
+    """A finite TOML number (int or float; a bool or a string "0.5" is not one)."""
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+
+
+def _check_params(f: _Fields, params: dict) -> None:
+    """Every response parameter a finite number, or a list of them (a spline's knots)."""
+    for key, value in params.items():
+        if isinstance(value, list):
+            if not all(_is_number(v) for v in value):
+                raise ProfileError(f"{f.source}: field 'response.params.{key}' must be a list of finite numbers, "
+                                   f"got {value!r}")
+        elif not _is_number(value):
+            raise ProfileError(f"{f.source}: field 'response.params.{key}' must be a finite number, got {value!r}")
 
 
 def _parse_bounces(f: _Fields) -> int | None:
@@ -295,10 +320,17 @@ def _parse_curve(table: Any, source: str) -> tuple[ResponseCurve, Covariance | N
     params = f.table.get("params")
     if not isinstance(params, dict):
         raise f.fail("params", "is required (a table of the method's parameters)")
+    _check_params(f, params)
     try:
         curve = response_curve(method, **params)
     except (InputError, TypeError) as exc:
         raise ProfileError(f"{source}: field 'response.params' is not valid for {method!r}: {exc}") from None
+    white = float(curve.gray(1.0))
+    if not 0.0 < white <= MAX_WHITE_GRAY:
+        raise ProfileError(
+            f"{source}: field 'response.params' gives an open surface (E = 1) a linear gray of {white:.6g}; "
+            f"it must lie in (0, {MAX_WHITE_GRAY:g}] (reflected light relative to a perfect white)"
+        )
     cov = None
     if "covariance" in f.table:
         c = _Fields(f.table["covariance"], "response.covariance", source, {"names", "matrix"})
@@ -312,6 +344,8 @@ def _parse_curve(table: Any, source: str) -> tuple[ResponseCurve, Covariance | N
             raise c.fail("matrix", "must be a square list of lists of numbers") from None
         if arr.shape != (len(names), len(names)) or not np.all(np.isfinite(arr)):
             raise c.fail("matrix", f"must be a finite {len(names)} x {len(names)} matrix (one row per name)")
+        if np.any(np.diag(arr) < 0) or not np.allclose(arr, arr.T, rtol=1e-6, atol=1e-12 * np.abs(arr).max()):
+            raise c.fail("matrix", "must be a covariance: symmetric, with variances >= 0 on its diagonal")
         cov = Covariance(tuple(names), tuple(tuple(float(v) for v in row) for row in arr))
     return curve, cov
 
@@ -347,8 +381,9 @@ def profile_from_dict(data: Mapping[str, Any], source: str = "profile") -> Profi
     printer = Printer()
     if "printer" in data:
         p = _Fields(data["printer"], "printer", source, {"name", "nozzle_mm", "layer_height_mm"})
-        printer = Printer(p.text("name", ""), p.number("nozzle_mm", positive=True, optional=True),
-                          p.number("layer_height_mm", positive=True, optional=True))
+        printer = Printer(p.text("name", ""),
+                          p.number("nozzle_mm", positive=True, maximum=MAX_PRINTER_MM, optional=True),
+                          p.number("layer_height_mm", positive=True, maximum=MAX_PRINTER_MM, optional=True))
     lighting = ""
     if "lighting" in data:
         lighting = _Fields(data["lighting"], "lighting", source, {"description"}).text("description", "")
@@ -369,12 +404,9 @@ def profile_from_dict(data: Mapping[str, Any], source: str = "profile") -> Profi
     if "fit" in data:
         fq = _Fields(data["fit"], "fit", source, {
             "method", "criterion", "rms", "heldout_rms", "n_points", "n_heldout", "aic", "bic", "message"})
-        rms = fq.number("rms")
-        if rms < 0:
-            raise fq.fail("rms", "must be >= 0")
         fit = FitQuality(
-            method=fq.text("method"), criterion=fq.text("criterion", ""), rms=rms,
-            heldout_rms=fq.number("heldout_rms", optional=True),
+            method=fq.text("method"), criterion=fq.text("criterion", ""), rms=fq.number("rms", minimum=0.0),
+            heldout_rms=fq.number("heldout_rms", minimum=0.0, optional=True),
             n_points=fq.integer("n_points"), n_heldout=fq.integer("n_heldout", optional=True) or 0,
             aic=fq.number("aic", optional=True), bic=fq.number("bic", optional=True),
             message=fq.text("message", ""),
