@@ -5,7 +5,8 @@ Loading (:func:`load_photo`) takes one of two paths, recorded in :attr:`Photo.so
 - camera RAW (:data:`RAW_SUFFIXES`) through rawpy as linear data: gamma 1, no
   auto-brightening, the camera's fixed (as-shot) white balance, 16 bit, sRGB primaries
   (``"raw-linear"``);
-- JPEG/PNG/TIFF with the sRGB transfer decoded by colour-science (``"srgb-decoded"``),
+- JPEG/PNG/TIFF with the sRGB transfer decoded by :func:`sim.color.srgb_decode`, the
+  project's one sRGB definition (checked against colour-science's) (``"srgb-decoded"``),
   or taken as linear when asked (``transfer="linear"``, ``"linear"``: a 16-bit linear
   TIFF) or when the file holds floats.
 
@@ -35,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.plate import FLOOR_INNER_FRACTION, MARK_OUTER_MM, Plate
-from sim.color import luminance
+from sim.color import luminance, srgb_decode
 from sim.errors import InputError, PhotoError
 from sim.validation import validate_method
 
@@ -65,7 +66,6 @@ __all__ = [
     "PlateMeasurement",
     "load_photo",
     "photo_from_array",
-    "decode_srgb",
     "locate_plate",
     "measure_plate",
 ]
@@ -211,13 +211,6 @@ class PlateMeasurement:
 # ------------------------------------------------------------------------ loading
 
 
-def decode_srgb(encoded: np.ndarray) -> np.ndarray:
-    """Linear values from sRGB-encoded ones in [0, 1] (colour-science's IEC 61966-2-1 decoding)."""
-    import colour
-
-    return np.asarray(colour.cctf_decoding(np.asarray(encoded, dtype=np.float64), function="sRGB"))
-
-
 def _to_luminance(rgb: np.ndarray) -> np.ndarray:
     return rgb if rgb.ndim == 2 else luminance(rgb)
 
@@ -252,7 +245,7 @@ def photo_from_array(image, *, transfer: str = "auto", path=None, sha256=None) -
     if transfer == "auto":
         transfer = "srgb" if np.issubdtype(arr.dtype, np.integer) else "linear"
     if transfer == "srgb":
-        linear, source = decode_srgb(np.clip(values, 0.0, 1.0)), "srgb-decoded"
+        linear, source = srgb_decode(np.clip(values, 0.0, 1.0)), "srgb-decoded"
     else:
         linear, source = values, "linear"
     return Photo(_to_luminance(linear), saturated, source, None if path is None else str(path), sha256,

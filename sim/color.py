@@ -2,7 +2,12 @@
 
 Inside shadowqr gray is linear in [0, 1] (reflected light relative to a perfect white);
 only 8-bit images written for people or decoders are sRGB-encoded, as a camera stores
-a photo. This module is the one place that converts between the two.
+a photo. This module is the one place that converts between the two (photo loading in
+:mod:`calib.photo` and the encoded-gamma response curves use it too). It is written out
+rather than calling colour-science's ``cctf_encoding``/``cctf_decoding``, which give
+the same values to the last bit (``tests/test_color.py`` holds them to it): importing
+colour-science costs 1.5-2 s a process and each call 3-5 times ours on the small arrays
+of the depth loop.
 
 Domain and range
 ----------------
