@@ -465,6 +465,8 @@ def printed_image(mesh: trimesh.Trimesh, result: CarveResult, camera: Camera, *,
     -------
     (H, W) float, linear gray in [0, 1], row 0 at the top
     """
+    from skimage.transform import downscale_local_mean
+
     from sim.rays import engine_for
     from sim.validation import check_positive_int
 
@@ -486,4 +488,4 @@ def printed_image(mesh: trimesh.Trimesh, result: CarveResult, camera: Camera, *,
     values = gray[hits.hit]
     values[black] = 0.0
     gray[hits.hit] = values
-    return gray.reshape(camera.height_px, k, camera.width_px, k).mean(axis=(1, 3))
+    return downscale_local_mean(gray.reshape(camera.height_px * k, camera.width_px * k), (k, k))

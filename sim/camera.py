@@ -308,7 +308,8 @@ class Camera:
         directions : (n, 3) float, unit
             ``n = height_px * s * width_px * s``, row-major over the supersampled image of
             shape ``(height_px * s, width_px * s)`` (row 0 at the top), so
-            ``values.reshape(H, s, W, s).mean(axis=(1, 3))`` box-averages to pixels.
+            ``skimage.transform.downscale_local_mean(values.reshape(H * s, W * s), (s, s))``
+            box-averages to pixels.
         """
         s = check_positive_int(supersample, "supersample")
         rows, cols = self.height_px * s, self.width_px * s

@@ -199,6 +199,8 @@ def shade_ao(
     seed: int,
 ) -> ShadedImage:
     """The ``ao`` engine (see the module docstring); ``spp`` is not used."""
+    from skimage.transform import downscale_local_mean  # scikit-image costs 0.5 s to import
+
     s = supersample
     origins, directions = camera.rays(s)
     engine = engine_for(mesh)
@@ -225,7 +227,10 @@ def shade_ao(
                 E[lit] += np.where(shadowed, 0.0, light.irradiance * cos[lit])
         gray[hit] = material.gray(E)
     H, W = camera.shape
-    box = lambda a: a.reshape(H, s, W, s).mean(axis=(1, 3))  # noqa: E731 - one-line helper
+
+    def box(a: np.ndarray) -> np.ndarray:  # the supersampled image to pixels
+        return downscale_local_mean(a.reshape(H * s, W * s), (s, s))
+
     return ShadedImage(gray=box(gray), coverage=box(hit.astype(np.float64)))
 
 
