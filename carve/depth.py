@@ -65,6 +65,7 @@ __all__ = [
     "REPAIR_ITERATIONS",
     "REPAIR_GROWTH",
     "SC_DARK_SHARE",
+    "DARK_RECAST_FACTOR",
     "DepthState",
     "DepthIteration",
     "DepthResult",
@@ -90,6 +91,12 @@ DEFAULT_N_RAYS = 64
 BOUNCE_N_RAYS = 96
 #: Seed of that direction set.
 DEFAULT_SEED = 0
+#: A sample none of whose rays escaped is traced again with this many times the rays. Deep
+#: in a narrow pocket a floor sees 1-2 % of the sky (AO 0.012-0.023 at the demo's finder
+#: edges, 12 mm deep), so 64 rays often all hit a wall; a flat response curve maps that 0
+#: to black where 1/64 already gives 8-bit 133 (pla-white-measured): black specks in the
+#: prediction, and modules judged darker than they are.
+DARK_RECAST_FACTOR = 16
 #: Simulations of the carved geometry at most.
 DEFAULT_MAX_ITERATIONS = 18
 #: Shallowest pocket cut (mm): below it a printer leaves no real pocket.
@@ -348,7 +355,8 @@ def simulate_gray(
     Returns
     -------
     gray : (n, n, s, s) float, linear in [0, 1]
-    irradiance : (n, n, s, s) float, relative to open sky
+    irradiance : (n, n, s, s) float, relative to open sky (a sample whose rays all met the
+        mesh is traced again with more rays: :data:`DARK_RECAST_FACTOR`)
     """
     n, s = surface.modules, surface.samples
     origins, d = _sample_origins(surface, carved)
@@ -360,11 +368,20 @@ def simulate_gray(
         )
     normals = hits.normals
     normals = np.where((normals @ d)[:, None] > 0, -normals, normals)
-    E = irradiance(
-        carved, hits.points, normals, albedo=material.albedo, bounces=material.bounces, n_rays=n_rays, seed=seed
-    )
+    E = _resolved_irradiance(carved, hits.points, normals, material, n_rays=n_rays, seed=seed)
     gray = np.clip(material.gray(E), 0.0, 1.0)
     return gray.reshape(n, n, s, s), E.reshape(n, n, s, s)
+
+
+def _resolved_irradiance(carved, points, normals, material: Material, *, n_rays: int, seed: int) -> np.ndarray:
+    """:func:`sim.irradiance` at ``points``; where no ray escaped, again with
+    :data:`DARK_RECAST_FACTOR` times the rays (an estimate of 0 from a few rays is no measure)."""
+    kw = {"albedo": material.albedo, "bounces": material.bounces, "seed": seed}
+    E = irradiance(carved, points, normals, n_rays=n_rays, **kw)
+    dark = np.flatnonzero(E <= 0.0)
+    if len(dark):
+        E[dark] = irradiance(carved, points[dark], normals[dark], n_rays=n_rays * DARK_RECAST_FACTOR, **kw)
+    return E
 
 
 def evaluate_depths(
