@@ -388,3 +388,15 @@ def test_calibrate_cli_json_is_strict_json_and_text_output_has_the_warnings(plat
           str(tmp_path / "q.toml"), "--transfer", "linear", "--rays", "16", "--methods", "gamma"])
     lines = capsys.readouterr().out.splitlines()
     assert f"warning: a.tif: {summary['photos'][0]['warnings'][0]}" in lines
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_srgb_photos_decode_as_colour_science_does(dtype):
+    """One sRGB definition (sim.color), bit for bit the one of colour-science it replaced here."""
+    from colour import cctf_decoding
+
+    full = np.iinfo(dtype).max
+    codes = np.linspace(0, full, 256 * 16).astype(dtype).reshape(64, 64)
+    photo = photo_from_array(codes, transfer="srgb")
+    assert photo.source == "srgb-decoded"
+    np.testing.assert_array_equal(photo.luminance, cctf_decoding(codes.astype(np.float64) / full, function="sRGB"))

@@ -88,6 +88,13 @@ BAD_EDITS = [
     ('name = "test-pla"\n', 'name = "test-pla"\ncolor = "red"\n', "color"),
     ('rms = 0.004', 'rms = -1.0', "fit.rms"),
     ('sizes_mm = [\n    0.6,\n    3.0,\n]', 'sizes_mm = [3.0, 0.6]', "validity.sizes_mm"),
+    # types and ranges of every field, named where the profile is read
+    ('a = 0.7', 'a = "0.7"', "response.params.a"),
+    ('a = 0.7', 'a = 5.0', "response.params"),  # gray 5.05 at E = 1: reflectance above a perfect white
+    ('nozzle_mm = 0.4', 'nozzle_mm = 40.0', "printer.nozzle_mm"),
+    ('heldout_rms = 0.005', 'heldout_rms = -0.005', "fit.heldout_rms"),
+    ('sizes_mm = [\n    0.6,', 'sizes_mm = [\n    -0.6,', "validity.sizes_mm"),
+    ('irradiance = [\n    0.05,', 'irradiance = [\n    -0.05,', "validity.irradiance"),
 ]
 
 
@@ -168,3 +175,41 @@ def test_write_profile_to_an_unwritable_path_is_an_input_error(tmp_path):
     blocker.write_text("x")
     with pytest.raises(InputError, match="cannot write profile"):
         write_profile(_profile(), blocker / "p.toml")
+
+
+def _spline_text(knots_irradiance: str, knots_gray: str) -> str:
+    return (
+        'schema_version = 1\nname = "s"\n[material]\nalbedo = 0.87\nbounces = 0\n[response]\n'
+        f'method = "spline"\n[response.params]\nknots_irradiance = {knots_irradiance}\n'
+        f"knots_gray = {knots_gray}\n"
+    )
+
+
+@pytest.mark.parametrize("knots_irradiance,knots_gray,field,what", [
+    ('["a", "b", "c"]', "[0.1, 0.5, 0.8]", "response.params.knots_irradiance", "list of finite numbers"),
+    ('["0", "0.5", "1"]', "[0.1, 0.5, 0.8]", "response.params.knots_irradiance", "list of finite numbers"),
+    ("[0.0, 0.5, 1.0]", "[0.1, 2.0, 5.0]", "response.params", "linear gray of 5"),
+])
+def test_bad_spline_profiles_are_one_line_in_show_and_carve(tmp_path, capsys, knots_irradiance, knots_gray,
+                                                            field, what):
+    import trimesh
+
+    path = tmp_path / "bad.toml"
+    path.write_text(_spline_text(knots_irradiance, knots_gray))
+    mesh = tmp_path / "plate.stl"
+    trimesh.creation.box(extents=(44.0, 44.0, 10.0)).export(mesh)
+    for argv in (["profile", "show", str(path)],
+                 ["carve", str(mesh), "--data", "x", "--out", str(tmp_path / "out"), "--profile", str(path)]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and f"field '{field}'" in err and what in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_covariance_must_be_symmetric_with_variances_at_least_zero():
+    base = format_profile(_profile())
+    good = base + '\n[response.covariance]\nnames = ["a", "b"]\nmatrix = [[1e-4, 2e-5], [2e-5, 4e-4]]\n'
+    assert parse_profile(good).covariance.names == ("a", "b")
+    for matrix in ("[[1e-4, 2e-5], [0.0, 4e-4]]", "[[-1e-4, 0.0], [0.0, 4e-4]]"):
+        with pytest.raises(ProfileError, match=r"response\.covariance\.matrix.*symmetric"):
+            parse_profile(good.replace("[[1e-4, 2e-5], [2e-5, 4e-4]]", matrix))

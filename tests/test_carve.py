@@ -302,3 +302,27 @@ def test_printed_control_on_a_cap_bends_with_the_relief():
     # seen along d the cap's code is the plate's; seen 30 degrees off, its relief bends it
     assert np.mean(seen(sphere, cap, 0.0) != seen(plate, flat, 0.0)) < PRINTED_EDGE_SHARE / PX
     assert np.mean(seen(sphere, cap, 30.0) != seen(plate, flat, 30.0)) > 4 * PRINTED_EDGE_SHARE / PX
+
+
+def test_simulated_image_of_deep_pockets_has_no_black_specks(tmp_path, capsys):
+    """Samples whose AO rays all met a wall (deep, narrow pockets) were drawn black (0) in
+    simulated.png though they see some sky; they are traced again with more rays."""
+    import cv2
+
+    from protocols.commands.demo import demo_shape
+
+    shape = demo_shape()
+    path = tmp_path / "shape.stl"
+    shape.export(path)
+    top = float(shape.bounds[1, 2])
+    out = tmp_path / "out"
+    # the demo's shape and default material; one deep uniform depth: every finder pocket 8 mm
+    code = main(["carve", str(path), "--data", "hi", "--out", str(out), f"--at=0,0,{top}", "--uniform", "8",
+                 "--spp", "8", "--json"])
+    assert code in (0, 1), capsys.readouterr().err
+    report = json.loads((out / "report.json").read_text())
+    n, q, s, k = 17 + 4 * report["version"], 4, 5, 2  # modules, quiet zone, samples, px a sample
+    image = cv2.imread(str(out / "simulated.png"), cv2.IMREAD_UNCHANGED)
+    assert image.shape == ((n + 2 * q) * s * k,) * 2
+    symbol = image[q * s * k:(q + n) * s * k, q * s * k:(q + n) * s * k]
+    assert symbol.min() > 0
