@@ -113,7 +113,7 @@ def _why(exc: Exception) -> str:
     """A reader's exception in words (a missing text-encoding guesser means: not text)."""
     if isinstance(exc, ImportError):
         if exc.name == "charset_normalizer":  # trimesh asks it only for bytes that are not UTF-8
-            return "its contents are neither the binary format nor text"
+            return "its bytes are not readable text"
         return f"reading it needs the Python package {exc.name!r}, which is not installed"
     return str(exc) or type(exc).__name__
 

@@ -52,6 +52,15 @@ def test_random_bytes_stl_is_not_a_valid_stl(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("suffix", [".obj", ".off", ".ply", ".3mf"])
+def test_random_bytes_in_other_formats_are_not_valid_files(tmp_path, suffix):
+    path = tmp_path / f"noise{suffix}"
+    path.write_bytes(np.random.default_rng(1).bytes(5000))
+    with pytest.raises(MeshError, match=f"not a valid {suffix[1:].upper()} file") as info:
+        load_mesh(path)
+    assert "No module named" not in str(info.value)
+
+
 def test_binary_and_ascii_stl_still_load(tmp_path):
     box = _plate()
     binary = tmp_path / "b.stl"
