@@ -134,7 +134,7 @@ def test_batch_on_a_dask_local_cluster(tmp_path, plate):
     assert (tmp_path / "out" / "SN-1" / "carved.stl").is_file() and (tmp_path / "out" / "long" / "report.json").is_file()
 
 
-@pytest.mark.parametrize("change, words", [({"profile": "nonsense"}, "built-in profile"), ("junk-mesh", "no triangles")])
+@pytest.mark.parametrize("change, words", [({"profile": "nonsense"}, "built-in profile"), ("junk-mesh", "not a valid STL file")])
 def test_cli_bad_shared_input_is_exit_2_not_failed_rows(tmp_path, plate, capsys, change, words):
     mesh_path, place_path = plate
     if change == "junk-mesh":
