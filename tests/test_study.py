@@ -335,7 +335,7 @@ def test_study_of_a_mesh_file(tmp_path):
             parse_protocol({"source": {**bad, **change}}, base=tmp_path)
     (tmp_path / "junk.stl").write_text("junk\n")
     junk = parse_protocol({"study": {"decoders": ["zbar"]}, "source": {**bad, "mesh": "junk.stl"}}, base=tmp_path)
-    with pytest.raises(InputError, match="no triangles"):
+    with pytest.raises(InputError, match="not a valid STL file"):
         run_study(junk, tmp_path / "junk-out", workers=1, progress=False)
     assert not (tmp_path / "junk-out" / "trials.csv").exists(), "a mesh that cannot load stops the study before any trial"
 
