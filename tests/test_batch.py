@@ -136,7 +136,7 @@ def test_batch_on_a_dask_local_cluster(tmp_path, plate):
 
 @pytest.mark.parametrize(
     "change, words",
-    [(["--profile", "nonsense"], "built-in profile"), ("junk-mesh", "no triangles"),
+    [(["--profile", "nonsense"], "built-in profile"), ("junk-mesh", "not a valid STL file"),
      ("open-mesh", "not a closed volume (3 open edges)"), (["--px-per-module", "1"], "at least 8"),
      (["--seed", "4294967296"], "seed must be an integer in [0, 4294967295]"), (["--seed", "-1"], "seed must be")],
 )
