@@ -191,4 +191,4 @@ def test_tiny_module_size_in_a_study_is_one_line(tmp_path, capsys):
     )
     assert main(["study", str(protocol), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
-    assert "module_size must be a number of mm from 0.1 to 100" in err and "zero vector" not in err
+    assert "module_mm levels must lie in [0.1, 100] mm" in err and "zero vector" not in err
