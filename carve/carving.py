@@ -58,6 +58,7 @@ __all__ = [
     "DEFAULT_ECC",
     "MODULE_LAM",
     "UNIFORM_SHALLOWEST",
+    "CARVE_STAGES",
     "RENDER_PX_PER_MODULE",
     "CAMERA_STANDOFF_MM",
     "CAMERA_MARGIN_MODULES",
@@ -86,6 +87,8 @@ MODULE_LAM = 0.05
 #: ``carve(uniform=...)``: search the shallowest uniform depth that meets the target
 #: (:func:`carve.depth.shallowest_uniform_depths`) instead of giving one.
 UNIFORM_SHALLOWEST = "shallowest"
+#: The stages :func:`carve` reports to its ``stage`` callback, in order (also its timings' keys).
+CARVE_STAGES = ("qr", "surface", "modules", "depths")
 #: Pixels a module in the final render (the issue asks at least 8).
 RENDER_PX_PER_MODULE = 8
 #: The orthographic camera stands this far (mm) in front of the nearest vertex along -d.
@@ -276,6 +279,7 @@ def carve(
     n_rays: int | None = None,
     seed: int = DEFAULT_SEED,
     progress: Callable[[DepthIteration], None] | None = None,
+    stage: Callable[[str], None] | None = None,
 ) -> CarveResult:
     """Carve a QR code of ``payload`` into ``mesh`` at ``placement``.
 
@@ -314,6 +318,9 @@ def carve(
         :func:`carve.depth.default_rays` of the material.
     progress : callable, optional
         Called with each iteration of the depth loop.
+    stage : callable, optional
+        Called with the name of each stage as it starts, one of :data:`CARVE_STAGES`
+        ('modules' only when ``optimize_modules``); a caller draws progress with it.
 
     Returns
     -------
@@ -341,11 +348,16 @@ def carve(
     tgt = get_target(target)
     n_rays = default_rays(mat) if n_rays is None else n_rays
 
-    t = time.perf_counter()
+    def starts(name: str) -> float:
+        if stage is not None:
+            stage(name)
+        return time.perf_counter()
+
+    t = starts("qr")
     symbol = encode(payload, version=version, ecc=ecc, mask=mask)
     timings["qr"] = time.perf_counter() - t
 
-    t = time.perf_counter()
+    t = starts("surface")
     surface = project_grid(mesh, placement, symbol.size, min_wall=min_wall)
     corners = grid_corner_depths(mesh, placement, symbol.size)
     timings["surface"] = time.perf_counter() - t
@@ -354,12 +366,13 @@ def carve(
     modules = None
     matrix = np.asarray(symbol.matrix, dtype=bool)
     if optimize_modules:
+        t = starts("modules")
         modules = optimize(symbol, NeighbourhoodModel(), lam=module_lam, reserve=DEFAULT_RESERVE, seed=seed)
         symbol = modules.symbol
         matrix = np.asarray(modules.matrix, dtype=bool)
     timings["modules"] = time.perf_counter() - t
 
-    t = time.perf_counter()
+    t = starts("depths")
     if isinstance(uniform, str):
         if uniform != UNIFORM_SHALLOWEST:
             raise InputError(f"uniform must be a depth in mm or {UNIFORM_SHALLOWEST!r}, got {uniform!r}")

@@ -1,17 +1,34 @@
-"""Writing outputs safely: atomically (temp file + rename), never over an input file."""
+"""Writing outputs safely: atomically (temp file + rename), never over an input file, and
+the files of one run as a set (:class:`OutputSet`): a reader never sees a new file beside an
+old one."""
 
 from __future__ import annotations
 
 import json
 import math
 import os
+import shutil
+import signal
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Iterator
 
 from sim.errors import InputError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "check_not_input", "png_bytes", "strict_json"]
+__all__ = [
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "atomic_write_json",
+    "check_not_input",
+    "png_bytes",
+    "strict_json",
+    "OutputSet",
+    "STAGING_PREFIX",
+]
+
+#: Name prefix of the hidden folder an :class:`OutputSet` stages its files in.
+STAGING_PREFIX = ".shadowqr-staging-"
 
 
 def check_not_input(out: Path, inputs: Iterable[str | Path]) -> None:
@@ -80,3 +97,133 @@ def png_bytes(image) -> bytes:
     if not ok:  # pragma: no cover - cv2 encodes any uint8 image
         raise InputError("could not encode the image as PNG")
     return buf.tobytes()
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM wait (are blocked) within the block, then are delivered."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    try:
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - no pthread_sigmask (Windows)
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+class OutputSet:
+    """The files one run writes into a folder, which a reader must only ever see together.
+
+    Files are written into a hidden staging folder inside ``folder`` (same file system, so
+    moving them is a rename); :meth:`commit` then removes the previous run's files (every
+    name in ``names``, the ``marker`` first) and moves the new ones in, the ``marker`` last.
+    A reader therefore sees the old set whole, a set without its marker (incomplete, being
+    replaced), or the new set whole; never a new file beside an old one. SIGINT and SIGTERM
+    wait while the commit runs (it is renames only). Leaving the ``with`` block by an
+    exception (an error or an interruption) discards the staged files and keeps the old set.
+
+    Parameters
+    ----------
+    folder : path
+        Where the set goes (created when missing; a file there is refused).
+    names : sequence of str
+        The file names the set may hold, all of them (also those this run leaves out: a
+        previous run's file of such a name is removed on commit).
+    marker : str
+        The name written last; its presence says the set is complete (e.g. ``report.json``).
+    inputs : paths
+        Files the run read: none of ``folder / name`` may be one of them.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> out = Path(tempfile.mkdtemp())
+    >>> with OutputSet(out, ["a.txt", "report.json"], marker="report.json") as files:
+    ...     _ = atomic_write_text(files.path("a.txt"), "a")
+    ...     _ = atomic_write_json(files.path("report.json"), {"ok": True})
+    >>> sorted(p.name for p in out.iterdir())
+    ['a.txt', 'report.json']
+    """
+
+    def __init__(self, folder: str | Path, names: Iterable[str], *, marker: str,
+                 inputs: Iterable[str | Path] = ()):
+        self.folder = Path(folder)
+        self.names = tuple(dict.fromkeys(names))
+        self.marker = marker
+        if marker not in self.names:
+            raise ValueError(f"marker {marker!r} must be one of the set's names {self.names}")
+        for name in self.names:
+            if Path(name).name != name or name.startswith(".") or not name:
+                raise ValueError(f"set member {name!r} must be a plain file name")
+        if self.folder.exists() and not self.folder.is_dir():
+            raise InputError(f"--out {self.folder} is a file; give a folder")
+        inputs = list(inputs)
+        for name in self.names:
+            check_not_input(self.folder / name, inputs)
+        self._staging: Path | None = None
+        self._created_folder = False
+        self.committed = False
+
+    def __enter__(self) -> "OutputSet":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            if not self.committed:
+                self.commit()
+        else:
+            self.discard()
+
+    def path(self, name: str) -> Path:
+        """Where to write set member ``name`` now (inside the staging folder)."""
+        if name not in self.names:
+            raise ValueError(f"{name!r} is not one of the set's names {self.names}")
+        if self.committed:
+            raise RuntimeError("this output set was committed already")
+        if self._staging is None:
+            if not self.folder.exists():
+                self.folder.mkdir(parents=True, exist_ok=True)
+                self._created_folder = True
+            self._staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=self.folder))
+        return self._staging / name
+
+    def staged(self) -> list[str]:
+        """Names written so far."""
+        if self._staging is None:
+            return []
+        return [n for n in self.names if (self._staging / n).exists()]
+
+    def commit(self) -> list[Path]:
+        """Replace the previous set by the staged files, the marker last; return the paths."""
+        if self.committed:
+            raise RuntimeError("this output set was committed already")
+        written = self.staged()
+        if self.marker not in written:
+            self.discard()
+            raise RuntimeError(f"the set was not written whole: {self.marker} is missing")
+        with _signals_held():
+            for name in (self.marker, *self.names):  # the old marker first: the old set reads incomplete
+                target = self.folder / name
+                if target.is_file() or target.is_symlink():
+                    target.unlink()
+            for name in (*(n for n in written if n != self.marker), self.marker):
+                os.replace(self._staging / name, self.folder / name)
+            shutil.rmtree(self._staging, ignore_errors=True)
+            self._staging = None
+            self.committed = True
+        return [self.folder / n for n in written]
+
+    def discard(self) -> None:
+        """Drop the staged files; the previous set stays as it was."""
+        if self._staging is not None:
+            shutil.rmtree(self._staging, ignore_errors=True)
+            self._staging = None
+        if self._created_folder:
+            try:
+                self.folder.rmdir()  # only if empty: the run made it and wrote nothing there
+            except OSError:
+                pass
+            self._created_folder = False

@@ -38,6 +38,7 @@ import numpy as np
 
 from sim.camera import Camera
 from sim.errors import BackendUnavailable, InputError
+from sim.interrupts import watch_sigint
 from sim.validation import check_mesh, check_positive_int, check_seed
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -47,6 +48,7 @@ __all__ = [
     "MITSUBA_VARIANT",
     "RR_DEPTH",
     "PATH_SAMPLER",
+    "MAX_PATH_SEED",
     "PathRadiance",
     "load_mitsuba",
     "mitsuba_available",
@@ -59,6 +61,8 @@ __all__ = [
 MITSUBA_VARIANT = "scalar_rgb"
 #: Path depth from which Russian roulette starts when bounces is None (Mitsuba's default).
 RR_DEPTH = 5
+#: Largest seed Mitsuba's sampler takes (an unsigned 32-bit integer).
+MAX_PATH_SEED = 2**32 - 1
 #: Mitsuba sampler: independent samples, so the per-pixel noise is that of a plain mean.
 PATH_SAMPLER = "independent"
 
@@ -260,7 +264,12 @@ def path_radiance(
     start = time.perf_counter()
     mi = load_mitsuba()
     scene = mitsuba_scene(mesh, camera, albedo=albedo, ambient=ambient, light=light, bounces=bounces, spp=spp)
-    image = np.array(mi.render(scene, spp=int(spp), seed=check_seed(seed)), dtype=np.float32)
+    seed = check_seed(seed)
+    if seed > MAX_PATH_SEED:
+        raise InputError(f"seed must be at most {MAX_PATH_SEED} (2^32 - 1) for the path engine, got {seed}")
+    # Mitsuba catches SIGINT, winds down and returns a partly black image: an interruption, not a render
+    with watch_sigint("the path render was interrupted"):
+        image = np.array(mi.render(scene, spp=int(spp), seed=seed), dtype=np.float32)
     image = image.reshape(camera.height_px, camera.width_px, -1)
     return PathRadiance(
         radiance=np.ascontiguousarray(image[..., 0]),

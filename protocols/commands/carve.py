@@ -1,20 +1,21 @@
 """Carve a QR code into a mesh as self-shadowing pockets, as shallow as the target allows.
 
-``shadowqr carve MESH --data TEXT --out DIR`` loads the mesh (STL/3MF/OBJ/PLY/OFF, mm; use
-``--scale`` for other units), places the code (``--at X,Y,Z`` on the surface, or else the
+'shadowqr carve MESH --data TEXT --out DIR' loads the mesh (STL/3MF/OBJ/PLY/OFF, mm; use
+--scale for other units), places the code (--at X,Y,Z on the surface, or else the
 flattest carvable region, which it names), encodes and optimizes the modules, optimizes the
 pocket depths to the target with the profile's irradiance model in the loop, cuts the
-pockets (manifold3d),
-then renders the carve with the ``path`` engine looking along the view direction and
-decodes the render with every available decoder.
+pockets (manifold3d), then renders the carve with the path engine looking along the view
+direction and decodes the render with every available decoder.
 
-DIR gets ``carved.stl``, ``carved.3mf``, ``placement.json``, ``report.json``,
-``simulated.png`` (the optimizer's predicted image) and ``render.png`` (the path render,
-sRGB 8-bit). The input is never overwritten; outputs are written atomically.
+DIR gets carved.stl, carved.3mf, placement.json, report.json, simulated.png (the
+optimizer's predicted image) and render.png (the path render, sRGB 8-bit), as one set:
+report.json comes last, and an interrupted run leaves the previous set as it was. The
+input is never overwritten. On a terminal the stages show as a progress line (not with
+--json).
 
 Exit 0 when the target is met and the render decodes; 1 when the carve was written but
 the target was not met or no decoder read the render (marked in report.json); 2 when the
-input cannot be processed.
+input cannot be processed; 130/143 when interrupted (SIGINT/SIGTERM).
 """
 
 from __future__ import annotations
@@ -23,56 +24,78 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from protocols.commands.options import positive_mm, vector3
+from protocols.commands.options import (
+    add_check_render,
+    add_data,
+    add_json,
+    add_profile,
+    add_seed,
+    add_symbol,
+    add_target,
+    add_view,
+    positive_mm,
+    vector3,
+)
 from protocols.report import RENDER_SPP, build_report, final_render, tilt_check
 
-__all__ = ["add_arguments", "run", "auto_placement", "MAX_TILT_DEG"]
+__all__ = ["add_arguments", "add_carve_options", "run", "prepare", "carve_into", "auto_placement", "MAX_TILT_DEG",
+           "OUTPUTS", "MARKER", "CarveJob"]
 
 #: Largest --tilt-check (degrees): beyond it the surface is seen too obliquely to judge.
 MAX_TILT_DEG = 60.0
+#: The files of one carve, written as a set; the marker (report.json) last.
+OUTPUTS = ("carved.stl", "carved.3mf", "placement.json", "simulated.png", "render.png", "report.json")
+MARKER = "report.json"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from carve.carving import UNIFORM_SHALLOWEST
-    from carve.placement import DEFAULT_MODULE_SIZE
-    from carve.targets import DEFAULT_TARGET, TARGETS
-    from sim.material import DEFAULT_MATERIAL
-
     parser.add_argument("mesh", type=Path, help="mesh file to carve (STL, 3MF, OBJ, PLY, OFF), mm")
-    parser.add_argument("--data", required=True, help="text to encode")
-    parser.add_argument("--out", type=Path, required=True, help="output folder")
-    parser.add_argument("--at", type=vector3, default=None, metavar="X,Y,Z", help="code centre on the surface (mm)")
-    parser.add_argument("--direction", type=vector3, default=None, metavar="DX,DY,DZ",
-                        help="view direction into the surface (default: against the surface normal; "
-                             "without --at the region search keeps it fixed)")
-    parser.add_argument("--up", type=vector3, default=None, metavar="UX,UY,UZ", help="image up vector")
-    parser.add_argument("--scale", type=float, default=1.0, help="factor from the file's units to mm (1000 for metres)")
-    parser.add_argument("--module-size", type=float, default=DEFAULT_MODULE_SIZE, help="module size, mm (default 1.2)")
-    parser.add_argument("--version", type=int, default=None, help="QR version 1-40 (default: smallest that fits)")
-    parser.add_argument("--ecc", default="M", choices=("L", "M", "Q", "H"), help="error correction (default M)")
-    parser.add_argument("--profile", default=DEFAULT_MATERIAL,
-                        help=f"material profile: built-in name or .toml file (default {DEFAULT_MATERIAL})")
-    parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS), help="readability target")
-    parser.add_argument("--layer-height", type=float, default=None, help="snap depths up to whole layers (mm)")
+    add_data(parser)
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (required)")
+    parser.add_argument("--at", type=vector3, default=None, metavar="X,Y,Z",
+                        help="code centre on the surface, mm (default: the flattest carvable region, named)")
+    add_view(parser,
+             direction_help="view direction into the surface (default: against the surface normal; "
+                            "without --at the region search keeps it fixed)",
+             up_help="image up vector (default: world +Z, or +Y when viewing along Z)")
+    parser.add_argument("--scale", type=float, default=1.0,
+                        help="factor from the file's units to mm, e.g. 1000 for metres (default 1)")
+    add_carve_options(parser)
+
+
+def add_carve_options(parser: argparse.ArgumentParser) -> None:
+    """The options of the carve itself, shared by ``carve`` and ``demo``."""
+    from carve.carving import UNIFORM_SHALLOWEST
+    from carve.placement import DEFAULT_MODULE_SIZE, DEFAULT_SAMPLES
+
+    parser.add_argument("--module-size", type=positive_mm(), default=DEFAULT_MODULE_SIZE, metavar="MM",
+                        help=f"module size, mm (default {DEFAULT_MODULE_SIZE:g})")
+    add_symbol(parser)
+    add_profile(parser)
+    add_target(parser)
+    parser.add_argument("--layer-height", type=positive_mm(), default=None, metavar="MM",
+                        help="snap depths up to whole layers, mm (default: no snapping)")
     parser.add_argument("--uniform", type=positive_mm(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
                         help="carve every black module this deep (mm), or at the shallowest one depth that "
-                             "meets the target ('shallowest', a search)")
+                             "meets the target ('shallowest', a search) (default: per-module depths)")
     parser.add_argument("--no-module-optimization", action="store_true", help="carve the code as encoded")
-    parser.add_argument("--samples", type=int, default=5, help="samples a module side in the depth loop (default 5)")
-    parser.add_argument("--rays", type=int, default=None,
+    parser.add_argument("--samples", type=int, default=DEFAULT_SAMPLES, metavar="N",
+                        help=f"samples a module side in the depth loop (default {DEFAULT_SAMPLES})")
+    parser.add_argument("--rays", type=int, default=None, metavar="N",
                         help="ray directions a sample in the depth loop (default 64; 96 for materials with "
                              "inter-reflection)")
-    parser.add_argument("--px-per-module", type=int, default=8, help="pixels a module of render.png (>= 8)")
-    parser.add_argument("--spp", type=int, default=RENDER_SPP, help="samples per pixel of the path render")
+    add_check_render(parser, spp_default=RENDER_SPP)
     parser.add_argument("--tilt-check", type=_tilt, default=None, metavar="DEG",
-                        help="also decode path renders seen DEG off the view direction, towards four azimuths, "
-                             "beside the same code printed in ink (report.json 'tilt_check')")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
-    parser.add_argument("--json", action="store_true", help="print the report as JSON")
+                        help="also decode path renders seen DEG degrees off the view direction, towards four "
+                             "azimuths, beside the same code printed in ink (report.json 'tilt_check') "
+                             "(default: off)")
+    add_seed(parser)
+    add_json(parser, "the report")
 
 
 def _tilt(text: str) -> float:
@@ -106,94 +129,114 @@ def auto_placement(mesh, modules: int, *, module_size: float, samples: int = 5, 
     return region.placement, "no --at given: the code goes on " + region.describe()
 
 
-def run(args: argparse.Namespace) -> int:
-    import cv2
+@dataclass(frozen=True)
+class CarveJob:
+    """A carve's checked inputs: everything is validated before anything is computed or written.
 
+    Attributes
+    ----------
+    material : sim.material.Material
+        The resolved --profile.
+    modules : int
+        Modules a side of the encoded symbol (the payload fits).
+    samples, rays, px, spp : int
+        Checked counts (``rays`` None: the material's default).
+    """
+
+    material: object
+    modules: int
+    samples: int
+    rays: int | None
+    px: int
+    spp: int
+
+
+def prepare(args: argparse.Namespace, *, inputs=()) -> CarveJob:
+    """Check every input of a carve (not the mesh) before any work; raise ShadowQRError."""
     from calib.profile import resolve_profile
-    from carve.carving import carve, predicted_image
-    from carve.export import export_mesh
-    from carve.files import atomic_write_bytes, atomic_write_json, check_not_input
-    from carve.mesh import load_mesh
-    from carve.placement import placement_for, write_placement
-    from carve.decoders import decode_all
-    from sim.color import to_uint8_srgb
-    from sim.errors import InputError
+    from carve.qr import encode
     from sim.validation import check_positive_int
 
-    t0 = time.perf_counter()
-    px = check_positive_int(args.px_per_module, "--px-per-module")
-    if px < 8:
-        raise InputError(f"--px-per-module must be at least 8 (the final render needs it), got {px}")
-    spp = check_positive_int(args.spp, "--spp")
     samples = check_positive_int(args.samples, "--samples")
     rays = None if args.rays is None else check_positive_int(args.rays, "--rays")
-    if not (np.isfinite(args.module_size) and args.module_size > 0):
-        raise InputError(f"--module-size must be > 0 mm, got {args.module_size}")
-    out = Path(args.out)
-    inputs = [args.mesh]
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out} is a file; give a folder")
-    for name in ("carved.stl", "carved.3mf", "placement.json", "report.json", "simulated.png", "render.png"):
-        check_not_input(out / name, inputs)
     material = resolve_profile(args.profile)
-    t = time.perf_counter()
-    mesh = load_mesh(args.mesh, scale=args.scale)
-    load_s = time.perf_counter() - t
+    modules = encode(args.data, version=args.version, ecc=args.ecc).size  # PayloadError if it does not fit
+    return CarveJob(material=material, modules=modules, samples=samples, rays=rays, px=int(args.px_per_module),
+                    spp=int(args.spp))
 
-    progress = None
-    if not args.json and sys.stderr.isatty():
-        def progress(it):
-            sys.stderr.write(f"\r  depth loop {it.index + 1}: mean {it.mean_depth_mm:.2f} mm, "
-                             f"{it.n_failing} failing, SC {it.sc:.3f}   ")
-            sys.stderr.flush()
 
-    def do(placement):
-        return carve(
-            mesh, args.data, placement, material=material, target=args.target, version=args.version,
-            ecc=args.ecc, layer_height=args.layer_height, uniform=args.uniform,
-            optimize_modules=not args.no_module_optimization, n_rays=rays, seed=args.seed, progress=progress,
-        )
+def _stages(args, *, at_given: bool, extra=()) -> list[str]:
+    from protocols.progress import CARVE_STAGE_LABELS
 
+    stages = [*extra, "load"]
+    if not at_given:
+        stages.append("region search")
+    lib = [k for k in CARVE_STAGE_LABELS if k != "modules" or not args.no_module_optimization]
+    stages += [CARVE_STAGE_LABELS[k] for k in lib]
+    stages += ["path render", "decode"]
+    if args.tilt_check is not None:
+        stages.append("tilt check")
+    return stages + ["write"]
+
+
+def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0: float, load_s: float = 0.0) -> int:
+    """Carve ``mesh``, render, decode and write the set into ``files`` (an OutputSet); the exit code."""
+    import cv2
+
+    from carve.carving import carve, predicted_image
+    from carve.decoders import decode_all
+    from carve.export import export_mesh
+    from carve.placement import placement_for, write_placement
+    from carve.files import atomic_write_bytes, atomic_write_json
+    from sim.color import to_uint8_srgb
+
+    timings: dict[str, float] = {"load": load_s}
     where = None
     if args.at is not None:
         placement = placement_for(mesh, args.at, direction=args.direction, up=args.up,
-                                  module_size=args.module_size, samples=samples)
-        result = do(placement)
+                                  module_size=args.module_size, samples=job.samples)
     else:
-        from carve.qr import encode
-
-        modules = encode(args.data, version=args.version, ecc=args.ecc).size
-        placement, where = auto_placement(mesh, modules, module_size=args.module_size, samples=samples,
+        bar.stage("region search")
+        t = time.perf_counter()
+        placement, where = auto_placement(mesh, job.modules, module_size=args.module_size, samples=job.samples,
                                           direction=args.direction, up=args.up, seed=args.seed)
-        result = do(placement)
-    if progress is not None:
-        sys.stderr.write("\n")
+        timings["region_search"] = time.perf_counter() - t
+    result = carve(
+        mesh, args.data, placement, material=job.material, target=args.target, version=args.version,
+        ecc=args.ecc, layer_height=args.layer_height, uniform=args.uniform,
+        optimize_modules=not args.no_module_optimization, n_rays=job.rays, seed=args.seed,
+        progress=bar.iteration, stage=bar.library_stage,
+    )
 
+    bar.stage("path render")
     t = time.perf_counter()
-    image, sc_path, rms = final_render(result, px_per_module=px, spp=spp, seed=args.seed)
+    image, sc_path, rms = final_render(result, px_per_module=job.px, spp=job.spp, seed=args.seed)
     render_s = time.perf_counter() - t
     photo = image.to_uint8()
+    bar.stage("decode")
     t = time.perf_counter()
     decoded = decode_all(photo)
     decode_s = time.perf_counter() - t
     read = {name: r.text == args.data for name, r in decoded.items()}
     views = None
     if args.tilt_check is not None:
+        bar.stage("tilt check")
         t = time.perf_counter()
-        views = tilt_check(mesh, result, args.tilt_check, payload=args.data, px_per_module=px, spp=spp,
+        views = tilt_check(mesh, result, args.tilt_check, payload=args.data, px_per_module=job.px, spp=job.spp,
                            seed=args.seed)
         tilt_s = time.perf_counter() - t
 
-    out.mkdir(parents=True, exist_ok=True)
-    export_mesh(result.mesh, out / "carved.stl", inputs=inputs)
-    export_mesh(result.mesh, out / "carved.3mf", inputs=inputs)
-    write_placement(result.placement, out / "placement.json", inputs=inputs)
+    bar.stage("write")
+    inputs = [args.mesh]
+    export_mesh(result.mesh, files.path("carved.stl"), inputs=inputs)
+    export_mesh(result.mesh, files.path("carved.3mf"), inputs=inputs)
+    write_placement(result.placement, files.path("placement.json"), inputs=inputs)
     ok, png = cv2.imencode(".png", photo)
-    atomic_write_bytes(out / "render.png", png.tobytes())
+    atomic_write_bytes(files.path("render.png"), png.tobytes())
     ok, png = cv2.imencode(".png", to_uint8_srgb(predicted_image(result)))
-    atomic_write_bytes(out / "simulated.png", png.tobytes())
-    timings = dict(result.timings_s)
-    timings.update({"load": load_s, "render": render_s, "decode": decode_s})
+    atomic_write_bytes(files.path("simulated.png"), png.tobytes())
+    timings.update(result.timings_s)
+    timings.update({"render": render_s, "decode": decode_s})
     if views is not None:
         timings["tilt_check"] = tilt_s
     timings["total"] = time.perf_counter() - t0
@@ -203,8 +246,11 @@ def run(args: argparse.Namespace) -> int:
         report["placement_chosen"] = where
     if views is not None:
         report["tilt_check"] = views
-    atomic_write_json(out / "report.json", report)
+    atomic_write_json(files.path(MARKER), report)
+    files.commit()
+    bar.close()
 
+    out = files.folder
     met = result.meets_target and any(read.values())
     if args.json:
         print(json.dumps(report, indent=2))
@@ -224,10 +270,26 @@ def run(args: argparse.Namespace) -> int:
             print(f"seen {args.tilt_check:g} deg off axis towards {towards} deg: read by {carved} decoders; "
                   f"the same code in ink by {ink} (bend {result.plane_deviation.bend_modules(args.tilt_check):.1f} "
                   f"modules)")
-        print(f"wrote {out}/: carved.stl carved.3mf placement.json report.json simulated.png render.png "
-              f"({timings['total']:.1f} s)")
+        print(f"wrote {out}/: {' '.join(files.names)} ({timings['total']:.1f} s)")
     if not result.meets_target:
         sys.stderr.write("shadowqr carve: the target was not met: " + "; ".join(result.advice()) + "\n")
     elif not any(read.values()):
         sys.stderr.write("shadowqr carve: no decoder read the path render\n")
     return 0 if met else 1
+
+
+def run(args: argparse.Namespace) -> int:
+    from carve.files import OutputSet
+    from carve.mesh import load_mesh
+    from protocols.progress import StageBar
+
+    t0 = time.perf_counter()
+    files = OutputSet(args.out, OUTPUTS, marker=MARKER, inputs=[args.mesh])  # refuses an input as an output
+    job = prepare(args)
+    with StageBar(_stages(args, at_given=args.at is not None), enabled=not args.json) as bar:
+        bar.stage("load")
+        t = time.perf_counter()
+        mesh = load_mesh(args.mesh, scale=args.scale)
+        load_s = time.perf_counter() - t
+        with files:
+            return carve_into(files, mesh, args, job, bar, t0=t0, load_s=load_s)

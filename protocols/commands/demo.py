@@ -1,15 +1,16 @@
 """Carve a QR code into a built-in shape: a block with a gently curved top.
 
-The demo is ``shadowqr carve`` on built-in inputs: it generates the shape (a 56 x 56 mm
+The demo is 'shadowqr carve' on built-in inputs: it generates the shape (a 56 x 56 mm
 block, 16 mm thick in the middle, its top a spherical cap of radius 150 mm; see
-data_fixtures/README.md), writes it to ``--out``/shape.stl, and carves the built-in
-payload into the middle of the top with the default profile (``pla-white-measured``)
-and target (``paper``): module and depth optimization, the pockets, the ``path`` render
-looking along the view direction and its decoding. ``--out`` then holds ``shape.stl``
-(the input) and what ``shadowqr carve`` writes: ``carved.stl``, ``carved.3mf``,
-``placement.json``, ``report.json``, ``simulated.png`` and ``render.png``.
+data_fixtures/README.md) and carves the built-in payload into the middle of the top with
+the default profile (pla-white-measured) and target (paper): module and depth
+optimization, the pockets, the path render looking along the view direction and its
+decoding. --out then holds shape.stl (the input) and what 'shadowqr carve' writes:
+carved.stl, carved.3mf, placement.json, report.json, simulated.png and render.png, written
+as one set once all of it is computed (report.json last; every input is checked first).
 
-Exit 0 when the target is met and a decoder reads the render, 1 otherwise.
+Exit 0 when the target is met and a decoder reads the render, 1 otherwise; 2 for input
+that cannot be processed; 130/143 when interrupted.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ SHAPE_THICKNESS_MM = 16.0
 SHAPE_CAP_RADIUS_MM = 150.0
 #: Segments of the sphere whose cap is the top (facets of about 0.4 mm at its radius).
 SHAPE_SEGMENTS = 2048
+#: The input shape's file in --out, written with the carve's set.
+SHAPE_FILE = "shape.stl"
 
 __all__ = ["add_arguments", "run", "demo_shape", "DEFAULT_PAYLOAD"]
 
@@ -62,36 +65,39 @@ def demo_shape(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from carve.targets import DEFAULT_TARGET, TARGETS
-    from sim.material import DEFAULT_MATERIAL
+    from protocols.commands.carve import add_carve_options
+    from protocols.commands.options import add_data
 
-    parser.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder (default: demo_out)")
-    parser.add_argument("--payload", default=DEFAULT_PAYLOAD, help="text to encode")
-    parser.add_argument("--profile", default=DEFAULT_MATERIAL, help=f"material profile (default {DEFAULT_MATERIAL})")
-    parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS), help="readability target")
-    parser.add_argument("--ecc", default="M", choices=("L", "M", "Q", "H"), help="error correction (default M)")
-    parser.add_argument("--px-per-module", type=int, default=8, help="pixels a module of render.png")
-    parser.add_argument("--spp", type=int, default=64, help="samples per pixel of the path render")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
-    parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument("--out", type=Path, default=Path("demo_out"), metavar="DIR",
+                        help="output folder (default demo_out)")
+    add_data(parser, default=DEFAULT_PAYLOAD)
+    add_carve_options(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    from carve.export import export_mesh
-    from protocols.commands import carve as carve_command
+    import time
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    shape = out / "shape.stl"
-    mesh = demo_shape()
-    export_mesh(mesh, shape)
-    if not args.json:
-        print(f"built-in shape ({SHAPE_SIDE_MM:g} mm block, top a cap of radius {SHAPE_CAP_RADIUS_MM:g} mm): {shape}")
-    top = float(np.asarray(mesh.bounds)[1, 2])
-    carve_args = argparse.Namespace(
-        mesh=shape, data=args.payload, out=out, at=(0.0, 0.0, top), direction=None, up=None, scale=1.0,
-        module_size=1.2, version=None, ecc=args.ecc, profile=args.profile, target=args.target,
-        layer_height=None, uniform=None, no_module_optimization=False, samples=5, rays=None,
-        px_per_module=args.px_per_module, spp=args.spp, seed=args.seed, json=args.json, tilt_check=None,
-    )
-    return carve_command.run(carve_args)
+    from carve.export import export_mesh
+    from carve.files import OutputSet
+    from protocols.commands import carve as carve_command
+    from protocols.progress import StageBar
+
+    t0 = time.perf_counter()
+    files = OutputSet(args.out, (SHAPE_FILE, *carve_command.OUTPUTS), marker=carve_command.MARKER)
+    carve_args = argparse.Namespace(**vars(args), mesh=Path(args.out) / SHAPE_FILE, at=None, direction=None,
+                                    up=None, scale=1.0)
+    job = carve_command.prepare(carve_args)  # every input checked before anything is made or written
+    stages = carve_command._stages(carve_args, at_given=True, extra=["built-in shape"])
+    stages.remove("load")
+    with StageBar(stages, enabled=not args.json) as bar:
+        bar.stage("built-in shape")
+        t = time.perf_counter()
+        mesh = demo_shape()
+        carve_args.at = (0.0, 0.0, float(np.asarray(mesh.bounds)[1, 2]))
+        shape_s = time.perf_counter() - t
+        with files:
+            export_mesh(mesh, files.path(SHAPE_FILE))
+            if not args.json:
+                bar.write(f"built-in shape ({SHAPE_SIDE_MM:g} mm block, top a cap of radius "
+                          f"{SHAPE_CAP_RADIUS_MM:g} mm): {files.folder / SHAPE_FILE}")
+            return carve_command.carve_into(files, mesh, carve_args, job, bar, t0=t0, load_s=shape_s)

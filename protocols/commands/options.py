@@ -1,14 +1,69 @@
-"""Argument types shared by the subcommands."""
+"""Options and argument types shared by the subcommands, each defined once.
+
+One name for one thing across the commands (as rasterio's ``rio/options.py``): the text to
+encode is ``--data``, the material ``--profile NAME|FILE``, the view ``--direction`` and
+``--up``, the readability target ``--target``, the QR version ``--qr-version``, the seed
+``--seed``. Old spellings stay as hidden aliases (``--payload``, ``--material``,
+``--view-dir``, ``--version``). Every option's help states its default and unit.
+
+Vector options take negative numbers as they are (``--at -12.3,4,5``): argparse would
+read ``-12.3,4,5`` as an option, so :func:`join_negative_values` rewrites such a pair as
+``--at=-12.3,4,5`` before parsing.
+"""
 
 from __future__ import annotations
 
 import argparse
 import math
+import re
+from typing import Iterable, Sequence
 
-__all__ = ["vector3", "bounces_type", "positive_mm", "CONVERGED_WORDS"]
+from carve.carving import DEFAULT_ECC, RENDER_PX_PER_MODULE
+from carve.qr import ECC_LEVELS
+from sim.path import MAX_PATH_SEED
+
+__all__ = [
+    "vector3",
+    "bounces_type",
+    "positive_mm",
+    "seed_type",
+    "MAX_SEED",
+    "CONVERGED_WORDS",
+    "DEFAULT_PX_PER_MODULE",
+    "MIN_PX_PER_MODULE",
+    "MAX_PX_PER_MODULE",
+    "add_option",
+    "add_data",
+    "add_profile",
+    "add_target",
+    "add_view",
+    "add_symbol",
+    "add_check_render",
+    "add_seed",
+    "add_json",
+    "format_vector",
+    "join_negative_values",
+]
 
 #: Words that ask for converged bounces (None).
 CONVERGED_WORDS = ("converged", "none")
+#: Largest seed: the path engine's (Mitsuba's sampler takes an unsigned 32-bit seed).
+MAX_SEED = MAX_PATH_SEED
+#: Pixels a module of the final render: at least carve's 8 (the decoders and the blur need
+#: them); at most 64 (a Version 40 code is then 11,000 pixels a side).
+DEFAULT_PX_PER_MODULE = MIN_PX_PER_MODULE = RENDER_PX_PER_MODULE
+MAX_PX_PER_MODULE = 64
+
+# A value that argparse would take for an option: '-' then a digit or '.digit'.
+_NEGATIVE_VALUE = re.compile(r"^-\.?\d")
+
+
+def format_vector(values: Sequence[float]) -> str:
+    """``(0.0, 0.0, -1.0)`` as ``"0,0,-1"``, as the vector options are written."""
+    return ",".join(f"{float(v):g}" for v in values)
+
+
+# --- argument types ---------------------------------------------------------------------
 
 
 def vector3(text: str) -> tuple[float, float, float]:
@@ -20,6 +75,17 @@ def vector3(text: str) -> tuple[float, float, float]:
     if len(values) != 3 or not all(math.isfinite(v) for v in values):
         raise argparse.ArgumentTypeError(f"expected three finite numbers x,y,z, got {text!r}")
     return values
+
+
+def seed_type(text: str) -> int:
+    """argparse type: a seed, an integer in [0, :data:`MAX_SEED`]."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"expected an integer seed from 0 to {MAX_SEED} (2^32 - 1), got {text!r}")
+    return value
 
 
 def bounces_type(*keep: str):
@@ -61,3 +127,155 @@ def positive_mm(*words: str):
         return value
 
     return parse
+
+
+def _px_per_module(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not MIN_PX_PER_MODULE <= value <= MAX_PX_PER_MODULE:
+        raise argparse.ArgumentTypeError(
+            f"expected an integer from {MIN_PX_PER_MODULE} to {MAX_PX_PER_MODULE} pixels a module, got {text!r}"
+        )
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+# --- shared options ---------------------------------------------------------------------
+
+
+def add_option(parser, name: str, *aliases: str, required: bool = False, **kwargs) -> argparse.Action:
+    """Add option ``name`` with hidden ``aliases`` (old spellings): same value, not in --help.
+
+    Giving the option and an alias together is refused (they are one option).
+    """
+    if not aliases:
+        return parser.add_argument(name, required=required, **kwargs)
+    group = parser.add_mutually_exclusive_group(required=required)
+    action = group.add_argument(name, **kwargs)
+    hidden = {k: v for k, v in kwargs.items() if k in ("type", "choices", "metavar", "action")}
+    for alias in aliases:
+        group.add_argument(alias, dest=action.dest, default=argparse.SUPPRESS, help=argparse.SUPPRESS, **hidden)
+    return action
+
+
+def add_data(parser, *, default: str | None = None) -> None:
+    """``--data TEXT`` (alias ``--payload``): the text to encode; required without a default."""
+    if default is None:
+        add_option(parser, "--data", "--payload", required=True, metavar="TEXT",
+                   help="text to encode (required; no default)")
+    else:
+        add_option(parser, "--data", "--payload", default=default, metavar="TEXT",
+                   help=f"text to encode (default {default})")
+
+
+def add_profile(parser) -> None:
+    """``--profile NAME|FILE`` (alias ``--material``): a built-in profile or a profile file,
+    resolved by :func:`calib.profile.resolve_profile` in every command."""
+    from calib.profile import BUILTIN_PROFILES
+    from sim.material import DEFAULT_MATERIAL
+
+    add_option(parser, "--profile", "--material", default=DEFAULT_MATERIAL, metavar="NAME|FILE",
+               help=f"material profile: a built-in name ({', '.join(BUILTIN_PROFILES)}) or a .toml file "
+                    f"from 'shadowqr calibrate' (default {DEFAULT_MATERIAL})")
+
+
+def add_target(parser) -> None:
+    """``--target NAME``: the readability target the depths are optimized to."""
+    from carve.targets import DEFAULT_TARGET, TARGETS
+
+    parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS),
+                        help=f"readability target: 'paper' (the paper's per-module rules on camera gray) or "
+                             f"'iso-c' (ISO/IEC 15415 grade C on reflectance) (default {DEFAULT_TARGET})")
+
+
+def add_view(parser, *, direction_default=None, direction_help: str, up_help: str) -> None:
+    """``--direction DX,DY,DZ`` (alias ``--view-dir``) and ``--up UX,UY,UZ``: the view."""
+    add_option(parser, "--direction", "--view-dir", type=vector3, default=direction_default, metavar="DX,DY,DZ",
+               help=direction_help)
+    parser.add_argument("--up", type=vector3, default=None, metavar="UX,UY,UZ", help=up_help)
+
+
+def add_symbol(parser) -> None:
+    """``--qr-version N`` (alias ``--version``) and ``--ecc L|M|Q|H``: the QR symbol."""
+    add_option(parser, "--qr-version", "--version", dest="version", type=int, default=None, metavar="N",
+               help="QR version 1-40 (default: the smallest that holds the data)")
+    parser.add_argument("--ecc", default=DEFAULT_ECC, choices=ECC_LEVELS,
+                        help=f"error-correction level (default {DEFAULT_ECC})")
+
+
+def add_check_render(parser, *, spp_default: int) -> None:
+    """``--px-per-module`` and ``--spp``: the final path render that is decoded."""
+    parser.add_argument("--px-per-module", type=_px_per_module, default=DEFAULT_PX_PER_MODULE, metavar="PX",
+                        help=f"pixels a module of render.png, {MIN_PX_PER_MODULE}-{MAX_PX_PER_MODULE} "
+                             f"(default {DEFAULT_PX_PER_MODULE})")
+    parser.add_argument("--spp", type=_positive_int, default=spp_default, metavar="N",
+                        help=f"samples per pixel of the path render (default {spp_default})")
+
+
+def add_seed(parser) -> None:
+    """``--seed N``: the seed of every random choice, 0 to :data:`MAX_SEED`."""
+    parser.add_argument("--seed", type=seed_type, default=0, metavar="N",
+                        help=f"seed of every random choice, 0 to {MAX_SEED} (default 0)")
+
+
+def add_json(parser, what: str) -> None:
+    """``--json``: machine-readable output on stdout (and no progress bars)."""
+    parser.add_argument("--json", action="store_true", help=f"print {what} as JSON on stdout, no progress")
+
+
+# --- argv preprocessing -----------------------------------------------------------------
+
+
+def _single_value_options(parser: argparse.ArgumentParser) -> set[str]:
+    """Long option strings of ``parser`` that take exactly one value."""
+    return {s for a in parser._actions if a.option_strings and a.nargs is None  # no public list of actions
+            for s in a.option_strings if s.startswith("--")}
+
+
+def _subcommands(parser: argparse.ArgumentParser) -> dict:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return dict(action.choices)
+    return {}
+
+
+def join_negative_values(argv: Iterable[str], parser: argparse.ArgumentParser) -> list[str]:
+    """``argv`` with ``--opt -1,2,3`` rewritten as ``--opt=-1,2,3`` for one-value options.
+
+    argparse takes a token that starts with '-' for an option unless it is a plain negative
+    number, so ``--at -12.3,4,5`` fails with "expected one argument"; joined, it parses.
+    The options are those of the subcommand named in ``argv`` (unique prefixes match, as in
+    argparse); tokens after ``--`` are left alone.
+    """
+    argv = list(argv)
+    options, commands = _single_value_options(parser), _subcommands(parser)
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        token = argv[i]
+        if token == "--":
+            out.extend(argv[i:])
+            break
+        if token in commands:  # from here on, the subcommand's options
+            options, commands = _single_value_options(commands[token]), _subcommands(commands[token])
+        nxt = argv[i + 1] if i + 1 < len(argv) else None
+        if nxt is not None and token.startswith("--") and "=" not in token and _NEGATIVE_VALUE.match(nxt):
+            matches = {token} if token in options else {o for o in options if o.startswith(token)}
+            if len(matches) == 1:
+                out.append(f"{token}={nxt}")
+                i += 2
+                continue
+        out.append(token)
+        i += 1
+    return out

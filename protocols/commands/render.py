@@ -1,8 +1,10 @@
 """Render a mesh to an sRGB 8-bit PNG, as a camera would photograph it.
 
 The default view is orthographic, looking along -Z at the centre of the mesh's bounding
-box, wide enough to hold the whole mesh. The PNG is sRGB-encoded 8-bit gray (as a
-camera stores a photo); gray inside shadowqr is linear.
+box, wide enough to hold the whole mesh. The material is any profile, built in or
+calibrated (--profile NAME|FILE, as carve takes it). The PNG is sRGB-encoded 8-bit gray
+(as a camera stores a photo); gray inside shadowqr is linear. An interrupted render
+(SIGINT or SIGTERM) writes nothing and exits 130/143.
 """
 
 from __future__ import annotations
@@ -17,10 +19,18 @@ import numpy as np
 
 from carve.files import atomic_write_bytes, check_not_input, png_bytes
 from carve.mesh import load_mesh
-from protocols.commands.options import bounces_type, vector3
+from protocols.commands.options import (
+    add_json,
+    add_option,
+    add_profile,
+    add_seed,
+    add_view,
+    bounces_type,
+    format_vector,
+    vector3,
+)
 from sim.camera import Camera
 from sim.errors import InputError
-from sim.material import DEFAULT_MATERIAL, MATERIALS
 from sim.render import (
     BOUNCES_FROM_MATERIAL,
     DEFAULT_ENGINE,
@@ -32,12 +42,17 @@ from sim.render import (
     render,
 )
 
-__all__ = ["add_arguments", "run", "default_camera", "DEFAULT_VIEW_DIR", "DEFAULT_SIZE", "FIT_MARGIN"]
+__all__ = ["add_arguments", "run", "default_camera", "DEFAULT_VIEW_DIR", "DEFAULT_SIZE", "MAX_SIDE_PX",
+           "MAX_PIXELS", "FIT_MARGIN"]
 
 #: Default viewing direction: straight down.
 DEFAULT_VIEW_DIR = (0.0, 0.0, -1.0)
 #: Default image size (width_px, height_px).
 DEFAULT_SIZE = (320, 320)
+#: Largest image: pixels a side and pixels in all (16.8 megapixels, 4096 x 4096); the ao
+#: engine traces supersample^2 x rays rays a pixel, so larger renders take hours.
+MAX_SIDE_PX = 8192
+MAX_PIXELS = 4096 * 4096
 #: Extra room around the mesh when the view is fitted to it (fraction of its extent).
 FIT_MARGIN = 0.05
 
@@ -52,55 +67,70 @@ def _size(text: str) -> tuple[int, int]:
         values = values * 2
     if len(values) != 2 or min(values) < 1:
         raise argparse.ArgumentTypeError(f"expected WxH with both >= 1 pixel, got {text!r}")
+    if max(values) > MAX_SIDE_PX or values[0] * values[1] > MAX_PIXELS:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is too large: at most {MAX_SIDE_PX} pixels a side and {MAX_PIXELS / 1e6:.1f} megapixels "
+            f"(e.g. 4096x4096); render a smaller image"
+        )
     return values[0], values[1]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("mesh", help="mesh file (STL, OBJ, PLY, OFF, 3MF, glTF), mm")
-    parser.add_argument("--out", required=True, help="output PNG (sRGB 8-bit gray)")
+    parser.add_argument("--out", required=True, metavar="X.png", help="output PNG, sRGB 8-bit gray (required)")
     parser.add_argument("--scale", type=float, default=1.0, help="file units to mm (default 1)")
     parser.add_argument("--engine", choices=list(RENDER_ENGINES), default=DEFAULT_ENGINE,
-                        help=f"ao (embree, ours) or path (Mitsuba); default {DEFAULT_ENGINE}")
-    parser.add_argument("--material", choices=list(MATERIALS), default=DEFAULT_MATERIAL,
-                        help=f"built-in material (default {DEFAULT_MATERIAL})")
+                        help=f"ao (embree, ours) or path (Mitsuba) (default {DEFAULT_ENGINE})")
+    add_profile(parser)
     parser.add_argument("--bounces", type=bounces_type(BOUNCES_FROM_MATERIAL), default=BOUNCES_FROM_MATERIAL,
-                        help="inter-reflections: 'material' (default), 'converged' or an integer")
+                        help="inter-reflections: 'material' (the profile's own model), 'converged' or an integer "
+                             f"(default {BOUNCES_FROM_MATERIAL})")
     view = parser.add_argument_group("camera")
-    view.add_argument("--view-dir", type=vector3, default=DEFAULT_VIEW_DIR, metavar="X,Y,Z",
-                      help="viewing direction before tilt (default 0,0,-1: looking down)")
-    view.add_argument("--target", type=vector3, default=None, metavar="X,Y,Z",
-                      help="point at the image centre (default: the mesh's bounding-box centre)")
-    view.add_argument("--distance", type=float, default=None,
-                      help="eye to target, mm (default: outside the mesh, fitted for perspective); "
+    add_view(view, direction_default=DEFAULT_VIEW_DIR,
+             direction_help=f"viewing direction before tilt (default {format_vector(DEFAULT_VIEW_DIR)}: looking down)",
+             up_help="image up vector (default: world +Z, or +Y when viewing along Z)")
+    add_option(view, "--look-at", "--target", type=vector3, default=None, metavar="X,Y,Z",
+               help="point at the image centre, mm (default: the mesh's bounding-box centre)")
+    view.add_argument("--distance", type=float, default=None, metavar="MM",
+                      help="eye to the --look-at point, mm (default: outside the mesh, fitted for perspective); "
                       "orthographic rays start on the eye's plane, so keep the eye outside the mesh")
-    view.add_argument("--tilt", type=float, default=0.0, help="tilt of the view about the target, degrees")
-    view.add_argument("--azimuth", type=float, default=0.0,
-                      help="which way the tilt goes: 0 lowers the camera towards the image bottom, degrees")
+    view.add_argument("--tilt", type=float, default=0.0, metavar="DEG",
+                      help="tilt of the view about the --look-at point, degrees (default 0)")
+    view.add_argument("--azimuth", type=float, default=0.0, metavar="DEG",
+                      help="which way the tilt goes: 0 lowers the camera towards the image bottom, degrees "
+                           "(default 0)")
     proj = view.add_mutually_exclusive_group()
     proj.add_argument("--ortho-width", type=float, default=None, metavar="MM",
                       help="orthographic view width, mm (default: fits the mesh)")
     proj.add_argument("--fov", type=float, default=None, metavar="DEG",
-                      help="perspective camera with this vertical field of view, degrees")
+                      help="perspective camera with this vertical field of view, degrees (default: orthographic)")
     view.add_argument("--size", type=_size, default=DEFAULT_SIZE, metavar="WxH",
-                      help=f"image size in pixels (default {DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})")
+                      help=f"image size in pixels, at most {MAX_SIDE_PX} a side and {MAX_PIXELS / 1e6:.1f} "
+                           f"megapixels (default {DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})")
     light = parser.add_argument_group("light")
-    light.add_argument("--ambient", type=float, default=1.0, help="uniform sky radiance (default 1)")
+    light.add_argument("--ambient", type=float, default=1.0, metavar="L",
+                       help="radiance of the uniform sky, relative: 1 gives an open flat surface the irradiance "
+                            "E = 1 (default 1)")
     light.add_argument("--light-dir", type=vector3, default=None, metavar="X,Y,Z",
-                       help="directional light, direction towards it")
-    light.add_argument("--light-irradiance", type=float, default=None,
-                       help="its irradiance relative to the sky (default 1 with --light-dir)")
+                       help="a directional light, the direction towards it (default: none)")
+    light.add_argument("--light-irradiance", type=float, default=None, metavar="E",
+                       help="its irradiance on a surface facing it, relative to the open sky's E = 1 "
+                            "(default 1 with --light-dir)")
     sensor = parser.add_argument_group("sampling and sensor")
-    sensor.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="Gaussian noise, linear gray")
-    sensor.add_argument("--blur", type=float, default=0.0, metavar="PX", help="Gaussian blur sigma, pixels")
-    sensor.add_argument("--background", type=float, default=0.0, help="gray where the mesh is missed")
-    sensor.add_argument("--supersample", type=int, default=DEFAULT_SUPERSAMPLE,
+    sensor.add_argument("--noise", type=float, default=0.0, metavar="SIGMA",
+                        help="Gaussian sensor noise, linear gray in [0, 1] (default 0)")
+    sensor.add_argument("--blur", type=float, default=0.0, metavar="PX",
+                        help="Gaussian blur sigma, pixels (default 0)")
+    sensor.add_argument("--background", type=float, default=0.0, metavar="GRAY",
+                        help="linear gray in [0, 1] where the mesh is missed (default 0: black)")
+    sensor.add_argument("--supersample", type=int, default=DEFAULT_SUPERSAMPLE, metavar="N",
                         help=f"camera samples per pixel per axis, ao engine (default {DEFAULT_SUPERSAMPLE})")
-    sensor.add_argument("--rays", type=int, default=DEFAULT_N_RAYS,
+    sensor.add_argument("--rays", type=int, default=DEFAULT_N_RAYS, metavar="N",
                         help=f"hemisphere rays per sample, ao engine (default {DEFAULT_N_RAYS})")
-    sensor.add_argument("--spp", type=int, default=DEFAULT_SPP,
+    sensor.add_argument("--spp", type=int, default=DEFAULT_SPP, metavar="N",
                         help=f"samples per pixel, path engine (default {DEFAULT_SPP})")
-    sensor.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
-    parser.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    add_seed(sensor)
+    add_json(parser, "a summary")
 
 
 def default_camera(
@@ -109,6 +139,7 @@ def default_camera(
     size=DEFAULT_SIZE,
     view_dir=DEFAULT_VIEW_DIR,
     target=None,
+    up=None,
     distance: float | None = None,
     tilt_deg: float = 0.0,
     azimuth_deg: float = 0.0,
@@ -119,7 +150,8 @@ def default_camera(
 
     Orthographic unless ``fov_deg`` is given; the view width (orthographic) or distance
     (perspective) is fitted to the box's corners with :data:`FIT_MARGIN` to spare; the
-    eye of an orthographic camera is placed outside the box.
+    eye of an orthographic camera is placed outside the box. ``target`` (--look-at) is the
+    point at the image centre, ``up`` the image's up hint (:meth:`sim.camera.Camera.view_along`).
     """
     bounds = np.asarray(bounds, dtype=np.float64)
     centre = bounds.mean(axis=0)
@@ -130,7 +162,7 @@ def default_camera(
     if fov_deg is None:
         d = distance if distance is not None else 2.0 * reach + 1.0
         probe = Camera.view_along(target, view_dir, distance=d, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg,
-                                  width_mm=1.0, resolution=size)
+                                  up=up, width_mm=1.0, resolution=size)
         if ortho_width is None:
             rel = corners - target
             half_x = np.abs(rel @ np.asarray(probe.right)).max()
@@ -138,7 +170,7 @@ def default_camera(
             ortho_width = 2.0 * max(half_x, half_y * size[0] / size[1]) * (1.0 + FIT_MARGIN)
             ortho_width = max(ortho_width, 1e-3)
         return Camera.view_along(target, view_dir, distance=d, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg,
-                                 width_mm=ortho_width, resolution=size)
+                                 up=up, width_mm=ortho_width, resolution=size)
     if not (0 < fov_deg < 180):
         raise InputError(f"--fov must be in (0, 180) degrees, got {fov_deg}")
     if distance is None:
@@ -146,10 +178,13 @@ def default_camera(
         half = min(half, math.atan(math.tan(half) * size[0] / size[1]))
         distance = reach * (1.0 + FIT_MARGIN) / math.sin(half)
     return Camera.view_along(target, view_dir, distance=distance, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg,
-                             fov_deg=fov_deg, resolution=size)
+                             up=up, fov_deg=fov_deg, resolution=size)
 
 
 def run(args: argparse.Namespace) -> int:
+    from calib.profile import resolve_profile
+    from sim.versions import stamp
+
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise InputError(f"--out {out} must end in .png (the render is written as a PNG)")
@@ -160,9 +195,10 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(args, name)
         if value is not None and not (math.isfinite(value) and value > 0):
             raise InputError(f"--{name.replace('_', '-')} must be > 0 mm, got {value}")
+    material = resolve_profile(args.profile)
     mesh = load_mesh(args.mesh, scale=args.scale)
     camera = default_camera(
-        mesh.bounds, size=args.size, view_dir=args.view_dir, target=args.target, distance=args.distance,
+        mesh.bounds, size=args.size, view_dir=args.direction, target=args.look_at, up=args.up, distance=args.distance,
         tilt_deg=args.tilt, azimuth_deg=args.azimuth, ortho_width=args.ortho_width, fov_deg=args.fov,
     )
     light = None
@@ -170,15 +206,16 @@ def run(args: argparse.Namespace) -> int:
         irr = 1.0 if args.light_irradiance is None else args.light_irradiance
         light = DirectionalLight(direction=args.light_dir, irradiance=irr)
     result = render(
-        mesh, camera, engine=args.engine, material=args.material, ambient=args.ambient, light=light,
+        mesh, camera, engine=args.engine, material=material, ambient=args.ambient, light=light,
         supersample=args.supersample, n_rays=args.rays, bounces=args.bounces, noise_sigma=args.noise,
         blur_sigma_px=args.blur, background=args.background, seed=args.seed, spp=args.spp,
     )
     atomic_write_bytes(out, png_bytes(result.to_uint8()))
-    summary = {
+    summary = stamp({
         "out": str(out),
         "mesh": str(args.mesh),
         "engine": result.engine,
+        "profile": str(args.profile),
         "material": result.material.name,
         "bounces": result.bounces,
         "samples": result.samples,
@@ -196,7 +233,7 @@ def run(args: argparse.Namespace) -> int:
         "mean_gray_on_mesh": float(result.gray[result.hit].mean()) if result.hit.any() else None,
         "encoding": "sRGB 8-bit gray",
         "seconds": round(result.seconds, 4),
-    }
+    })
     if args.json:
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")
     else:

@@ -1,0 +1,102 @@
+"""Interruptions: SIGINT and SIGTERM as one exception, and renders that wind down on SIGINT.
+
+An interrupted run is an interruption, not a result. :class:`Interrupted` (a
+``KeyboardInterrupt``) carries the signal; ``finally`` blocks and temp-file clean-ups run
+as for Ctrl-C. :func:`handle_signals` makes SIGTERM behave like SIGINT for a command line
+(by default SIGTERM kills Python without unwinding, leaving temp files behind).
+:func:`watch_sigint` guards a native call that catches SIGINT itself and returns early with
+a partial result (Mitsuba "winds down" and returns a partly black image): if SIGINT arrived
+during the call, the result is dropped and :class:`Interrupted` raised.
+
+Signal handlers can only be set in the main thread; elsewhere both context managers do
+nothing and the caller's own handling stands.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from contextlib import contextmanager
+from typing import Iterator
+
+__all__ = ["Interrupted", "HANDLED_SIGNALS", "handle_signals", "watch_sigint"]
+
+#: The signals :func:`handle_signals` turns into :class:`Interrupted`.
+HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was stopped by a signal; nothing it was computing is a result.
+
+    Attributes
+    ----------
+    signum : int
+        The signal (``signal.SIGINT`` or ``signal.SIGTERM``).
+    exit_code : int
+        The shell's convention, 128 + signum: 130 for SIGINT, 143 for SIGTERM.
+    """
+
+    def __init__(self, signum: int = signal.SIGINT, what: str = ""):
+        self.signum = int(signum)
+        self.what = what
+        super().__init__(f"{signal.Signals(self.signum).name}{': ' + what if what else ''}")
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+    @property
+    def signal_name(self) -> str:
+        return signal.Signals(self.signum).name
+
+
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+@contextmanager
+def handle_signals(signals=HANDLED_SIGNALS) -> Iterator[None]:
+    """Within the block, each of ``signals`` raises :class:`Interrupted` (handlers restored after)."""
+    if not _in_main_thread():
+        yield
+        return
+
+    def raise_interrupted(signum, _frame):
+        raise Interrupted(signum)
+
+    previous = {s: signal.signal(s, raise_interrupted) for s in signals}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+@contextmanager
+def watch_sigint(what: str = "") -> Iterator[None]:
+    """Raise :class:`Interrupted` after the block if SIGINT arrived during it.
+
+    For a native call that catches SIGINT, winds down and returns a partial result: the
+    Python handler runs only once the call has returned, so the block's result is still
+    unused when this raises. The handler in place before is called too (Python's default
+    raises ``KeyboardInterrupt`` at once); one that returns (a handler that ignores SIGINT)
+    does not keep the partial result from being dropped.
+    """
+    if not _in_main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = signal.getsignal(signal.SIGINT)
+
+    def record(signum, frame):
+        caught.append(signum)
+        if callable(previous):
+            previous(signum, frame)
+
+    signal.signal(signal.SIGINT, record)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise Interrupted(caught[0], what)
