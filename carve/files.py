@@ -8,13 +8,12 @@ import json
 import math
 import os
 import shutil
-import signal
 import tempfile
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Iterable
 
 from sim.errors import InputError
+from sim.interrupts import deferred_signals
 
 __all__ = [
     "atomic_write_bytes",
@@ -99,21 +98,6 @@ def png_bytes(image) -> bytes:
     return buf.tobytes()
 
 
-@contextmanager
-def _signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM wait (are blocked) within the block, then are delivered."""
-    held = {signal.SIGINT, signal.SIGTERM}
-    try:
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    except (AttributeError, OSError, ValueError):  # pragma: no cover - no pthread_sigmask (Windows)
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-
-
 class OutputSet:
     """The files one run writes into a folder, which a reader must only ever see together.
 
@@ -184,10 +168,11 @@ class OutputSet:
         if self.committed:
             raise RuntimeError("this output set was committed already")
         if self._staging is None:
-            if not self.folder.exists():
-                self.folder.mkdir(parents=True, exist_ok=True)
-                self._created_folder = True
-            self._staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=self.folder))
+            with deferred_signals():  # an interruption must not come between making the folder and noting it
+                if not self.folder.exists():
+                    self.folder.mkdir(parents=True, exist_ok=True)
+                    self._created_folder = True
+                self._staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=self.folder))
         return self._staging / name
 
     def staged(self) -> list[str]:
@@ -204,7 +189,7 @@ class OutputSet:
         if self.marker not in written:
             self.discard()
             raise RuntimeError(f"the set was not written whole: {self.marker} is missing")
-        with _signals_held():
+        with deferred_signals():
             for name in (self.marker, *self.names):  # the old marker first: the old set reads incomplete
                 target = self.folder / name
                 if target.is_file() or target.is_symlink():

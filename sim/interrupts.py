@@ -4,6 +4,8 @@ An interrupted run is an interruption, not a result. :class:`Interrupted` (a
 ``KeyboardInterrupt``) carries the signal; ``finally`` blocks and temp-file clean-ups run
 as for Ctrl-C. :func:`handle_signals` makes SIGTERM behave like SIGINT for a command line
 (by default SIGTERM kills Python without unwinding, leaving temp files behind).
+:func:`deferred_signals` holds SIGINT and SIGTERM back during a few renames that must not
+be cut in two (an output set moved into place).
 :func:`watch_sigint` guards a native call that catches SIGINT itself and returns early with
 a partial result (Mitsuba "winds down" and returns a partly black image): if SIGINT arrived
 during the call, the result is dropped and :class:`Interrupted` raised.
@@ -19,7 +21,7 @@ import threading
 from contextlib import contextmanager
 from typing import Iterator
 
-__all__ = ["Interrupted", "HANDLED_SIGNALS", "handle_signals", "watch_sigint"]
+__all__ = ["Interrupted", "HANDLED_SIGNALS", "handle_signals", "watch_sigint", "deferred_signals"]
 
 #: The signals :func:`handle_signals` turns into :class:`Interrupted`.
 HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -100,3 +102,33 @@ def watch_sigint(what: str = "") -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
     if caught:
         raise Interrupted(caught[0], what)
+
+
+@contextmanager
+def deferred_signals(signals=HANDLED_SIGNALS) -> Iterator[None]:
+    """SIGINT and SIGTERM that arrive within the block are handled when it ends.
+
+    Done with Python-level handlers, not a signal mask: a process-directed signal may be
+    delivered to any thread (embree's, tqdm's), and Python runs its handlers in the main
+    thread whatever the main thread's mask says.
+    """
+    if not _in_main_thread():
+        yield
+        return
+    pending: list[int] = []
+
+    def defer(signum, _frame):
+        pending.append(signum)
+
+    previous = {s: signal.signal(s, defer) for s in signals}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        for s in dict.fromkeys(pending):
+            handler = previous[s]
+            if callable(handler):
+                handler(s, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(s)

@@ -21,28 +21,29 @@ __all__ = ["add_arguments", "run"]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from carve.carving import UNIFORM_SHALLOWEST
-    from carve.targets import DEFAULT_TARGET, TARGETS
-    from sim.material import DEFAULT_MATERIAL
+    from protocols.commands.options import add_check_render, add_profile, add_seed, add_symbol, add_target
+    from protocols.report import RENDER_SPP
 
     parser.add_argument("payloads", metavar="PAYLOADS.csv", help="CSV with a payload column (and an optional id)")
     parser.add_argument("--mesh", required=True, help="mesh to carve (STL, 3MF, OBJ, PLY, OFF), mm")
     parser.add_argument("--placement", required=True, help="placement.json (as `shadowqr carve` writes it)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (resumed)")
-    parser.add_argument("--dask", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
+    parser.add_argument("--dask", default=None, metavar="ADDRESS",
+                        help="Dask scheduler address, e.g. tcp://host:8786 (default: local processes)")
     parser.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes (default: CPUs)")
     parser.add_argument("--scale", type=float, default=1.0, help="file units to mm (default 1)")
-    parser.add_argument("--profile", default=DEFAULT_MATERIAL, help=f"material profile (default {DEFAULT_MATERIAL})")
-    parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS), help="readability target")
-    parser.add_argument("--version", type=int, default=None, help="QR version (default: smallest that fits)")
-    parser.add_argument("--ecc", default="M", choices=("L", "M", "Q", "H"), help="error correction (default M)")
+    add_profile(parser)
+    add_target(parser)
+    add_symbol(parser)
     parser.add_argument("--uniform", type=positive_mm(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
-                        help="carve every black module this deep (mm), or the shallowest one depth that meets the target")
+                        help="carve every black module this deep (mm), or the shallowest one depth that meets the "
+                             "target (default: per-module depths)")
     parser.add_argument("--rays", type=int, default=None,
                         help="rays a sample in the depth loop (default 64; 96 for materials with inter-reflection)")
-    parser.add_argument("--engine", choices=RENDER_ENGINES, default="path", help="engine of the check render")
-    parser.add_argument("--spp", type=int, default=64, help="samples per pixel of the check render (default 64)")
-    parser.add_argument("--px-per-module", type=int, default=8, help="pixels a module of the check render")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
+    parser.add_argument("--engine", choices=RENDER_ENGINES, default="path",
+                        help="engine of the check render (default path)")
+    add_check_render(parser, spp_default=RENDER_SPP)
+    add_seed(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 

@@ -33,7 +33,7 @@ from calib.photo import TRANSFERS, load_photo, measure_plate
 from calib.plate import plate_mesh, read_plate
 from calib.profile import CONVERGED, Printer, calibration_profile, write_profile
 from carve.files import atomic_write_bytes, check_not_input
-from protocols.commands.options import bounces_type, positive_mm
+from protocols.commands.options import MAX_SEED, add_option, bounces_type, positive_mm, seed_type
 from sim.errors import InputError
 from sim.material import PLA_WHITE_ALBEDO
 
@@ -47,16 +47,6 @@ def _count(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
     return value
 
 
@@ -104,12 +94,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", default=None, help="plot of the fit (default: --out with .png)")
     parser.add_argument("--name", type=_name, default=None, help="profile name (default: the --out file's stem)")
     about = parser.add_argument_group("what was printed and how it was lit")
-    about.add_argument("--printer", default="", help="printer name")
-    about.add_argument("--nozzle", type=positive_mm(), default=None, help="nozzle diameter, mm")
-    about.add_argument("--layer-height", type=positive_mm(), default=None, help="layer height, mm")
-    about.add_argument("--material", default="", help="material, e.g. PLA")
-    about.add_argument("--colour", default="", help="colour, e.g. white")
-    about.add_argument("--lighting", default="", help="the light the photos were taken under")
+    about.add_argument("--printer", default="", help="printer name (default: not recorded)")
+    about.add_argument("--nozzle", type=positive_mm(), default=None, metavar="MM",
+                       help="nozzle diameter, mm (default: not recorded)")
+    about.add_argument("--layer-height", type=positive_mm(), default=None, metavar="MM",
+                       help="layer height, mm (default: not recorded)")
+    # --material is the profile (NAME|FILE) in the other commands; here the printed material's name
+    add_option(about, "--material-name", "--material", default="", metavar="TEXT",
+               help="the printed material, e.g. PLA (default: not recorded)")
+    about.add_argument("--colour", default="", help="colour, e.g. white (default: not recorded)")
+    about.add_argument("--lighting", default="", help="the light the photos were taken under (default: not recorded)")
     model = parser.add_argument_group("model")
     model.add_argument("--albedo", type=float, default=PLA_WHITE_ALBEDO,
                        help=f"albedo for the simulated bounced light (default {PLA_WHITE_ALBEDO})")
@@ -121,10 +115,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     model.add_argument("--holdout", type=_fraction, default=HOLDOUT_FRACTION,
                        help=f"share of pockets held out (default {HOLDOUT_FRACTION})")
     model.add_argument("--rays", type=_count, default=IRRADIANCE_RAYS, help=f"paths per floor point (default {IRRADIANCE_RAYS})")
-    model.add_argument("--seed", type=_seed, default=0, help="seed of the hold-out and the rays (default 0)")
+    model.add_argument("--seed", type=seed_type, default=0, metavar="N",
+                       help=f"seed of the hold-out and the rays, 0 to {MAX_SEED} (default 0)")
     photo = parser.add_argument_group("photos")
     photo.add_argument("--transfer", choices=TRANSFERS, default="auto",
-                       help="JPEG/PNG/TIFF values: auto (8/16-bit sRGB, float linear), srgb, linear")
+                       help="JPEG/PNG/TIFF values: auto (8/16-bit sRGB, float linear), srgb, linear (default auto)")
     photo.add_argument("--white-reference", type=float, default=None,
                        help="scale grays so the flat margin reads this (default: keep the photo's level)")
     parser.add_argument("--json", action="store_true", help="print a machine-readable summary")
@@ -241,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
             plate=plate, used=np.any([np.isfinite(m.floor_gray) for m in measurements], axis=0),
             measurements=measurements,
             printer=Printer(args.printer, args.nozzle, args.layer_height),
-            material_name=args.material, colour=args.colour, lighting=args.lighting,
+            material_name=args.material_name, colour=args.colour, lighting=args.lighting,
         )
         written["profile"] = str(write_profile(profile, out, inputs=inputs))
         summary["method"] = calibration.fit.method

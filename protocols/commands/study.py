@@ -21,7 +21,8 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("protocol", metavar="PROTOCOL.toml", help="study protocol (TOML)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (resumed when it holds trials.csv)")
-    parser.add_argument("--dask", default=None, metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
+    parser.add_argument("--dask", default=None, metavar="ADDRESS",
+                        help="Dask scheduler address, e.g. tcp://host:8786 (default: local processes)")
     parser.add_argument("--workers", type=int, default=None, metavar="N",
                         help="local worker processes (default: the CPU count; 1 runs in this process)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -37,17 +37,18 @@ ANNOTATION_SUFFIX = ".annotated.png"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("images", nargs="+", metavar="IMAGE",
                         help="photos or renders (PNG, JPEG, TIFF), or folders of them")
-    parser.add_argument("--expect", default=None, metavar="TEXT", help="the text every image should decode to")
+    parser.add_argument("--expect", default=None, metavar="TEXT", help="the text every image should decode to (default: any text)")
     parser.add_argument("--json", action="store_true", help="print a JSON list, one object per image")
     parser.add_argument("--annotate", default=None, metavar="DIR",
-                        help=f"write the rectified symbol with its modules classified to DIR/NAME{ANNOTATION_SUFFIX}")
+                        help=f"write the rectified symbol with its modules classified to DIR/NAME{ANNOTATION_SUFFIX} "
+                             "(default: none written)")
     parser.add_argument("--decoders", default=None, metavar="A,B",
                         help="decoders to use, comma-separated (default: every available one)")
     parser.add_argument("--no-retries", action="store_true", help="decode the images as given only")
     parser.add_argument("--gray", choices=GRAY_SPACES, default=DEFAULT_GRAY,
                         help=f"measure linear reflectance (ISO) or the stored sRGB values (default {DEFAULT_GRAY})")
     parser.add_argument("--lighting", default=None, metavar="TEXT",
-                        help="the lighting the images were taken under, kept in the results")
+                        help="the lighting the images were taken under, kept in the results (default: not recorded)")
 
 
 #: Suffixes of the images taken from a folder given as IMAGE.
