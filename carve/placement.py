@@ -11,7 +11,8 @@ Module ``(i, j)`` of a symbol of ``n`` modules is row ``i`` from the top of the
 image and column ``j`` from the left, as a QR matrix is indexed.
 
 The placement is written to and read from ``placement.json``: a versioned dict with
-``"format": "shadowqr-placement"`` and ``"schema_version"``.
+``"format": "shadowqr-placement"``, ``"schema_version"`` and ``"shadowqr_version"`` (the
+tool that wrote it, :func:`sim.versions.stamp`; optional when read).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import trimesh
 from carve.files import atomic_write_json, check_not_input
 from sim.errors import PlacementError
 from sim.validation import UNIT_TOLERANCE, as_direction, as_vector, check_mesh
+from sim.versions import stamp
 
 __all__ = [
     "DEFAULT_MODULE_SIZE",
@@ -77,6 +79,8 @@ _JSON_KEYS = (
     "quiet_zone_modules",
     "samples_per_module",
 )
+#: Keys a placement.json may hold beside :data:`_JSON_KEYS` (files of older versions lack them).
+_OPTIONAL_JSON_KEYS = ("shadowqr_version",)
 
 
 def _vector(value, name: str) -> tuple[float, float, float]:
@@ -270,7 +274,7 @@ class Placement:
         """A JSON-ready dict (the content of ``placement.json``)."""
         return {
             "format": PLACEMENT_FORMAT,
-            "schema_version": PLACEMENT_SCHEMA_VERSION,
+            **stamp({"schema_version": PLACEMENT_SCHEMA_VERSION}),
             "point_mm": list(self.point),
             "direction": list(self.direction),
             "up": list(self.up),
@@ -301,7 +305,7 @@ class Placement:
                 f"field 'schema_version' must be an integer 1..{PLACEMENT_SCHEMA_VERSION}, got {version!r}; "
                 "a newer file needs a newer shadowqr"
             )
-        unknown = sorted(set(obj) - set(_JSON_KEYS))
+        unknown = sorted(set(obj) - set(_JSON_KEYS) - set(_OPTIONAL_JSON_KEYS))
         if unknown:
             raise PlacementError(f"unknown field(s) {', '.join(map(repr, unknown))} in placement; remove them")
         missing = [k for k in _JSON_KEYS if k not in obj]

@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim.versions import SCHEMA_VERSION, stamp
+
 __all__ = ["SCHEMA_VERSION", "RENDER_SPP", "RENDER_BLUR_PX", "TILT_AZIMUTHS_DEG", "final_render", "tilt_check", "build_report"]
 
-#: report.json schema version.
-SCHEMA_VERSION = 1
 #: Samples per pixel of the final path render.
 RENDER_SPP = 64
 #: Gaussian blur (px, at 8 px a module) of the final render before decoding and measuring: a
@@ -51,7 +51,8 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
     Returns
     -------
     dict
-        JSON-ready: ``schema_version`` (:data:`SCHEMA_VERSION`), the symbol (payload,
+        JSON-ready: ``schema_version`` (:data:`sim.versions.SCHEMA_VERSION`) and
+        ``shadowqr_version`` (:func:`sim.versions.stamp`), the symbol (payload,
         version, ecc, mask, modules, module size), profile, material, target, method,
         ``flipped_modules``, ``plane_deviation_mm``, ``mean_depth_mm`` (black modules'
         area), ``mean_depth_code_mm`` (whole code, white 0), ``max_depth_mm``,
@@ -65,8 +66,7 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
     grades = measure_samples(np.asarray(result.predicted_gray))
     dev = result.plane_deviation
     check = result.depth.check
-    return {
-        "schema_version": SCHEMA_VERSION,
+    return stamp({
         "payload": payload,
         "version": result.symbol.version,
         "ecc": result.symbol.ecc,
@@ -108,7 +108,7 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
         "mesh": {"watertight": bool(result.mesh.is_watertight), "bodies": int(result.mesh.body_count),
                  "volume_mm3": float(result.mesh.volume)},
         "timings_s": {k: round(float(v), 4) for k, v in timings.items()},
-    }
+    })
 
 
 def final_render(

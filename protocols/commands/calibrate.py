@@ -248,7 +248,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"cannot write the plot {plot}: {exc.strerror or exc}") from None
     summary["files"] = written
     if args.json:
-        sys.stdout.write(json.dumps(_finite(summary), indent=2, allow_nan=False) + "\n")
+        from sim.versions import stamp
+
+        sys.stdout.write(json.dumps(stamp(_finite(summary)), indent=2, allow_nan=False) + "\n")
     else:
         for m in measurements:  # what --json lists per photo, said here too
             for warning in m.warnings:

@@ -1,7 +1,8 @@
 """Write a printable calibration plate: square pockets graded in size and depth.
 
 Writes plate.stl, plate.3mf, plate.json (the exact geometry the analysis reads back)
-and protocol.html (how to print and photograph it) into --out DIR.
+and protocol.html (how to print and photograph it) into --out DIR, as one set (plate.json
+last): an interrupted run leaves the previous plate's files as they were.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 import sys
 
 from calib.plate import DEFAULT_DEPTHS, DEFAULT_SIZES, make_plate, write_plate
+from protocols.commands.options import add_json
 
 __all__ = ["add_arguments", "run"]
 
@@ -27,26 +29,29 @@ def _lengths(text: str) -> tuple[float, ...]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, help="folder for the plate files (created if missing)")
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="folder for the plate files, written as one set (created if missing; required)")
     parser.add_argument("--sizes", type=_lengths, default=DEFAULT_SIZES, metavar="MM,...",
                         help=f"pocket sizes, mm (default {','.join(f'{v:g}' for v in DEFAULT_SIZES)})")
     parser.add_argument("--depths", type=_lengths, default=DEFAULT_DEPTHS, metavar="MM,...",
                         help=f"pocket depths, mm (default {','.join(f'{v:g}' for v in DEFAULT_DEPTHS)})")
     parser.add_argument("--thickness", type=float, default=None,
                         help="plate thickness, mm (default: deepest pocket + 1.5, at least 4)")
-    parser.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    add_json(parser, "a summary")
 
 
 def run(args: argparse.Namespace) -> int:
     plate = make_plate(args.sizes, args.depths, args.thickness)
     files = write_plate(plate, args.out)
-    summary = {
+    from sim.versions import stamp
+
+    summary = stamp({
         "id": plate.id,
         "size_mm": [plate.width_mm, plate.height_mm, plate.thickness_mm],
         "pockets": len(plate.pockets),
         "files": {"stl": str(files.stl), "3mf": str(files.three_mf), "json": str(files.json),
                   "protocol": str(files.protocol)},
-    }
+    })
     if args.json:
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")
     else:

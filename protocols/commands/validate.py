@@ -129,5 +129,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.json:
             sys.stdout.write(f"{path}: {_line(v)}\n")
     if args.json:
-        sys.stdout.write(json.dumps(results, indent=2, ensure_ascii=False) + "\n")
+        from sim.versions import stamp
+
+        sys.stdout.write(json.dumps([stamp(r) for r in results], indent=2, ensure_ascii=False) + "\n")
     return 0 if all(r["read"] for r in results) else 1
