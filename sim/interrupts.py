@@ -52,26 +52,32 @@ class Interrupted(KeyboardInterrupt):
         return signal.Signals(self.signum).name
 
 
-def _in_main_thread() -> bool:
-    return threading.current_thread() is threading.main_thread()
+@contextmanager
+def _handled_by(handler, signals) -> Iterator[dict | None]:
+    """Within the block ``handler`` handles ``signals``; yields the handlers it replaced.
+
+    Outside the main thread (where handlers cannot be set) it changes nothing and yields None.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield None
+        return
+    previous = {s: signal.signal(s, handler) for s in signals}
+    try:
+        yield previous
+    finally:
+        for s, old in previous.items():
+            signal.signal(s, old)
 
 
 @contextmanager
 def handle_signals(signals=HANDLED_SIGNALS) -> Iterator[None]:
     """Within the block, each of ``signals`` raises :class:`Interrupted` (handlers restored after)."""
-    if not _in_main_thread():
-        yield
-        return
 
     def raise_interrupted(signum, _frame):
         raise Interrupted(signum)
 
-    previous = {s: signal.signal(s, raise_interrupted) for s in signals}
-    try:
+    with _handled_by(raise_interrupted, signals):
         yield
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
 
 
 @contextmanager
@@ -84,22 +90,16 @@ def watch_sigint(what: str = "") -> Iterator[None]:
     raises ``KeyboardInterrupt`` at once); one that returns (a handler that ignores SIGINT)
     does not keep the partial result from being dropped.
     """
-    if not _in_main_thread():
-        yield
-        return
     caught: list[int] = []
-    previous = signal.getsignal(signal.SIGINT)
+    before = signal.getsignal(signal.SIGINT)
 
     def record(signum, frame):
         caught.append(signum)
-        if callable(previous):
-            previous(signum, frame)
+        if callable(before):
+            before(signum, frame)
 
-    signal.signal(signal.SIGINT, record)
-    try:
+    with _handled_by(record, (signal.SIGINT,)):
         yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
     if caught:
         raise Interrupted(caught[0], what)
 
@@ -112,23 +112,12 @@ def deferred_signals(signals=HANDLED_SIGNALS) -> Iterator[None]:
     delivered to any thread (embree's, tqdm's), and Python runs its handlers in the main
     thread whatever the main thread's mask says.
     """
-    if not _in_main_thread():
-        yield
-        return
     pending: list[int] = []
-
-    def defer(signum, _frame):
-        pending.append(signum)
-
-    previous = {s: signal.signal(s, defer) for s in signals}
-    try:
+    with _handled_by(lambda signum, _frame: pending.append(signum), signals) as previous:
         yield
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-        for s in dict.fromkeys(pending):
-            handler = previous[s]
-            if callable(handler):
-                handler(s, None)
-            elif handler == signal.SIG_DFL:
-                signal.raise_signal(s)
+    for s in dict.fromkeys(pending):
+        handler = previous[s]
+        if callable(handler):
+            handler(s, None)
+        elif handler == signal.SIG_DFL:
+            signal.raise_signal(s)

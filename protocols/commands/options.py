@@ -129,26 +129,24 @@ def positive_mm(*words: str):
     return parse
 
 
-def _px_per_module(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if not MIN_PX_PER_MODULE <= value <= MAX_PX_PER_MODULE:
-        raise argparse.ArgumentTypeError(
-            f"expected an integer from {MIN_PX_PER_MODULE} to {MAX_PX_PER_MODULE} pixels a module, got {text!r}"
-        )
-    return value
+def _integer_in(low: int, high: float, unit: str):
+    """argparse type: an integer in [low, high]."""
+    bounds = f"from {low} to {high}" if math.isfinite(high) else f">= {low}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = low - 1
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"expected an integer {bounds}{unit}, got {text!r}")
+        return value
+
+    return parse
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
+_px_per_module = _integer_in(MIN_PX_PER_MODULE, MAX_PX_PER_MODULE, " pixels a module")
+_positive_int = _integer_in(1, math.inf, "")
 
 
 # --- shared options ---------------------------------------------------------------------
