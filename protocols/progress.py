@@ -19,7 +19,7 @@ CARVE_STAGE_LABELS = {
     "qr": "encode",
     "surface": "surface projection",
     "modules": "module optimization",
-    "depths": "depth loop (pockets cut and simulated each iteration)",
+    "depths": "depth loop (pockets cut and simulated)",
 }
 
 

@@ -211,6 +211,25 @@ def test_plate_files_are_a_stamped_set(tmp_path, capsys):
     assert read_plate(out / "plate.json").id == summary["id"]
 
 
+def test_a_plate_interrupted_between_writes_leaves_the_old_plate(tmp_path, monkeypatch, capsys):
+    import calib.plate
+
+    out = tmp_path / "plate"
+    assert main(["plate", "--out", str(out), "--sizes", "1,2", "--depths", "1,2"]) == 0
+    before = _snapshot(out)
+    write = calib.plate.export_mesh
+
+    def write_then_signal(mesh, path, **kwargs):
+        written = write(mesh, path, **kwargs)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return written
+
+    monkeypatch.setattr(calib.plate, "export_mesh", write_then_signal)
+    assert main(["plate", "--out", str(out), "--sizes", "1,3", "--depths", "1,2"]) == 143
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == "shadowqr plate: interrupted by SIGTERM" and _snapshot(out) == before
+
+
 # --- progress ---------------------------------------------------------------------------
 
 
@@ -247,6 +266,6 @@ def test_carve_reports_its_stages_and_the_region_search_time(tmp_path, monkeypat
     captured = capsys.readouterr()
     assert "\r" not in captured.err  # stderr is not a terminal here: no progress line
     assert stages == ["load", "region search", "encode", "surface projection", "module optimization",
-                      "depth loop (pockets cut and simulated each iteration)", "path render", "decode", "write"]
+                      "depth loop (pockets cut and simulated)", "path render", "decode", "write"]
     report = json.loads((tmp_path / "o" / "report.json").read_text())
     assert report["timings_s"]["region_search"] > 0 and "placement_chosen" in report
