@@ -69,9 +69,11 @@ def main(argv: list[str] | None = None) -> int:
     from protocols.commands.options import join_negative_values
 
     parser = build_parser()
-    argv = join_negative_values(sys.argv[1:] if argv is None else argv, parser)
+    process = argv is None  # the process's own command line (not a call from Python)
+    argv = join_negative_values(sys.argv[1:] if process else argv, parser)
     try:
-        with handle_signals():
+        # as a process: a signal after the run is ignored, the outputs are written and it only exits
+        with handle_signals(ignore_after=process):
             return _run(parser.parse_args(argv))
     except Interrupted as exc:  # while parsing, or as the handlers are put back
         sys.stderr.write(f"shadowqr: interrupted by {exc.signal_name}\n")

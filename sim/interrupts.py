@@ -53,30 +53,39 @@ class Interrupted(KeyboardInterrupt):
 
 
 @contextmanager
-def _handled_by(handler, signals) -> Iterator[dict | None]:
+def _handled_by(handler, signals, *, ignore_after: bool = False) -> Iterator[dict | None]:
     """Within the block ``handler`` handles ``signals``; yields the handlers it replaced.
 
-    Outside the main thread (where handlers cannot be set) it changes nothing and yields None.
+    After the block they are put back, or, with ``ignore_after`` and a block that ended
+    normally, set to ignore. Outside the main thread (where handlers cannot be set) it
+    changes nothing and yields None.
     """
     if threading.current_thread() is not threading.main_thread():
         yield None
         return
     previous = {s: signal.signal(s, handler) for s in signals}
+    ignore = False
     try:
         yield previous
+        ignore = ignore_after
     finally:
         for s, old in previous.items():
-            signal.signal(s, old)
+            signal.signal(s, signal.SIG_IGN if ignore else old)
 
 
 @contextmanager
-def handle_signals(signals=HANDLED_SIGNALS) -> Iterator[None]:
-    """Within the block, each of ``signals`` raises :class:`Interrupted` (handlers restored after)."""
+def handle_signals(signals=HANDLED_SIGNALS, *, ignore_after: bool = False) -> Iterator[None]:
+    """Within the block, each of ``signals`` raises :class:`Interrupted` (handlers restored after).
+
+    ``ignore_after``: once the block has ended normally, ignore the signals instead (a
+    command line that has written its outputs and only exits; otherwise a late Ctrl-C
+    prints a traceback from the interpreter's exit handlers).
+    """
 
     def raise_interrupted(signum, _frame):
         raise Interrupted(signum)
 
-    with _handled_by(raise_interrupted, signals):
+    with _handled_by(raise_interrupted, signals, ignore_after=ignore_after):
         yield
 
 
