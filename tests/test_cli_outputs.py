@@ -269,3 +269,14 @@ def test_carve_reports_its_stages_and_the_region_search_time(tmp_path, monkeypat
                       "depth loop (pockets cut and simulated)", "path render", "decode", "write"]
     report = json.loads((tmp_path / "o" / "report.json").read_text())
     assert report["timings_s"]["region_search"] > 0 and "placement_chosen" in report
+
+
+def test_validate_json_records_carry_the_versions(tmp_path, capsys):
+    import segno
+
+    png = tmp_path / "code.png"
+    segno.make("shadowqr", micro=False).save(str(png), scale=8, border=4)
+    assert main(["validate", str(png), "--expect", "shadowqr", "--json"]) == 0
+    (record,) = json.loads(capsys.readouterr().out)
+    assert record["schema_version"] == SCHEMA_VERSION and record["shadowqr_version"] == tool_version()
+    assert record["read"]

@@ -95,7 +95,7 @@ def add_carve_options(parser: argparse.ArgumentParser) -> None:
                              "azimuths, beside the same code printed in ink (report.json 'tilt_check') "
                              "(default: off)")
     add_seed(parser)
-    add_json(parser, "the report")
+    add_json(parser, "the report", progress=True)
 
 
 def _tilt(text: str) -> float:

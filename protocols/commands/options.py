@@ -227,9 +227,10 @@ def add_seed(parser) -> None:
                         help=f"seed of every random choice, 0 to {MAX_SEED} (default 0)")
 
 
-def add_json(parser, what: str) -> None:
-    """``--json``: machine-readable output on stdout (and no progress bars)."""
-    parser.add_argument("--json", action="store_true", help=f"print {what} as JSON on stdout, no progress")
+def add_json(parser, what: str, *, progress: bool = False) -> None:
+    """``--json``: machine-readable output on stdout (and, for a command that draws one, no progress line)."""
+    quiet = ", without the progress line" if progress else ""
+    parser.add_argument("--json", action="store_true", help=f"print {what} as JSON on stdout{quiet}")
 
 
 # --- argv preprocessing -----------------------------------------------------------------
