@@ -43,8 +43,19 @@ from protocols.commands.options import (
 )
 from protocols.report import RENDER_SPP, build_report, final_render, tilt_check
 
-__all__ = ["add_arguments", "add_carve_options", "run", "prepare", "carve_into", "auto_placement", "MAX_TILT_DEG",
-           "OUTPUTS", "MARKER", "CarveJob"]
+__all__ = [
+    "add_arguments",
+    "add_carve_options",
+    "run",
+    "prepare",
+    "carve_into",
+    "progress_stages",
+    "auto_placement",
+    "MAX_TILT_DEG",
+    "OUTPUTS",
+    "MARKER",
+    "CarveJob",
+]
 
 #: Largest --tilt-check (degrees): beyond it the surface is seen too obliquely to judge.
 MAX_TILT_DEG = 60.0
@@ -165,7 +176,8 @@ def prepare(args: argparse.Namespace, *, inputs=()) -> CarveJob:
                     spp=int(args.spp))
 
 
-def _stages(args, *, at_given: bool, extra=()) -> list[str]:
+def progress_stages(args, *, at_given: bool, extra=()) -> list[str]:
+    """The labels of a carve's stages in the order they run (for :class:`protocols.progress.StageBar`)."""
     from protocols.progress import CARVE_STAGE_LABELS
 
     stages = [*extra, "load"]
@@ -286,7 +298,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     files = OutputSet(args.out, OUTPUTS, marker=MARKER, inputs=[args.mesh])  # refuses an input as an output
     job = prepare(args)
-    with StageBar(_stages(args, at_given=args.at is not None), enabled=not args.json) as bar:
+    with StageBar(progress_stages(args, at_given=args.at is not None), enabled=not args.json) as bar:
         bar.stage("load")
         t = time.perf_counter()
         mesh = load_mesh(args.mesh, scale=args.scale)

@@ -79,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
 
     from carve.export import export_mesh
     from carve.files import OutputSet
+    from carve.mesh import load_mesh
     from protocols.commands import carve as carve_command
     from protocols.progress import StageBar
 
@@ -87,17 +88,20 @@ def run(args: argparse.Namespace) -> int:
     carve_args = argparse.Namespace(**vars(args), mesh=Path(args.out) / SHAPE_FILE, at=None, direction=None,
                                     up=None, scale=1.0)
     job = carve_command.prepare(carve_args)  # every input checked before anything is made or written
-    stages = carve_command._stages(carve_args, at_given=True, extra=["built-in shape"])
-    stages.remove("load")
+    stages = carve_command.progress_stages(carve_args, at_given=True, extra=["built-in shape"])
     with StageBar(stages, enabled=not args.json) as bar:
         bar.stage("built-in shape")
         t = time.perf_counter()
-        mesh = demo_shape()
-        carve_args.at = (0.0, 0.0, float(np.asarray(mesh.bounds)[1, 2]))
-        shape_s = time.perf_counter() - t
+        shape = demo_shape()
+        carve_args.at = (0.0, 0.0, float(np.asarray(shape.bounds)[1, 2]))
         with files:
-            export_mesh(mesh, files.path(SHAPE_FILE))
+            staged = export_mesh(shape, files.path(SHAPE_FILE))
             if not args.json:
                 bar.write(f"built-in shape ({SHAPE_SIDE_MM:g} mm block, top a cap of radius "
                           f"{SHAPE_CAP_RADIUS_MM:g} mm): {files.folder / SHAPE_FILE}")
-            return carve_command.carve_into(files, mesh, carve_args, job, bar, t0=t0, load_s=shape_s)
+            bar.stage("load")
+            # carve the shape as read back from shape.stl (float32), so that
+            # 'shadowqr carve shape.stl' on the written file gives the same carve
+            mesh = load_mesh(staged)
+            return carve_command.carve_into(files, mesh, carve_args, job, bar, t0=t0,
+                                            load_s=time.perf_counter() - t)

@@ -37,7 +37,8 @@ ANNOTATION_SUFFIX = ".annotated.png"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("images", nargs="+", metavar="IMAGE",
                         help="photos or renders (PNG, JPEG, TIFF), or folders of them")
-    parser.add_argument("--expect", default=None, metavar="TEXT", help="the text every image should decode to (default: any text)")
+    parser.add_argument("--expect", default=None, metavar="TEXT",
+                        help="the text every image should decode to (default: any text)")
     parser.add_argument("--json", action="store_true", help="print a JSON list, one object per image")
     parser.add_argument("--annotate", default=None, metavar="DIR",
                         help=f"write the rectified symbol with its modules classified to DIR/NAME{ANNOTATION_SUFFIX} "
