@@ -191,8 +191,12 @@ def progress_stages(args, *, at_given: bool, extra=()) -> list[str]:
     return stages + ["write"]
 
 
-def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0: float, load_s: float = 0.0) -> int:
-    """Carve ``mesh``, render, decode and write the set into ``files`` (an OutputSet); the exit code."""
+def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0: float, timings: dict) -> int:
+    """Carve ``mesh``, render, decode and write the set into ``files`` (an OutputSet); the exit code.
+
+    ``timings`` holds the seconds of the stages before (loading the mesh); ``t0`` is when
+    the command started (``perf_counter``), for the total.
+    """
     import cv2
 
     from carve.carving import carve, predicted_image
@@ -202,7 +206,7 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
     from carve.files import atomic_write_bytes, atomic_write_json
     from sim.color import to_uint8_srgb
 
-    timings: dict[str, float] = {"load": load_s}
+    timings = dict(timings)
     where = None
     if args.at is not None:
         placement = placement_for(mesh, args.at, direction=args.direction, up=args.up,
@@ -302,6 +306,6 @@ def run(args: argparse.Namespace) -> int:
         bar.stage("load")
         t = time.perf_counter()
         mesh = load_mesh(args.mesh, scale=args.scale)
-        load_s = time.perf_counter() - t
+        timings = {"load": time.perf_counter() - t}
         with files:
-            return carve_into(files, mesh, args, job, bar, t0=t0, load_s=load_s)
+            return carve_into(files, mesh, args, job, bar, t0=t0, timings=timings)

@@ -96,12 +96,14 @@ def run(args: argparse.Namespace) -> int:
         carve_args.at = (0.0, 0.0, float(np.asarray(shape.bounds)[1, 2]))
         with files:
             staged = export_mesh(shape, files.path(SHAPE_FILE))
+            timings = {"shape": time.perf_counter() - t}
             if not args.json:
                 bar.write(f"built-in shape ({SHAPE_SIDE_MM:g} mm block, top a cap of radius "
                           f"{SHAPE_CAP_RADIUS_MM:g} mm): {files.folder / SHAPE_FILE}")
             bar.stage("load")
             # carve the shape as read back from shape.stl (float32), so that
             # 'shadowqr carve shape.stl' on the written file gives the same carve
+            t = time.perf_counter()
             mesh = load_mesh(staged)
-            return carve_command.carve_into(files, mesh, carve_args, job, bar, t0=t0,
-                                            load_s=time.perf_counter() - t)
+            timings["load"] = time.perf_counter() - t
+            return carve_command.carve_into(files, mesh, carve_args, job, bar, t0=t0, timings=timings)
