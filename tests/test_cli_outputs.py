@@ -198,6 +198,20 @@ def test_demo_refuses_a_bad_payload_before_writing_anything(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_demo_writes_its_shape_with_the_carve_as_one_stamped_set(tmp_path, capsys):
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "report.json").write_text("{}")  # a previous run's marker, replaced
+    code = main(["demo", "--out", str(out), "--data", "HI", "--uniform", "4", "--samples", "3", "--rays", "16",
+                 "--spp", "4"])
+    captured = capsys.readouterr()
+    assert code in (0, 1) and "shadowqr carve" not in captured.err
+    assert sorted(p.name for p in out.iterdir()) == sorted(("shape.stl", *OUTPUTS))
+    report = json.loads((out / "report.json").read_text())
+    assert report["payload"] == "HI" and report["shadowqr_version"] == tool_version()
+    assert {"shape", "load", "render", "total"} <= set(report["timings_s"])
+
+
 def test_plate_files_are_a_stamped_set(tmp_path, capsys):
     out = tmp_path / "plate"
     assert main(["plate", "--out", str(out), "--sizes", "1,2", "--depths", "1,2", "--json"]) == 0

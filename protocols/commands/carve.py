@@ -287,10 +287,11 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
                   f"the same code in ink by {ink} (bend {result.plane_deviation.bend_modules(args.tilt_check):.1f} "
                   f"modules)")
         print(f"wrote {out}/: {' '.join(files.names)} ({timings['total']:.1f} s)")
+    command = f"shadowqr {getattr(args, 'command', 'carve')}"  # demo runs this too
     if not result.meets_target:
-        sys.stderr.write("shadowqr carve: the target was not met: " + "; ".join(result.advice()) + "\n")
+        sys.stderr.write(f"{command}: the target was not met: " + "; ".join(result.advice()) + "\n")
     elif not any(read.values()):
-        sys.stderr.write("shadowqr carve: no decoder read the path render\n")
+        sys.stderr.write(f"{command}: no decoder read the path render\n")
     return 0 if met else 1
 
 
