@@ -1,32 +1,36 @@
 """sim.versions: one schema version, the tool version and the software versions, stamped on JSON."""
 
 import json
+from pathlib import Path
 
 import pytest
 
-from sim.versions import SCHEMA_VERSION, SOFTWARE, software_versions, stamp, tool_version
+from sim.versions import DISTRIBUTIONS, SCHEMA_VERSION, machine, software_versions, stamp, tool_version, utc_now
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
 
 
 def test_tool_version_matches_pyproject():
-    from pathlib import Path
-
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib
     project = tomllib.loads((Path(__file__).parent.parent / "pyproject.toml").read_text())["project"]
     assert tool_version() == project["version"]
 
 
-def test_software_versions_names_every_library():
+def test_software_versions_name_every_library_a_result_depends_on():
     versions = software_versions()
-    assert set(versions) == {"shadowqr", "zbar", *SOFTWARE}
+    assert set(versions) == {"python", "zbar", *DISTRIBUTIONS}
     assert versions["shadowqr"] == tool_version()
-    # the libraries the project installs are all found
-    for key in ("numpy", "embreex", "manifold3d", "mitsuba", "zxing-cpp", "opencv"):
+    for key in ("numpy", "embreex", "manifold3d", "mitsuba", "zxing-cpp", "pyzbar", "opencv-contrib-python-headless"):
         assert isinstance(versions[key], str) and versions[key][0].isdigit(), (key, versions[key])
-    versions["numpy"] = "changed"
-    assert software_versions()["numpy"] != "changed"  # a fresh dict each call
+    assert software_versions(["numpy", "not-a-distribution"]) == {
+        "python": versions["python"], "numpy": versions["numpy"], "not-a-distribution": None}
+
+
+def test_machine_and_time():
+    assert machine()["cpu_count"] >= 1
+    assert len(utc_now()) == len("2026-01-31T12:00:00Z") and utc_now().endswith("Z")
 
 
 def test_stamp_puts_versions_first_and_keeps_a_files_own_schema():
