@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from carve.export import export_mesh
-from carve.files import OutputSet, atomic_write_json, atomic_write_text
+from carve.files import atomic_write_json, atomic_write_text
 from carve.pockets import Pocket, pocketed_plate
 from sim.errors import InputError
 from sim.versions import stamp
@@ -478,9 +478,7 @@ profile that pretends to be good.</p>
 def write_plate(plate: Plate, out_dir: str | Path) -> PlateFiles:
     """Write ``plate.stl``, ``plate.3mf``, ``plate.json`` and ``protocol.html`` into ``out_dir``.
 
-    The four are written as one set (:class:`carve.files.OutputSet`, ``plate.json`` last):
-    an interrupted run leaves the previous plate's files as they were, never a new mesh
-    beside an old plate.json. The folder is created when missing.
+    Every file is written atomically; the folder is created when missing.
 
     Raises
     ------
@@ -490,15 +488,14 @@ def write_plate(plate: Plate, out_dir: str | Path) -> PlateFiles:
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} is a file; give a folder for the plate files")
-    files = PlateFiles(out / "plate.stl", out / "plate.3mf", out / "plate.json", out / "protocol.html")
-    names = [p.name for p in (files.stl, files.three_mf, files.protocol, files.json)]
     try:
+        out.mkdir(parents=True, exist_ok=True)
         mesh = plate_mesh(plate)
-        with OutputSet(out, names, marker=files.json.name) as staged:
-            export_mesh(mesh, staged.path(files.stl.name))
-            export_mesh(mesh, staged.path(files.three_mf.name))
-            atomic_write_text(staged.path(files.protocol.name), protocol_html(plate))
-            atomic_write_json(staged.path(files.json.name), stamp(plate_to_dict(plate)))
+        files = PlateFiles(out / "plate.stl", out / "plate.3mf", out / "plate.json", out / "protocol.html")
+        export_mesh(mesh, files.stl)
+        export_mesh(mesh, files.three_mf)
+        atomic_write_json(files.json, stamp(plate_to_dict(plate)))
+        atomic_write_text(files.protocol, protocol_html(plate))
     except OSError as exc:
         raise InputError(f"cannot write the plate files into {out}: {exc.strerror or exc}; "
                          "give --out a folder you can write to") from None

@@ -175,6 +175,12 @@ class OutputSet:
                 self._staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=self.folder))
         return self._staging / name
 
+    def staging_folder(self) -> Path:
+        """The folder to hand a writer that writes several set members into a folder it is given
+        (the files it writes there must be set members: others are not moved into place)."""
+        self.path(self.marker)  # makes the staging folder
+        return self._staging
+
     def staged(self) -> list[str]:
         """Names written so far."""
         if self._staging is None:

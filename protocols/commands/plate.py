@@ -11,8 +11,10 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
 from calib.plate import DEFAULT_DEPTHS, DEFAULT_SIZES, make_plate, write_plate
+from sim.errors import InputError
 from protocols.commands.options import add_json
 
 __all__ = ["add_arguments", "run"]
@@ -40,9 +42,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_json(parser, "a summary")
 
 
+#: The plate's files, written as one set; plate.json (what the analysis reads back) last.
+PLATE_FILES = ("plate.stl", "plate.3mf", "protocol.html", "plate.json")
+
+
 def run(args: argparse.Namespace) -> int:
+    from dataclasses import fields
+
+    from carve.files import OutputSet
+
     plate = make_plate(args.sizes, args.depths, args.thickness)
-    files = write_plate(plate, args.out)
+    try:
+        with OutputSet(args.out, PLATE_FILES, marker="plate.json") as staged:
+            written = write_plate(plate, staged.staging_folder())
+    except OSError as exc:  # the folder cannot be made (write_plate words its own failures alike)
+        raise InputError(f"cannot write the plate files into {args.out}: {exc.strerror or exc}; "
+                         "give --out a folder you can write to") from None
+    # the paths where the files now are, not where they were staged
+    files = type(written)(*(Path(args.out) / getattr(written, f.name).name for f in fields(written)))
     from sim.versions import stamp
 
     summary = stamp({
