@@ -46,6 +46,7 @@ from carve.export import export_mesh
 from carve.files import atomic_write_json
 from carve.pockets import Pocket, pocketed_plate
 from sim.errors import InputError
+from sim.versions import stamp
 
 if TYPE_CHECKING:  # pragma: no cover
     import trimesh
@@ -472,7 +473,7 @@ def write_plate(plate: Plate, out_dir: str | Path) -> PlateFiles:
         files = PlateFiles(out / "plate.stl", out / "plate.3mf", out / "plate.json")
         export_mesh(mesh, files.stl)
         export_mesh(mesh, files.three_mf)
-        atomic_write_json(files.json, plate_to_dict(plate))
+        atomic_write_json(files.json, stamp(plate_to_dict(plate)))
     except OSError as exc:
         raise InputError(f"cannot write the plate files into {out}: {exc.strerror or exc}; "
                          "give --out a folder you can write to") from None

@@ -41,6 +41,8 @@ from carve.files import (
     check_not_input,
     png_bytes,
 )
+from carve.carving import RENDER_PX_PER_MODULE
+from sim.path import MAX_PATH_SEED
 from sim.errors import InputError, ShadowQRError
 from sim.validation import check_positive_int, check_seed, validate_method
 
@@ -72,9 +74,9 @@ _ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,79}$")
 #: Files a batch writes in its output folder, beside the row folders.
 BATCH_FILES = ("summary.csv", "summary.json")
 #: Fewest pixels a module of the check render (what ``shadowqr carve`` asks of its render).
-MIN_PX_PER_MODULE = 8
+MIN_PX_PER_MODULE = RENDER_PX_PER_MODULE
 #: Largest seed: the path engine (Mitsuba) takes 32-bit seeds.
-MAX_SEED = 2**32 - 1
+MAX_SEED = MAX_PATH_SEED
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,9 @@
 
 Writes plate.stl, plate.3mf, plate.json (the exact geometry the analysis reads back),
 protocol.html (the technician's sheet: how to print, light and photograph it, and the
-calibrate command) and plate.png (the plate's picture, also in the sheet) into --out DIR.
-Pocket sizes narrower than two nozzle widths are left out with a warning unless
+calibrate command) and plate.png (the plate's picture, also in the sheet) into --out DIR,
+as one set (plate.json last): an interrupted run leaves the previous plate's files as they
+were. Pocket sizes narrower than two nozzle widths are left out with a warning unless
 --keep-narrow.
 """
 
@@ -13,6 +14,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
 from calib.plate import (
     DEFAULT_DEPTHS,
@@ -24,8 +26,10 @@ from calib.plate import (
     write_plate,
 )
 from calib.sheet import DEFAULT_LAYER_HEIGHT_MM, PrintSettings, write_sheet
-from protocols.commands.options import positive_mm
+from carve.files import OutputSet
+from protocols.commands.options import add_json, positive_mm
 from sim.errors import InputError
+from sim.versions import stamp
 
 __all__ = ["add_arguments", "run"]
 
@@ -41,7 +45,8 @@ def _lengths(text: str) -> tuple[float, ...]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, help="folder for the plate files (created if missing)")
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="folder for the plate files, written as one set (created if missing; required)")
     parser.add_argument("--sizes", type=_lengths, default=DEFAULT_SIZES, metavar="MM,...",
                         help=f"pocket sizes, mm (default {','.join(f'{v:g}' for v in DEFAULT_SIZES)})")
     parser.add_argument("--depths", type=_lengths, default=DEFAULT_DEPTHS, metavar="MM,...",
@@ -55,7 +60,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="keep pocket sizes too narrow for the nozzle (they print closed up)")
     parser.add_argument("--layer-height", type=positive_mm(), default=DEFAULT_LAYER_HEIGHT_MM,
                         help=f"layer height the sheet names, mm (default {DEFAULT_LAYER_HEIGHT_MM:g})")
-    parser.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    add_json(parser, "a summary")
+
+
+#: The plate's files, written as one set; plate.json (what the analysis reads back) last.
+PLATE_FILES = ("plate.stl", "plate.3mf", "protocol.html", "plate.png", "plate.json")
 
 
 def _sizes(args: argparse.Namespace) -> tuple[tuple[float, ...], tuple[float, ...], list[str]]:
@@ -78,9 +87,16 @@ def run(args: argparse.Namespace) -> int:
     sizes, left_out, warnings = _sizes(args)
     plate = make_plate(sizes, args.depths, args.thickness)
     settings = PrintSettings(args.nozzle, args.layer_height, left_out)
-    files = write_plate(plate, args.out)
-    sheet = write_sheet(plate, args.out, settings)
-    summary = {
+    out = Path(args.out)
+    try:
+        with OutputSet(out, PLATE_FILES, marker="plate.json") as staged:
+            write_plate(plate, staged.staging_folder())
+            write_sheet(plate, staged.staging_folder(), settings)
+    except OSError as exc:  # the folder cannot be made (write_plate words its own failures alike)
+        raise InputError(f"cannot write the plate files into {args.out}: {exc.strerror or exc}; "
+                         "give --out a folder you can write to") from None
+    # the paths where the files now are, not where they were staged
+    summary = stamp({
         "id": plate.id,
         "size_mm": [plate.width_mm, plate.height_mm, plate.thickness_mm],
         "pockets": len(plate.pockets),
@@ -89,9 +105,9 @@ def run(args: argparse.Namespace) -> int:
         "nozzle_mm": settings.nozzle_mm,
         "layer_height_mm": settings.layer_height_mm,
         "warnings": warnings,
-        "files": {"stl": str(files.stl), "3mf": str(files.three_mf), "json": str(files.json),
-                  "protocol": str(sheet.protocol), "picture": str(sheet.picture)},
-    }
+        "files": {"stl": str(out / "plate.stl"), "3mf": str(out / "plate.3mf"), "json": str(out / "plate.json"),
+                  "protocol": str(out / "protocol.html"), "picture": str(out / "plate.png")},
+    })
     if args.json:
         sys.stdout.write(json.dumps(summary, indent=2) + "\n")
     else:
