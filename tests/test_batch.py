@@ -137,8 +137,8 @@ def test_batch_on_a_dask_local_cluster(tmp_path, plate):
 @pytest.mark.parametrize(
     "change, words",
     [(["--profile", "nonsense"], "built-in profile"), ("junk-mesh", "not a valid STL file"),
-     ("open-mesh", "not a closed volume (3 open edges)"), (["--px-per-module", "1"], "at least 8"),
-     (["--seed", "4294967296"], "seed must be an integer in [0, 4294967295]"), (["--seed", "-1"], "seed must be")],
+     ("open-mesh", "not a closed volume (3 open edges)"), (["--px-per-module", "1"], "from 8 to 64 pixels a module"),
+     (["--seed", "4294967296"], "seed from 0 to 4294967295"), (["--seed", "-1"], "seed from 0 to 4294967295")],
 )
 def test_cli_bad_shared_input_is_exit_2_not_failed_rows(tmp_path, plate, capsys, change, words):
     # before: an open mesh failed every row (exit 1), --px-per-module 1 was accepted, and
@@ -155,8 +155,11 @@ def test_cli_bad_shared_input_is_exit_2_not_failed_rows(tmp_path, plate, capsys,
     payloads = tmp_path / "payloads.csv"
     payloads.write_text("payload\nA\n", encoding="utf-8")
     extra = change if isinstance(change, list) else []
-    code = main(["batch", str(payloads), "--mesh", str(mesh_path), "--placement", str(place_path),
-                 "--out", str(tmp_path / "out"), "--engine", "ao", "--no-progress", *extra])
+    try:
+        code = main(["batch", str(payloads), "--mesh", str(mesh_path), "--placement", str(place_path),
+                     "--out", str(tmp_path / "out"), "--engine", "ao", "--no-progress", *extra])
+    except SystemExit as exc:  # refused by the option's own type, as argparse does: exit 2
+        code = exc.code
     err = capsys.readouterr().err
     assert code == 2 and words in err and err.count("\n") == 1, err
     assert not (tmp_path / "out").exists(), "nothing is written for input that cannot be processed"

@@ -217,7 +217,7 @@ def test_plate_files_are_a_stamped_set(tmp_path, capsys):
     assert main(["plate", "--out", str(out), "--sizes", "1,2", "--depths", "1,2", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["schema_version"] == SCHEMA_VERSION and summary["shadowqr_version"] == tool_version()
-    assert sorted(p.name for p in out.iterdir()) == ["plate.3mf", "plate.json", "plate.stl", "protocol.html"]
+    assert sorted(p.name for p in out.iterdir()) == ["plate.3mf", "plate.json", "plate.png", "plate.stl", "protocol.html"]
     plate = json.loads((out / "plate.json").read_text())
     assert plate["schema_version"] == SCHEMA_VERSION and plate["shadowqr_version"] == tool_version()
     from calib.plate import read_plate
