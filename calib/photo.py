@@ -38,6 +38,7 @@ from calib.plate import FLOOR_INNER_FRACTION, MARK_OUTER_MM, Plate
 from sim.color import luminance
 from sim.errors import InputError, PhotoError
 from sim.validation import validate_method
+from sim.warp import apply_homography, homography_from_points, sample_bilinear
 
 __all__ = [
     "RAW_SUFFIXES",
@@ -342,23 +343,6 @@ def _plate_corners_mm(plate: Plate) -> np.ndarray:
     return np.asarray(plate.mark_centers_mm, dtype=np.float64)
 
 
-def _apply(h: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    p = np.column_stack([pts, np.ones(len(pts))]) @ h.T
-    return p[:, :2] / p[:, 2:3]
-
-
-def _homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    import cv2
-
-    return cv2.getPerspectiveTransform(src.astype(np.float32), dst.astype(np.float32)).astype(np.float64)
-
-
-def _sample(image: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    from scipy.ndimage import map_coordinates
-
-    return map_coordinates(image, [pts[:, 1], pts[:, 0]], order=1, mode="nearest")
-
-
 def _rect_points(center, size, n: int = 5) -> np.ndarray:
     t = (np.arange(n) + 0.5) / n - 0.5
     ux, uy = np.meshgrid(t * size[0] * FLOOR_INNER_FRACTION, t * size[1] * FLOOR_INNER_FRACTION)
@@ -437,8 +421,9 @@ def locate_plate(photo: Photo, plate: Plate) -> PlateLocation:
     scores = []
     for shift in range(4):
         cand = np.roll(pts, -shift, axis=0)
-        h = _homography(corners_mm, cand)
-        scores.append((float(np.mean(_sample(smooth, _apply(h, bar)))), shift, h, cand))
+        h = homography_from_points(corners_mm, cand)
+        # ring centres are pixel-index coordinates (centres at integers): + 0.5 to pixel edges
+        scores.append((float(np.mean(sample_bilinear(smooth, apply_homography(h, bar) + 0.5))), shift, h, cand))
     scores.sort(key=lambda s: s[0])
     contrast = (scores[1][0] - scores[0][0]) / white
     if contrast < ORIENT_CONTRAST:
@@ -449,7 +434,7 @@ def locate_plate(photo: Photo, plate: Plate) -> PlateLocation:
         )
     _, _, h, cand = scores[0]
     h = to_full @ h
-    cand = _apply(to_full, cand)
+    cand = apply_homography(to_full, cand)
     px_per_mm = float(np.mean([
         np.linalg.norm(cand[i] - cand[(i + 1) % 4]) / np.linalg.norm(corners_mm[i] - corners_mm[(i + 1) % 4])
         for i in range(4)
@@ -619,13 +604,13 @@ def measure_plate(
         """Corrected gray of the photo's own pixels (not resampled) over a feature's inner part."""
         half = np.array(size) * FLOOR_INNER_FRACTION / 2
         corners = np.array([[center[0] + sx * half[0], center[1] + sy * half[1]] for sx in (-1, 1) for sy in (-1, 1)])
-        px = _apply(loc.homography, corners)
+        px = apply_homography(loc.homography, corners)
         c0, r0 = np.maximum(np.floor(px.min(axis=0)).astype(int), 0)
         c1, r1 = np.minimum(np.ceil(px.max(axis=0)).astype(int), [photo_lum.shape[1] - 1, photo_lum.shape[0] - 1])
         if c1 < c0 or r1 < r0:
             return np.zeros(0)
         cc, rr = np.meshgrid(np.arange(c0, c1 + 1), np.arange(r0, r1 + 1))
-        xy = _apply(inverse, np.column_stack([cc.ravel(), rr.ravel()]).astype(np.float64))
+        xy = apply_homography(inverse, np.column_stack([cc.ravel(), rr.ravel()]).astype(np.float64))
         within = (np.abs(xy[:, 0] - center[0]) <= half[0]) & (np.abs(xy[:, 1] - center[1]) <= half[1])
         xy = xy[within]
         u = xy[:, 0] / plate.width_mm - 0.5
