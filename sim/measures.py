@@ -8,7 +8,16 @@ only (quiet zone excluded), after ISO/IEC 15415 and the paper:
   the 10 % darkest;
 - global threshold GT = midpoint of the lightest and the darkest module mean;
 - modulation of a module MOD = 2 |R - GT| / SC, with R the module's Gaussian-weighted
-  mean (sigma one sample pitch, centred on the module: the paper's Eq. 3).
+  mean (sigma one sample pitch, centred on the module: the paper's Eq. 3);
+- local threshold LT of a module (:func:`local_threshold`): the midpoint of the mean
+  dark and the mean light module of its neighbourhood (:data:`LOCAL_WINDOW_MODULES`
+  modules a side), as a decoder's local binarizer sees it. Shadow codes need it: the
+  black of a pocket depends on the blob it belongs to (an isolated pocket is darker
+  than a large one, a finder centre lightest), so one global midpoint puts the blacks
+  of large blobs on the light side while every decoder reads them dark.
+
+Grades are letters A-F with the ISO numeric value beside them (A = 4 ... F = 0,
+:func:`numeric_grade`, :func:`letter_grade`).
 
 The measures do not care how gray is encoded: pass linear reflectance for ISO/IEC 15415
 grades, sRGB-encoded gray for the paper's camera-gray targets. Values are floats
@@ -51,6 +60,13 @@ __all__ = [
     "symbol_pixels",
     "symbol_contrast",
     "global_threshold",
+    "local_threshold",
+    "LOCAL_WINDOW_MODULES",
+    "LOCAL_THRESHOLD_ITERATIONS",
+    "GRADE_LETTERS",
+    "grade_value",
+    "numeric_grade",
+    "letter_grade",
     "modulation",
     "grade_symbol_contrast",
     "grade_modulation",
@@ -72,6 +88,13 @@ SC_GRADES = (("A", 0.70), ("B", 0.55), ("C", 0.40), ("D", 0.20))
 MODULATION_GRADES = (("A", 0.50), ("B", 0.40), ("C", 0.30), ("D", 0.20))
 #: A value this far below a grade boundary still earns the grade (float rounding).
 GRADE_TOLERANCE = 1e-9
+#: Grade letters best first; ISO numeric grade 4 (A) to 0 (F).
+GRADE_LETTERS = ("A", "B", "C", "D", "F")
+#: Side (modules) of the neighbourhood of the local threshold (zxing-cpp's binarizer
+#: averages 5 x 5 blocks; 7 keeps a finder's 3 x 3 centre and its rings in one window).
+LOCAL_WINDOW_MODULES = 7
+#: Refinements of the local threshold from the window mean to the dark/light midpoint.
+LOCAL_THRESHOLD_ITERATIONS = 2
 
 
 def _as_values(values: ArrayLike, name: str, min_ndim: int = 0) -> np.ndarray:
@@ -362,6 +385,61 @@ def global_threshold(module_means: ArrayLike) -> float:
     return float(0.5 * (arr.max() + arr.min()))
 
 
+def local_threshold(
+    module_means: ArrayLike,
+    window: int = LOCAL_WINDOW_MODULES,
+    iterations: int = LOCAL_THRESHOLD_ITERATIONS,
+) -> np.ndarray:
+    """Local threshold LT of each module: dark/light midpoint of its neighbourhood.
+
+    Starts from the mean of the ``window x window`` modules around each module (edges
+    repeated), then ``iterations`` times splits the window at the current threshold and
+    takes the midpoint of the mean dark and the mean light module (an isodata step, so
+    that a window mostly dark or mostly light does not pull the threshold to its side).
+    A window whose modules all fall on one side keeps its previous threshold.
+
+    Parameters
+    ----------
+    module_means : (h, w) float
+        Module means R.
+    window : int >= 1, modules
+    iterations : int >= 0
+
+    Returns
+    -------
+    (h, w) float64
+
+    Examples
+    --------
+    >>> m = np.array([[0.2, 0.8, 0.8, 0.8, 0.8, 0.8]])  # one dark among five light
+    >>> t = local_threshold(m, window=7)
+    >>> bool(t[0, 0] > 0.45 and t[0, 0] < 0.55), bool((m < t)[0, 0]), int((m < t).sum())
+    (True, True, 1)
+    """
+    from scipy.ndimage import uniform_filter
+
+    arr = _as_values(module_means, "module_means", min_ndim=2)
+    if arr.ndim != 2:
+        raise InputError(f"module_means must have shape (h, w), got {arr.shape}")
+    size = check_positive_int(window, "window")
+    if int(iterations) < 0:
+        raise InputError(f"iterations must be >= 0, got {iterations!r}")
+
+    def box(x: np.ndarray) -> np.ndarray:
+        return uniform_filter(x, size, mode="nearest")
+
+    t = box(arr)
+    for _ in range(int(iterations)):
+        dark = arr < t
+        share = box(dark.astype(np.float64))
+        dark_sum, light_sum = box(np.where(dark, arr, 0.0)), box(np.where(dark, 0.0, arr))
+        both = (share > 1e-9) & (share < 1.0 - 1e-9)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mid = 0.5 * (dark_sum / share + light_sum / (1.0 - share))
+        t = np.where(both, mid, t)
+    return t
+
+
 def modulation(
     module_means: ArrayLike, sc: float | None = None, threshold: float | None = None
 ) -> np.ndarray:
@@ -375,8 +453,9 @@ def modulation(
         Symbol contrast of the symbol's samples or pixels (:func:`symbol_contrast`);
         by default that of ``module_means``. With SC = 0 there is no contrast and every
         modulation is 0.
-    threshold : float, optional
-        GT; by default :func:`global_threshold` of ``module_means``.
+    threshold : float or (...) float, optional
+        GT, or one threshold a module (e.g. :func:`local_threshold`); by default
+        :func:`global_threshold` of ``module_means``.
 
     Returns
     -------
@@ -393,12 +472,47 @@ def modulation(
     sc = symbol_contrast(arr) if sc is None else float(sc)
     if not np.isfinite(sc) or sc < 0:
         raise InputError(f"sc must be a finite number >= 0, got {sc!r}")
-    gt = global_threshold(arr) if threshold is None else float(threshold)
-    if not np.isfinite(gt):
-        raise InputError(f"threshold must be a finite number, got {threshold!r}")
+    gt = global_threshold(arr) if threshold is None else np.asarray(threshold, dtype=np.float64)
+    if not np.all(np.isfinite(gt)):
+        raise InputError(f"threshold must be finite, got {threshold!r}")
     if sc == 0.0:
         return np.zeros_like(arr)
     return 2.0 * np.abs(arr - gt) / sc
+
+
+def grade_value(value: float, grades: tuple[tuple[str, float], ...]) -> str:
+    """Letter of one value against (grade, lowest value) pairs, best first (F below all).
+
+    Examples
+    --------
+    >>> grade_value(0.40, SC_GRADES), grade_value(0.399, SC_GRADES)
+    ('C', 'D')
+    """
+    return str(_grade(value, grades, "value"))
+
+
+def numeric_grade(letter: str) -> int:
+    """ISO numeric grade of a letter: A 4, B 3, C 2, D 1, F 0."""
+    if letter not in GRADE_LETTERS:
+        raise InputError(f"grade must be one of {', '.join(GRADE_LETTERS)}, got {letter!r}")
+    return 4 - GRADE_LETTERS.index(letter)
+
+
+def letter_grade(numeric: float) -> str:
+    """Letter of an ISO numeric grade: A >= 3.5, B >= 2.5, C >= 1.5, D >= 0.5, else F.
+
+    Examples
+    --------
+    >>> letter_grade(4), letter_grade(2.5), letter_grade(0.4)
+    ('A', 'B', 'F')
+    """
+    value = float(numeric)
+    if not np.isfinite(value):
+        raise InputError(f"numeric grade must be finite, got {numeric!r}")
+    for k, letter in enumerate(GRADE_LETTERS[:-1]):
+        if value >= 3.5 - k - GRADE_TOLERANCE:
+            return letter
+    return "F"
 
 
 def _grade(value: ArrayLike, grades: tuple[tuple[str, float], ...], name: str) -> str | np.ndarray:
