@@ -60,9 +60,10 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
         ``decoded_by`` (decoder name -> bool), the render's settings, the mesh's
         watertightness, bodies and volume, ``timings_s``.
     """
-    from sim.measures import measure_samples
+    from protocols.validate import grade_module_samples
 
-    grades = measure_samples(np.asarray(result.predicted_gray))
+    # the validator's own grading (local threshold, per codeword, the flips counted as errors)
+    grades = grade_module_samples(np.asarray(result.predicted_gray), result.symbol, payload)
     dev = result.plane_deviation
     check = result.depth.check
     return {
@@ -92,10 +93,11 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
         "sc_path": sc_path,
         "rms_path": rms_path,
         "grade_simulated": {
-            "sc": grades.sc_grade,
-            "modulation": grades.modulation_grade,
+            "sc": grades.parameters["symbol_contrast"],
+            "modulation": grades.parameters["modulation"],
             "min_modulation": grades.min_modulation,
             "grade": grades.grade,
+            **grades.to_dict(),
         },
         "meets_target": bool(result.meets_target),
         "failing_modules": [[int(r), int(c)] for r, c in result.failing_modules],

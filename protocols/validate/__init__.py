@@ -73,7 +73,7 @@ from protocols.validate.grading import (
 )
 from protocols.validate.results import DEFAULT_GRAY, GRAY_SPACES, Attempt, Preprocessed, Validation
 from protocols.validate.retries import DEFAULT_RETRIES, RETRY_MAX_PIXELS, RETRY_METHODS, preprocess
-from protocols.validate.validator import validate
+from protocols.validate.validator import grade_module_samples, validate
 
 __all__ = [
     "Attempt",
@@ -119,6 +119,7 @@ __all__ = [
     "formal_notation",
     "grade_symbol",
     "validate",
+    "grade_module_samples",
     "annotate",
     "load_image",
     "image_from_array",

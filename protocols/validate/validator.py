@@ -34,6 +34,7 @@ from protocols.validate.grading import (
     QUIET_ZONE_MODULES,
     THRESHOLDS,
     MeasurementConditions,
+    SymbolGrades,
     grade_symbol,
 )
 from protocols.validate.results import DEFAULT_GRAY, GRAY_SPACES, Attempt, Preprocessed, Validation
@@ -44,7 +45,7 @@ from sim.measures import module_means_from_image, symbol_pixels
 from sim.validation import validate_method
 from sim.warp import apply_homography
 
-__all__ = ["validate"]
+__all__ = ["validate", "grade_module_samples"]
 
 
 def _gray_for_measures(image: np.ndarray, space: str) -> np.ndarray:
@@ -281,3 +282,34 @@ def _measure(measured, corners, version, expected, text, threshold, decoded) -> 
         symbology_identifier=None if ref.data_codewords is None else symbology_identifier(ref.data_codewords, version),
         grade=grades.grade, rectified=rect,
     )
+
+
+def grade_module_samples(samples: np.ndarray, symbol, text: str | bytes | None = None) -> "SymbolGrades":
+    """The validator's grades of a carve's predicted samples (``report.json``'s simulated grade).
+
+    The same steps as :func:`validate` after sampling: module means, the local-threshold
+    read, the Reed-Solomon reference with its block errors, :func:`grade_symbol`.
+
+    Parameters
+    ----------
+    samples : (n, n, s, s) float, linear gray
+        Predicted gray at the samples of each module.
+    symbol : carve.qr.QRSymbol
+        The symbol carved (version, level, mask; its matrix is the reference).
+    text : str or bytes, optional
+        Its payload, the reference where a block does not decode.
+
+    Returns
+    -------
+    SymbolGrades
+    """
+    from sim.measures import module_means_from_samples
+
+    values = np.asarray(samples, dtype=np.float64)
+    means = module_means_from_samples(values)
+    read = classify_modules(means)
+    payload = text.decode("utf-8", "replace") if isinstance(text, bytes) else text
+    ref = symbol_reference(payload, read, symbol.version, symbol.ecc, symbol.mask)
+    reference = np.asarray(symbol.matrix, dtype=bool)
+    return grade_symbol(means, values, symbol.version, symbol.ecc, read=read, reference=reference,
+                        block_errors=ref.block_errors)
