@@ -45,12 +45,20 @@ def homography_from_points(src: ArrayLike, dst: ArrayLike) -> np.ndarray:
     (3, 3) float64
         Maps homogeneous (x, y, 1) of ``src`` to those of ``dst``.
     """
-    import cv2
-
     s, d = _points(src, "src"), _points(dst, "dst")
     if s.shape != (4, 2) or d.shape != (4, 2):
         raise InputError(f"src and dst must hold four points each, got {s.shape} and {d.shape}")
-    return cv2.getPerspectiveTransform(s.astype(np.float32), d.astype(np.float32)).astype(np.float64)
+    # the eight equations of h33 = 1, solved in float64 (OpenCV's getPerspectiveTransform is float32-exact only)
+    a = np.zeros((8, 8))
+    b = d.reshape(-1)
+    for i, ((x, y), (u, v)) in enumerate(zip(s, d)):
+        a[2 * i] = (x, y, 1, 0, 0, 0, -u * x, -u * y)
+        a[2 * i + 1] = (0, 0, 0, x, y, 1, -v * x, -v * y)
+    try:
+        h = np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        raise InputError("the four points are degenerate (three on a line); no homography maps them") from None
+    return np.append(h, 1.0).reshape(3, 3)
 
 
 def apply_homography(h: ArrayLike, xy: ArrayLike) -> np.ndarray:

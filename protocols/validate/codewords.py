@@ -182,6 +182,8 @@ def symbology_identifier(data_codewords: bytes, version: int) -> str | None:
 
     def take(n: int) -> int | None:
         nonlocal pos
+        if n == 0:
+            return 0
         if pos + n > len(bits):
             return None
         value = int(bits[pos : pos + n], 2)

@@ -81,6 +81,7 @@ __all__ = [
     "grade_lower_is_better",
     "codeword_grade",
     "segment_grade",
+    "quiet_zone_grade",
     "fixed_pattern_segments",
     "fixed_pattern_damage",
     "formal_notation",
@@ -379,6 +380,34 @@ def segment_grade(margins: np.ndarray, by_count: bool) -> str:
     return letter_grade(best)
 
 
+def quiet_zone_grade(means: np.ndarray, threshold: float, sc: float) -> str:
+    """Grade of the quiet zone: each side's band a segment graded by share, on the light side of GT.
+
+    Parameters
+    ----------
+    means : (n + 2 q, n + 2 q) float
+        Module means of the symbol and its quiet zone of q = :data:`QUIET_ZONE_MODULES`
+        modules, nan where outside the image; the symbol's own modules are not used.
+    threshold : float
+        The global threshold GT.
+    sc : float
+        Symbol contrast (margins 2 (R - GT) / SC).
+
+    Returns
+    -------
+    str
+        The lowest grade of the four sides (top, bottom, left, right; corners with top
+        and bottom), A where no side has a module in the image.
+    """
+    m = np.asarray(means, dtype=np.float64)
+    q = QUIET_ZONE_MODULES
+    n = m.shape[0] - 2 * q
+    margin = (m - threshold) * (2.0 / sc if sc > 0 else 0.0)
+    sides = (margin[:q, :], margin[q + n :, :], margin[q : q + n, :q], margin[q : q + n, q + n :])
+    grades = [segment_grade(s[np.isfinite(s)], by_count=False) for s in sides if np.isfinite(s).any()]
+    return letter_grade(min(numeric_grade(g) for g in grades)) if grades else "A"
+
+
 def fixed_pattern_damage(margins: np.ndarray, version: int) -> dict[str, str]:
     """Grade of every fixed-pattern segment (:func:`fixed_pattern_segments`) from the module margins.
 
@@ -573,8 +602,9 @@ def grade_symbol(
         Whether a decoder read it (the decode parameter); None leaves it ungraded.
     threshold : {'local', 'global'}
         What modulation and reflectance margin are taken against (both are reported).
-    quiet_zone_means : (m,) float, optional
-        Module means of the quiet zone inside the image.
+    quiet_zone_means : (n + 8, n + 8) float, optional
+        Module means of the symbol and its quiet zone (:data:`QUIET_ZONE_MODULES` a side),
+        nan outside the image (the symbol's own modules are ignored).
     quiet_zone_visible : int, optional
         Its width inside the image, modules.
     axial, grid : float, optional
@@ -617,9 +647,8 @@ def grade_symbol(
         params["reflectance_margin"] = rm_grade
     fixed = fixed_pattern_damage(margin, version)
     params["fixed_pattern_damage"] = letter_grade(min(numeric_grade(v) for v in fixed.values()))
-    if quiet_zone_means is not None and np.size(quiet_zone_means):
-        qz_margin = (np.asarray(quiet_zone_means, dtype=np.float64) - gt) * scale
-        qz = segment_grade(qz_margin, by_count=False)
+    if quiet_zone_means is not None and np.isfinite(quiet_zone_means).any():
+        qz = quiet_zone_grade(quiet_zone_means, gt, sc)
         if quiet_zone_visible is not None and quiet_zone_visible < QUIET_ZONE_MODULES:
             qz = "F" if quiet_zone_visible < 1 else letter_grade(min(numeric_grade(qz), quiet_zone_visible - 1))
         params["quiet_zone"] = qz

@@ -134,12 +134,10 @@ def _candidate_versions(text: str | None, corners: np.ndarray) -> list[int] | No
 
 
 def _quiet_zone(measured: np.ndarray, grid: ModuleGrid) -> tuple[np.ndarray, int]:
-    """Module means of the quiet zone inside the image, and how many modules of it are inside all round."""
+    """Module means of the symbol and its quiet zone (nan outside the image), and the quiet zone's width inside it."""
     n, k, q = grid.size, RECTIFIED_MODULE_PX, QUIET_ZONE_MODULES
     wide = rectify_symbol(measured, grid, module_px=k, quiet_zone=q)
     means = module_means_from_image(wide, (0, 0), k, (n + 2 * q, n + 2 * q))
-    ring = np.ones((n + 2 * q, n + 2 * q), dtype=bool)
-    ring[q : q + n, q : q + n] = False
     c = np.arange(n + 2 * q) + 0.5 - q
     uu, vv = np.meshgrid(c, c)
     xy = grid.to_image(np.column_stack([uu.ravel(), vv.ravel()])).reshape(n + 2 * q, n + 2 * q, 2)
@@ -147,13 +145,13 @@ def _quiet_zone(measured: np.ndarray, grid: ModuleGrid) -> tuple[np.ndarray, int
     inside = (xy[..., 0] >= 0) & (xy[..., 0] <= w) & (xy[..., 1] >= 0) & (xy[..., 1] <= h)
     visible = 0
     for width in range(1, q + 1):  # the widest band of quiet zone wholly in the image
-        band = np.zeros_like(ring)
+        band = np.zeros((n + 2 * q, n + 2 * q), dtype=bool)
         band[q - width : q + n + width, q - width : q + n + width] = True
         band[q : q + n, q : q + n] = False
         if not inside[band].all():
             break
         visible = width
-    return means[ring & inside], visible
+    return np.where(inside, means, np.nan), visible
 
 
 def validate(
