@@ -58,7 +58,7 @@ DOWNSCALE_FACTOR = 0.5
 #: the retry work stays bounded (a blank 12-megapixel photo took 94 s through every retry),
 #: and a code that fills so little of a large photo that it would not survive the
 #: reduction is one the decoders read as given or not at all.
-RETRY_MAX_PIXELS = 4_000_000
+RETRY_MAX_PIXELS = 2_000_000
 #: Rectified image for decoding: side of the symbol (px) and quiet zone (fraction of it).
 RECTIFIED_DECODE_SIDE_PX = 360
 RECTIFIED_DECODE_MARGIN = 0.2
@@ -135,8 +135,10 @@ def _rescale(gray: np.ndarray, factor: float) -> Preprocessed:
     return Preprocessed(out, _scale_matrix(new_w / w, new_h / h))
 
 
-def upscale(gray: np.ndarray) -> Preprocessed:
-    """Bicubic upscaling by :data:`UPSCALE_FACTOR` (modules of 1-2 px)."""
+def upscale(gray: np.ndarray) -> Preprocessed | None:
+    """Bicubic upscaling by :data:`UPSCALE_FACTOR` (modules of 1-2 px); None past :data:`RETRY_MAX_PIXELS`."""
+    if gray.size * UPSCALE_FACTOR**2 > RETRY_MAX_PIXELS:
+        return None  # a large image's modules are not 1-2 px; and the retry work stays bounded
     return _rescale(gray, UPSCALE_FACTOR)
 
 
@@ -210,7 +212,8 @@ def preprocess(gray: np.ndarray, method: str, corners: np.ndarray | None = None)
     Returns
     -------
     Preprocessed or None
-        None where the method needs corners and none were given.
+        None where the method needs corners and none were given, or does not apply
+        (``upscale`` of an image already past :data:`RETRY_MAX_PIXELS`).
     """
     func, needs_corners = RETRY_METHODS[validate_method(method, RETRY_METHODS, "retry method")]
     gray = as_decoder_image(gray, "gray")
