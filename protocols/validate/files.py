@@ -28,8 +28,8 @@ MAX_IMAGE_PIXELS = 64_000_000
 
 def _too_large(path: Path, width: int, height: int, max_pixels: int) -> PhotoError:
     return PhotoError(
-        f"{path} is {width} x {height} px ({width * height / 1e6:.0f} megapixels), over the limit of "
-        f"{max_pixels / 1e6:.0f}; downscale it (a module of 4-10 px is plenty) or raise --max-pixels"
+        f"{path} is {width} x {height} px, {width * height / 1e6:.0f} megapixels, over the limit of "
+        f"{max_pixels / 1e6:g} megapixels; downscale it (a module of 4-10 px is plenty) or raise --max-pixels"
     )
 
 
@@ -68,6 +68,8 @@ def check_image_file(path: str | os.PathLike, *, max_pixels: int = MAX_IMAGE_PIX
         raise InputError(f"image {path} does not exist; pass the path of a photo or render")
     try:
         _open(path, max_pixels).close()
+    except PhotoError:
+        raise
     except (UnidentifiedImageError, OSError, ValueError) as exc:
         import cv2
 

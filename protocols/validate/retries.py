@@ -224,10 +224,15 @@ def preprocess(gray: np.ndarray, method: str, corners: np.ndarray | None = None)
 
 def reduce_for_retries(gray: np.ndarray, max_pixels: int = RETRY_MAX_PIXELS) -> Preprocessed:
     """The image the retries work on: ``gray`` itself, or a copy area-reduced to ``max_pixels``."""
+    import cv2
+
     h, w = gray.shape
     if h * w <= max_pixels:
         return Preprocessed(gray, _identity())
-    return _rescale(gray, (max_pixels / float(h * w)) ** 0.5)
+    factor = (max_pixels / float(h * w)) ** 0.5
+    new_w, new_h = max(1, int(w * factor)), max(1, int(h * factor))  # rounded down: within the bound
+    out = cv2.resize(gray, (new_w, new_h), interpolation=cv2.INTER_AREA)
+    return Preprocessed(out, _scale_matrix(new_w / w, new_h / h))
 
 
 def to_gray8(image: np.ndarray) -> np.ndarray:
