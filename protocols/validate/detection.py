@@ -10,7 +10,7 @@ import numpy as np
 from carve.decoders import DECODERS, as_decoder_image
 from protocols.validate.retries import to_gray8
 
-__all__ = ["FINDER_AREA_RATIO", "FINDER_MAX_SHAPE_ERROR", "quad_ok", "detect_corners", "find_finder_patterns"]
+__all__ = ["FINDER_AREA_RATIO", "FINDER_MAX_SHAPE_ERROR", "MIN_CORNER_TRIANGLE_SHARE", "quad_ok", "detect_corners", "find_finder_patterns"]
 
 #: Outer / inner contour area of a finder pattern candidate (49 / 9 for a perfect one).
 FINDER_AREA_RATIO = (3.0, 10.0)
@@ -18,14 +18,23 @@ FINDER_AREA_RATIO = (3.0, 10.0)
 FINDER_MAX_SHAPE_ERROR = 0.35
 
 
+#: Smallest corner triangle of an accepted quadrilateral, as a share of its area (no three corners on a line).
+MIN_CORNER_TRIANGLE_SHARE = 0.05
+
+
 def quad_ok(quad: np.ndarray | None, shape: tuple[int, int]) -> bool:
+    """Whether four corners can be a symbol: finite, convex, of some area, near the image."""
     if quad is None or quad.shape != (4, 2) or not np.all(np.isfinite(quad)):
         return False
     d1, d2 = quad[2] - quad[0], quad[3] - quad[1]
     area = 0.5 * abs(d1[0] * d2[1] - d1[1] * d2[0])
+    prev, nxt = np.roll(quad, 1, axis=0) - quad, np.roll(quad, -1, axis=0) - quad
+    turns = 0.5 * (prev[:, 0] * nxt[:, 1] - prev[:, 1] * nxt[:, 0])  # signed corner triangles
+    convex = bool(np.all(turns > 0) or np.all(turns < 0))
     h, w = shape
     margin = max(h, w)
-    return area > 16.0 and bool(np.all(quad > -margin)) and bool(np.all(quad < 2 * margin))
+    return (area > 16.0 and convex and bool(np.min(np.abs(turns)) > MIN_CORNER_TRIANGLE_SHARE * area)
+            and bool(np.all(quad > -margin)) and bool(np.all(quad < 2 * margin)))
 
 
 def detect_corners(gray: np.ndarray) -> tuple[np.ndarray | None, str | None]:

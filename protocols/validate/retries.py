@@ -169,7 +169,10 @@ def rectify_for_decoding(gray: np.ndarray, corners: np.ndarray | None) -> Prepro
     """``rectified`` retry: the symbol found by a detector, warped to a square (None if none found)."""
     if corners is None:
         return None
-    return _rectified_for_decoding(gray, corners)
+    try:
+        return _rectified_for_decoding(gray, corners)
+    except InputError:  # three corners on a line: nothing to rectify
+        return None
 
 
 def rectify_and_binarize(gray: np.ndarray, corners: np.ndarray | None) -> Preprocessed | None:
