@@ -177,3 +177,11 @@ def test_retry_work_on_a_large_blank_image_is_bounded():
     assert back[:2] / back[2] == pytest.approx([4000, 3000], rel=1e-3)
     v = validate(blank, decoders=["zxing-cpp"], measure=False)
     assert not v and all(a.method != "upscale" for a in v.attempts)
+
+
+@pytest.mark.parametrize("option", [["--wavelength", "red"], ["--aperture", "0"], ["--angle", "120"]])
+def test_bad_measuring_conditions_are_one_line(tmp_path, capsys, option):
+    path = _png(tmp_path / "a.png", _code())
+    assert main(["validate", str(path), *option]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err

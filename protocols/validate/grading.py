@@ -527,7 +527,8 @@ def _reason(name: str, letter: str, g: dict) -> str:
         return "decode F: no decoder read the symbol (to the expected text)"
     if name == "symbol_contrast":
         return (f"symbol contrast {g['sc']:.3f} ({letter}): deeper pockets, a material that shows shadow "
-                "darker, or more diffuse light raise it")
+                "darker, or more diffuse light raise it (a file of linear raw values is read as sRGB and looks "
+                "dark: measure it with --gray encoded, which takes the values as stored)")
     if name in ("modulation", "reflectance_margin"):
         where = g.get(name + "_where")
         at = f", weakest module at row {where[0]}, column {where[1]}" if where is not None else ""
