@@ -18,7 +18,7 @@ coordinates are pixel-edge coordinates (:mod:`sim.warp`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Callable, Iterable
 
@@ -258,7 +258,7 @@ class ModuleGrid:
     corners: np.ndarray
     homography: np.ndarray
     order: int = 0
-    coefficients: np.ndarray = None  # type: ignore[assignment]
+    coefficients: np.ndarray = field(default_factory=lambda: np.zeros((1, 2)))
     patches: int = 0
 
     @classmethod
