@@ -317,6 +317,23 @@ def test_real_photos_are_located_and_their_codewords_corrected(photo):
     assert 0.0 < v.uec <= 1.0 and v.sc > 0.2
 
 
+#: Modules of a read photo the local grid may still mark wrong (blur at the card's edge);
+#: one homography marked 262 on the curved business card.
+MAX_WRONG_ON_PHOTOS = 5
+
+
+@pytest.mark.parametrize("photo", ["1.png", "13.png", "16.png"])
+def test_real_photos_are_sampled_where_their_modules_are(photo):
+    # 16.png: a business card bent in the hand, a V10 code; a single homography drifts off
+    # by a module in the lower left, the local grid follows it
+    path, rgb, truth = next(p for p in _photo_set("zxing-qrcode-1") if p[0].name == photo)
+    v = validate(rgb, expected=truth)
+    assert v and v.n_wrong_modules <= MAX_WRONG_ON_PHOTOS
+    assert v.grid is not None and v.grades.grid_nonuniformity is not None
+    if v.grade == "F":
+        assert v.reasons and v.grades.limited_by
+
+
 #: Photos of zxing-qrcode-3 downscaled to this factor: small modules, where retries matter.
 DOWNSCALE = 0.3
 N_DOWNSCALED_PHOTOS = 12

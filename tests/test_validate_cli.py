@@ -185,3 +185,12 @@ def test_bad_measuring_conditions_are_one_line(tmp_path, capsys, option):
     assert main(["validate", str(path), *option]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_manifest_that_is_not_utf8_is_one_line(tmp_path, capsys):
+    path = _png(tmp_path / "a.png", _code())
+    manifest = tmp_path / "m.csv"
+    manifest.write_bytes("image,expected\na.png,caf\xe9\n".encode("latin-1"))
+    assert main(["validate", str(path), "--expect-from", str(manifest)]) == 2
+    err = capsys.readouterr().err
+    assert "not UTF-8" in err and err.count("\n") == 1
