@@ -20,8 +20,10 @@ numeric grade, written with one decimal, ISO's overall grade of a single scan):
 - fixed pattern damage (:func:`fixed_pattern_damage`): the three finder patterns with
   their separators, the timing patterns and the alignment patterns, each a segment
   graded on its modules in error, modulation levels integrated as for codewords;
-- quiet zone: the :data:`QUIET_ZONE_MODULES` modules around the symbol graded as one
-  more segment on the light side of GT;
+- quiet zone: the :data:`QUIET_ZONE_MODULES` modules around the symbol, each side a
+  segment graded by the share of its modules that fall below the light side of GT
+  (:func:`quiet_zone_grade`); where only w < 4 modules of it lie in the image, what is
+  visible is graded and the grade is capped at numeric w - 1 (3 modules: C, 2: D, 1: F);
 - axial and grid non-uniformity of the fitted module grid
   (:func:`protocols.validate.geometry.axial_nonuniformity`, ``grid_nonuniformity``);
 - ISO/IEC 29158 cell contrast CC = (ML - MD) / ML and cell modulation
