@@ -37,8 +37,8 @@ from protocols.validate.grading import (
     SymbolGrades,
     grade_symbol,
 )
-from protocols.validate.results import DEFAULT_GRAY, GRAY_SPACES, Attempt, Preprocessed, Validation
-from protocols.validate.retries import DEFAULT_RETRIES, RETRY_MAX_PIXELS, RETRY_METHODS, reduce_for_retries, to_gray8
+from protocols.validate.results import DEFAULT_GRAY, GRAY_SPACES, Attempt, Validation
+from protocols.validate.retries import DEFAULT_RETRIES, RETRY_METHODS, reduce_for_retries, to_gray8
 from sim.color import from_uint8_srgb, luminance
 from sim.errors import InputError, PayloadError
 from sim.measures import module_means_from_image, symbol_pixels
