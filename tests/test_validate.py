@@ -366,7 +366,7 @@ def test_cli_exit_codes_json_and_annotation(tmp_path, capsys):
     _, img = _clean()
     good = _write_png(tmp_path / "good.png", img)
     assert main(["validate", str(good), "--expect", PAYLOAD, "--json", "--annotate", str(tmp_path / "ann")]) == 0
-    out = json.loads(capsys.readouterr().out)["images"]
+    out = json.loads(capsys.readouterr().out)
     assert out[0]["read"] and out[0]["grades"]["overall"] == "A"
     assert Path(out[0]["annotation"]).is_file()
     assert main(["validate", str(good), "--expect", "SOMETHING ELSE"]) == 1
@@ -380,7 +380,7 @@ def test_cli_folder_of_images_and_empty_folder(tmp_path, capsys):
     for name in ("a.png", "b.png"):
         _write_png(folder / name, img)
     assert main(["validate", str(folder), "--expect", PAYLOAD, "--no-retries", "--json"]) == 0
-    assert [Path(r["source"]).name for r in json.loads(capsys.readouterr().out)["images"]] == ["a.png", "b.png"]
+    assert [Path(r["source"]).name for r in json.loads(capsys.readouterr().out)] == ["a.png", "b.png"]
     empty = tmp_path / "empty"
     empty.mkdir()
     assert main(["validate", str(empty)]) == 2

@@ -65,8 +65,8 @@ def test_expected_texts_from_a_csv_manifest(tmp_path, capsys):
     manifest.write_text("image,expected\nshots/one.png,SHADOWQR 42\nshots/two.png,NOT THIS\n", encoding="utf-8-sig")
     assert main(["validate", str(tmp_path / "shots"), "--expect-from", str(manifest), "--no-retries", "--json"]) == 1
     result = json.loads(capsys.readouterr().out)
-    assert [r["matches"] for r in result["images"]] == [True, False]
-    assert result["summary"]["matched"] == 1 and result["summary"]["expected"] == 2
+    assert [r["matches"] for r in result] == [True, False]
+    assert [r["expected"] for r in result] == ["SHADOWQR 42", "NOT THIS"]
     manifest.write_text("image,expected\nshots/one.png,SHADOWQR 42\n", encoding="utf-8")
     assert main(["validate", str(tmp_path / "shots"), "--expect-from", str(manifest)]) == 2
     err = capsys.readouterr().err
@@ -84,17 +84,17 @@ def test_folder_images_in_natural_order(tmp_path, capsys):
     for name in ("10.png", "2.png", "1.png"):
         _png(tmp_path / name, _code())
     assert main(["validate", str(tmp_path), "--no-retries", "--json"]) == 0
-    assert [Path(r["source"]).name for r in json.loads(capsys.readouterr().out)["images"]] == ["1.png", "2.png", "10.png"]
+    assert [Path(r["source"]).name for r in json.loads(capsys.readouterr().out)] == ["1.png", "2.png", "10.png"]
 
 
 def test_json_carries_versions_identifier_and_decoder_errors(tmp_path, capsys):
     path = _png(tmp_path / "a.png", _code())
     assert main(["validate", str(path), "--expect", PAYLOAD, "--json", "--aperture", "5", "--wavelength", "W",
                  "--angle", "45"]) == 0
-    result = json.loads(capsys.readouterr().out)
-    assert result["schema_version"] >= 1 and result["shadowqr_version"]
-    assert result["software"]["zxing-cpp"]
-    record = result["images"][0]
+    (record,) = json.loads(capsys.readouterr().out)
+    assert record["schema_version"] >= 1 and record["shadowqr_version"]
+    assert list(record)[:2] == ["schema_version", "shadowqr_version"]
+    assert record["software"]["zxing-cpp"]
     assert record["symbology_identifier"] == "]Q1"
     assert record["decoder_errors"] == {}
     assert record["notation"] == "4.0/05/W/45" and record["numeric_grade"] == 4.0
@@ -107,7 +107,7 @@ def test_annotations_of_same_named_images_never_share_a_file(tmp_path, capsys):
              _png(tmp_path / "x-2.png", _code())]
     out_dir = tmp_path / "ann"
     assert main(["validate", *map(str, paths), "--no-retries", "--annotate", str(out_dir), "--json"]) == 0
-    written = [r["annotation"] for r in json.loads(capsys.readouterr().out)["images"]]
+    written = [r["annotation"] for r in json.loads(capsys.readouterr().out)]
     assert len(set(written)) == 3 and all(Path(w).is_file() for w in written)
     picture = np.asarray(Image.open(written[0]))
     assert picture.shape[0] > picture.shape[1]  # the legend under the symbol

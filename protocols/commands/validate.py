@@ -56,16 +56,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("images", nargs="+", metavar="IMAGE",
                         help="photos or renders (PNG, JPEG, TIFF), or folders of them")
     expect = parser.add_mutually_exclusive_group()
-    expect.add_argument("--expect", default=None, metavar="TEXT", help="the text every image should decode to")
+    expect.add_argument("--expect", default=None, metavar="TEXT",
+                        help="the text every image should decode to (default: any text)")
     expect.add_argument("--expect-beside", action="store_true",
                         help="each image's expected text is in NAME.txt beside it (UTF-8)")
     expect.add_argument("--expect-from", default=None, metavar="CSV",
                         help="a CSV with columns image,expected (paths relative to the CSV's folder)")
     parser.add_argument("--json", action="store_true",
-                        help="print one JSON object: versions, one record per image, the summary")
+                        help="print a JSON list, one record per image with the tool and decoder versions "
+                             "(instead of the lines and the summary)")
     parser.add_argument("--annotate", default=None, metavar="DIR",
                         help=f"write the measured symbol with its modules classified and a legend to "
-                             f"DIR/NAME{ANNOTATION_SUFFIX}")
+                             f"DIR/NAME{ANNOTATION_SUFFIX} (default: none written)")
     parser.add_argument("--decoders", default=None, metavar="A,B",
                         help="decoders to use, comma-separated (default: every available one)")
     parser.add_argument("--no-retries", action="store_true", help="decode the images as given only")
@@ -76,7 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"the global one of ISO/IEC 15415's reference decode (default {DEFAULT_THRESHOLD}; "
                              "both are reported)")
     parser.add_argument("--lighting", default=None, metavar="TEXT",
-                        help="the lighting the images were taken under, kept in the results")
+                        help="the lighting the images were taken under, kept in the results (default: not recorded)")
     parser.add_argument("--aperture", type=int, default=None, metavar="N",
                         help="measuring aperture reference number (thousandths of an inch, e.g. 5), for the "
                              "grade notation (default: unknown)")
@@ -222,31 +224,30 @@ def _summary_line(s: dict) -> str:
     return f"{s['images']} image(s): {s['read']} read{matched}; grades {hist}"
 
 
-def _versions() -> dict:
-    """Tool and decoder versions for the JSON output (sim.versions where it exists)."""
+#: Distributions whose versions each JSON record names (the decoders and what the measures use).
+SOFTWARE = ("zxing-cpp", "pyzbar", "opencv-contrib-python-headless", "opencv-contrib-python",
+            "opencv-python-headless", "opencv-python", "numpy", "scipy", "scikit-image")
+
+
+def _stamp(record: dict) -> dict:
+    """A JSON record with ``schema_version``, ``shadowqr_version`` first and ``software`` (decoder versions)."""
+    import importlib.metadata as metadata
+
+    software = {}
+    for name in SOFTWARE:
+        try:
+            software[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
     try:
-        from sim.versions import SCHEMA_VERSION, software_versions, tool_version  # type: ignore[import-not-found]
-
-        return {"schema_version": SCHEMA_VERSION, "shadowqr_version": tool_version(), "software": software_versions()}
-    except ImportError:
-        import importlib.metadata as metadata
-
-        def version(*names):
-            for name in names:
-                try:
-                    return metadata.version(name)
-                except metadata.PackageNotFoundError:
-                    continue
-            return None
-
-        return {
-            "schema_version": JSON_SCHEMA_VERSION,
-            "shadowqr_version": version("shadowqr") or "unknown",
-            "software": {"zxing-cpp": version("zxing-cpp"), "pyzbar": version("pyzbar"),
-                         "opencv": version("opencv-contrib-python-headless", "opencv-contrib-python",
-                                           "opencv-python-headless", "opencv-python"),
-                         "numpy": version("numpy"), "scikit-image": version("scikit-image")},
-        }
+        from sim.versions import stamp  # type: ignore[import-not-found]
+    except ImportError:  # until sim.versions (the cli branch) lands: the local constant
+        try:
+            tool = metadata.version("shadowqr")
+        except metadata.PackageNotFoundError:
+            tool = "unknown"
+        return {"schema_version": JSON_SCHEMA_VERSION, "shadowqr_version": tool, **record, "software": software}
+    return {**stamp(record), "software": software}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -284,10 +285,8 @@ def run(args: argparse.Namespace) -> int:
         records.append(record)
         if not args.json:
             sys.stdout.write(f"{path}: {_line(v)}\n")
-    summary = _summary(results)
     if args.json:
-        payload = {**_versions(), "images": records, "summary": summary}
-        sys.stdout.write(json.dumps(payload, indent=2, ensure_ascii=False) + "\n")
+        sys.stdout.write(json.dumps([_stamp(r) for r in records], indent=2, ensure_ascii=False) + "\n")
     else:
-        sys.stdout.write(_summary_line(summary) + "\n")
+        sys.stdout.write(_summary_line(_summary(results)) + "\n")
     return 0 if all(bool(v) for v in results) else 1
