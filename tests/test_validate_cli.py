@@ -13,7 +13,7 @@ from PIL import Image
 
 from carve.qr import encode, to_image
 from protocols.cli import main
-from protocols.validate import RETRY_MAX_PIXELS, load_image, validate
+from protocols.validate import DEFAULT_RETRIES, RETRY_MAX_PIXELS, load_image, validate
 from protocols.validate.retries import reduce_for_retries, upscale
 from sim.color import from_uint8_srgb
 
@@ -194,3 +194,14 @@ def test_manifest_that_is_not_utf8_is_one_line(tmp_path, capsys):
     assert main(["validate", str(path), "--expect-from", str(manifest)]) == 2
     err = capsys.readouterr().err
     assert "not UTF-8" in err and err.count("\n") == 1
+
+
+def test_blank_twelve_megapixel_photo_through_the_cli(tmp_path, capsys):
+    # 94 s through every retry at full size before; now the retries see a 2-megapixel copy
+    path = _png(tmp_path / "blank.png", np.full((3000, 4000), 200, np.uint8))
+    assert main(["validate", str(path), "--decoders", "zxing-cpp", "--json"]) == 1
+    (record,) = json.loads(capsys.readouterr().out)
+    # the image as given, then every retry but upscale (not past RETRY_MAX_PIXELS) and the two
+    # rectified ones (no symbol located to rectify)
+    assert not record["read"] and record["attempts"] == 1 + len(DEFAULT_RETRIES) - 3
+    assert record["message"].startswith("no symbol found")
