@@ -10,6 +10,10 @@ decoder without retries, and by the validator (every decoder, then the retries o
 :data:`protocols.validate.DEFAULT_RETRIES`), with the validator's time per photo as a
 ratio to zxing-cpp's time alone in the same run. Degradations are seeded.
 Skips, with a line saying so, where ``shared/`` is absent.
+
+``--grades`` (or :func:`grades`) prints, per photo set, the validator's measured grades
+instead: photos read, the grade histogram, the modules marked wrong (all of them and the
+most on one photo) and which parameters limit the grades.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import numpy as np
 from carve.decoders import DEFAULT_DECODER, available_decoders
 from protocols.validate import validate
 
-__all__ = ["RateRow", "VARIANTS", "PHOTO_SETS", "run"]
+__all__ = ["RateRow", "VARIANTS", "PHOTO_SETS", "run", "grades"]
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 PHOTO_SETS = ("zxing-qrcode-1", "zxing-qrcode-3")
@@ -152,7 +156,35 @@ def _print(rows: list[RateRow], names) -> None:
         print("| " + " | ".join(cells) + " |")
 
 
+def grades(shared: Path | None = None) -> dict:
+    """Measure and print the validator's grades of the shared photo sets; return them by set."""
+    from collections import Counter
+
+    folder = (shared or SHARED) / "photos"
+    if not folder.is_dir():
+        print(f"skipped: {folder} is absent")
+        return {}
+    out = {}
+    print("| set | n | read | A | B | C | D | F | wrong modules (max) | limited by |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+    for set_name in PHOTO_SETS:
+        photos = _load(folder / set_name)
+        results = [validate(gray, expected=truth) for _, gray, truth in photos]
+        hist = Counter(v.grade for v in results)
+        wrong = [v.n_wrong_modules for v in results if v.n_wrong_modules is not None]
+        limited = Counter(p for v in results if v.grades is not None and v.grade != "A" for p in v.grades.limited_by)
+        out[set_name] = results
+        print(f"| {set_name} | {len(photos)} | {sum(bool(v) for v in results)} | "
+              + " | ".join(str(hist.get(g, 0)) for g in "ABCDF")
+              + f" | {sum(wrong)} ({max(wrong, default=0)}) | "
+              + ", ".join(f"{k} {n}" for k, n in limited.most_common()) + " |")
+    return out
+
+
 if __name__ == "__main__":  # pragma: no cover
     import sys
 
-    run(full="--full" in sys.argv[1:])
+    if "--grades" in sys.argv[1:]:
+        grades()
+    else:
+        run(full="--full" in sys.argv[1:])
