@@ -25,6 +25,7 @@ COMMANDS = {
     "plate": "protocols.commands.plate",
     "calibrate": "protocols.commands.calibrate",
     "profile": "protocols.commands.profile",
+    "conditions": "protocols.commands.conditions",
 }
 
 EXIT_OK, EXIT_NOT_MET, EXIT_BAD_INPUT = 0, 1, 2

@@ -14,6 +14,9 @@ open flat surface under that sky: 1 there, less in pockets.
   hits adds ``albedo ** j``. The paths of many points are traced together, one
   Embree batch per bounce for each block of ``RAYS_PER_TASK`` first-level rays,
   blocks spread over the threads.
+- :func:`lamp_irradiance`: the same paths, plus the light of directional lamps: direct
+  (a shadow ray a point and lamp) and, with inter-reflection, reflected at every path
+  vertex that sees the lamp (next-event estimation).
 
 Both use fixed stratified direction sets per seed (see :mod:`sim.hemisphere`), so
 the result is a smooth, repeatable function of the geometry. Embree works in
@@ -44,6 +47,7 @@ __all__ = [
     "RAYS_PER_TASK",
     "ambient_occlusion",
     "irradiance",
+    "lamp_irradiance",
     "converged_bounces",
 ]
 
@@ -211,8 +215,19 @@ def irradiance(
     depth_max = converged_bounces(albedo) if bounces is None else bounces
     if depth_max == 0 or albedo == 0.0:
         return ambient_occlusion(mesh, pts, nrm, n_rays=n_rays, seed=seed)
+    sky, _lamps = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)))
+    return sky
+
+
+def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int, lamps: np.ndarray):
+    """Paths of :func:`irradiance` from every point; with ``lamps`` (m, 3) unit directions
+    towards directional lights, also each lamp's light reflected at every path vertex
+    (a shadow ray a vertex and lamp: next-event estimation). Returns (sky (n,), lamps (m, n)).
+    """
     engine = engine_for(mesh)
     local32 = cosine_directions(n_rays, seed).astype(np.float32)
+    m = len(lamps)
+    lamps32 = np.ascontiguousarray(lamps, dtype=np.float32)
 
     # per face f: rows 2f and 2f+1 hold n and -n, n the unit normal as stored
     normals32 = engine.face_normals.astype(np.float32)
@@ -220,11 +235,12 @@ def irradiance(
     sided[0::2], sided[1::2] = normals32, -normals32
     offset = np.float32(engine.offset)  # hit points lie on the mesh: one offset fits all
 
-    def task(s: slice) -> np.ndarray:
+    def task(s: slice) -> tuple[np.ndarray, np.ndarray]:
         # float32 in the engine's shifted frame throughout: what embree sees anyway
         pos, dirs = _first_rays(engine, pts[s], nrm[s], local32)
         tri, tfar = engine.intersect_block(pos, dirs)
         value = (tri < 0).astype(np.float64)
+        lamp_value = np.zeros((m, len(value)))
         live = np.flatnonzero(tri >= 0)
         ray = live % n_rays  # which of the point's paths: picks its direction at every bounce
         tri = np.take(tri, live)
@@ -239,6 +255,15 @@ def irradiance(
             back = np.einsum("ij,ij->i", np.take(normals32, tri, axis=0), dirs) > 0.0
             normal = np.take(sided, 2 * tri + back, axis=0)
             pos += offset * normal
+            for j in range(m):
+                # the lamp's direct light on this vertex, reflected towards the point
+                cos = normal @ lamps32[j]
+                facing = np.flatnonzero(cos > 0)
+                if len(facing):
+                    o = np.ascontiguousarray(np.take(pos, facing, axis=0))
+                    d = np.ascontiguousarray(np.broadcast_to(lamps32[j], o.shape))
+                    seen = ~engine.occluded_block(o, d)
+                    lamp_value[j, live[facing[seen]]] += throughput * np.take(cos, facing[seen])
             # normal + uniform sphere direction: cosine-weighted about the normal, not unit
             # (embree's distances are then in units of its length, which the update below keeps)
             dirs = np.take(_sphere_directions32(n_rays, seed, depth), ray, axis=0)
@@ -253,7 +278,86 @@ def irradiance(
             dirs = np.take(dirs, keep, axis=0)
             pos += np.take(tfar, keep)[:, None] * dirs
             throughput *= albedo
-        return value.reshape(-1, n_rays).mean(axis=1)
+        return value.reshape(-1, n_rays).mean(axis=1), lamp_value.reshape(m, len(value) // n_rays, n_rays).mean(axis=2)
 
     parts = parallel_map(task, _chunks(len(pts), n_rays), engine.threads)
-    return np.concatenate(parts) if parts else np.zeros(0)
+    if not parts:
+        return np.zeros(0), np.zeros((m, 0))
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts], axis=1)
+
+
+def _lamp_directions(directions) -> np.ndarray:
+    d = np.asarray(directions, dtype=np.float64)
+    if d.ndim == 1:
+        d = d[None, :]
+    if d.ndim != 2 or d.shape[1] != 3 or not np.all(np.isfinite(d)):
+        raise InputError(f"lamp directions must have shape (m, 3) of finite numbers, got {d.shape}")
+    length = np.linalg.norm(d, axis=1)
+    if np.any(length < 1e-12):
+        raise InputError("a lamp direction is a zero vector; give the direction towards each lamp")
+    return d / length[:, None]
+
+
+def lamp_irradiance(
+    mesh,
+    points,
+    normals,
+    directions,
+    *,
+    albedo: float,
+    bounces: int | None = None,
+    n_rays: int = DEFAULT_N_RAYS,
+    seed: int = DEFAULT_SEED,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Irradiance under the sky and under each of ``m`` directional lamps, on one set of paths.
+
+    A lamp of unit irradiance (relative to the sky) towards ``l`` gives a point
+    ``max(0, n . l)`` where its shadow ray escapes (direct light), plus, for a material
+    with inter-reflection, the lamp's light reflected by the mesh: along each of the
+    point's paths of :func:`irradiance`, every vertex ``j`` adds ``albedo ** j * max(0, n_q . l)``
+    where the vertex sees the lamp (a shadow ray a vertex and lamp). The sky's value is
+    exactly :func:`irradiance`'s (same paths, same ``n_rays`` and ``seed``). Irradiance is
+    linear in the lamps: a lighting of the sky and lamps of irradiance ``k_i`` gives
+    ``sky + sum k_i lamps[i]``.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, mm
+    points : (n, 3) float, mm
+    normals : (n, 3) float
+        Outward normals at the points.
+    directions : (m, 3) or (3,) float
+        Directions towards the lamps (normalised here).
+    albedo : float in [0, 1]
+    bounces : int >= 0 or None
+        As :func:`irradiance`: 0 is AO and direct lamp light only.
+    n_rays : int >= 1
+    seed : int >= 0
+
+    Returns
+    -------
+    sky : (n,) float64
+        :func:`irradiance` of the points.
+    lamps : (m, n) float64, >= 0
+        Irradiance under each lamp at unit irradiance; ``sin(elevation)`` on an open flat
+        surface, 0 on a floor the lamp cannot reach (nor any wall that sees it, with bounces).
+    """
+    pts, nrm, n_rays, seed = _prepare(mesh, points, normals, n_rays, seed)
+    albedo = _check_albedo(albedo)
+    bounces = _check_bounces(bounces)
+    lamps = _lamp_directions(directions)
+    depth_max = converged_bounces(albedo) if bounces is None else bounces
+    engine = engine_for(mesh)
+    # direct light: one shadow ray a point and lamp
+    direct = np.zeros((len(lamps), len(pts)))
+    start = pts + engine.ray_offset(pts)[:, None] * nrm
+    for j, l in enumerate(lamps):
+        cos = nrm @ l
+        lit = np.flatnonzero(cos > 0)
+        if len(lit):
+            shadowed = engine.occluded(start[lit], np.broadcast_to(l, (len(lit), 3)))
+            direct[j, lit] = np.where(shadowed, 0.0, cos[lit])
+    if depth_max == 0 or albedo == 0.0:
+        return ambient_occlusion(mesh, pts, nrm, n_rays=n_rays, seed=seed), direct
+    sky, bounced = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, lamps)
+    return sky, direct + bounced

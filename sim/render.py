@@ -5,9 +5,10 @@ Two engines (:data:`RENDER_ENGINES`), one result type (:class:`Render`):
 - ``ao`` (ours, embree): camera rays -> first hits -> irradiance at the hit points from
   :func:`sim.irradiance` (AO, or diffuse inter-reflection when the material's model has
   bounces) times ``ambient``, plus an optional directional light (shadow rays,
-  ``irradiance * max(0, n . l)``) -> ``material.gray(E)`` -> box average of the
-  ``supersample x supersample`` samples of each pixel. The directional light is direct
-  only here: its inter-reflections are not traced (the ``path`` engine traces them).
+  ``irradiance * max(0, n . l)``, and its light reflected by the mesh where the
+  material's model has bounces: :func:`sim.irradiance.lamp_irradiance`) ->
+  ``material.gray(E)`` -> box average of the ``supersample x supersample`` samples of
+  each pixel.
 - ``path`` (Mitsuba 3, :mod:`sim.path`): a path trace of a diffuse mesh of the material's
   albedo under a uniform environment of radiance ``ambient`` (plus the light), with the
   material's bounces; ``E = radiance / albedo`` per pixel, then ``material.gray(E)``. For
@@ -34,7 +35,7 @@ import numpy as np
 from sim.camera import Camera
 from sim.color import to_uint8_srgb
 from sim.errors import InputError
-from sim.irradiance import irradiance
+from sim.irradiance import irradiance, lamp_irradiance
 from sim.material import DEFAULT_MATERIAL, Material, get_material
 from sim.path import path_radiance
 from sim.rays import engine_for
@@ -210,19 +211,17 @@ def shade_ao(
         normals = _faces_camera(hits.normals[hit], d)
         points = _onto_planes(mesh, hits.triangle[hit], hits.points[hit], normals)
         E = np.zeros(len(points))
-        if ambient > 0:
+        lit = light is not None and light.irradiance > 0
+        if lit:
+            sky, lamp = lamp_irradiance(
+                mesh, points, normals, light.direction, albedo=material.albedo, bounces=bounces, n_rays=n_rays,
+                seed=seed,
+            )
+            E += ambient * sky + light.irradiance * lamp[0]
+        elif ambient > 0:
             E += ambient * irradiance(
                 mesh, points, normals, albedo=material.albedo, bounces=bounces, n_rays=n_rays, seed=seed
             )
-        if light is not None and light.irradiance > 0:
-            l_dir = np.asarray(light.direction)
-            cos = normals @ l_dir
-            lit = np.flatnonzero(cos > 0)
-            if len(lit):
-                p = points[lit]
-                start = p + engine.ray_offset(p)[:, None] * normals[lit]
-                shadowed = engine.occluded(start, np.broadcast_to(l_dir, (len(lit), 3)))
-                E[lit] += np.where(shadowed, 0.0, light.irradiance * cos[lit])
         gray[hit] = material.gray(E)
     H, W = camera.shape
     box = lambda a: a.reshape(H, s, W, s).mean(axis=(1, 3))  # noqa: E731 - one-line helper
