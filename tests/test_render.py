@@ -108,14 +108,19 @@ def test_shadow_rays_darken_a_deep_pocket_floor():
     material = get_material("lambertian-0.87")
     floor = _floor_centre(POCKET_VIEW, DEEP, 0.3)
     top = _open_top(POCKET_VIEW, DEEP, 0.2)
-    overhead = render(POCKETED, POCKET_VIEW, material=material, ambient=0.0, n_rays=4,
+    # direct light only (bounces=0): the shadow rays alone decide
+    overhead = render(POCKETED, POCKET_VIEW, material=material, ambient=0.0, n_rays=4, bounces=0,
                       light=DirectionalLight((0, 0, 1), irradiance=1.0))
     np.testing.assert_allclose(overhead.gray[floor], 0.87, atol=EXACT_TOL)
     # 60 degrees from vertical: the 2 mm walls shade 3.5 mm, more than the 1.2 mm floor
-    slanted = render(POCKETED, POCKET_VIEW, material=material, ambient=0.0, n_rays=4,
-                     light=DirectionalLight((np.sin(np.pi / 3), 0, np.cos(np.pi / 3)), irradiance=1.0))
+    slanted_light = DirectionalLight((np.sin(np.pi / 3), 0, np.cos(np.pi / 3)), irradiance=1.0)
+    slanted = render(POCKETED, POCKET_VIEW, material=material, ambient=0.0, n_rays=4, bounces=0, light=slanted_light)
     np.testing.assert_allclose(slanted.gray[floor], 0.0, atol=EXACT_TOL)
     np.testing.assert_allclose(slanted.gray[top], 0.87 * 0.5, atol=1e-9)
+    # with the material's bounces the shaded floor gets the lamp's light off the lit wall
+    bounced = render(POCKETED, POCKET_VIEW, material=material, ambient=0.0, n_rays=64, light=slanted_light)
+    assert np.all(bounced.gray[floor] > 0.0)
+    np.testing.assert_allclose(bounced.gray[top], 0.87 * 0.5, atol=1e-9)
 
 
 def test_more_bounces_never_darken_the_ao_engine():
