@@ -48,7 +48,7 @@ from carve.surface import (
     plane_deviation,
     project_grid,
 )
-from carve.targets import DEFAULT_TARGET, Target, get_target
+from carve.targets import CONDITIONED_TARGETS, DEFAULT_TARGET, Target, get_target
 from sim.camera import Camera
 from sim.errors import InputError, MeshError
 from sim.material import DEFAULT_MATERIAL, Material, get_material
@@ -67,6 +67,7 @@ __all__ = [
     "check_closed",
     "carve",
     "camera_along",
+    "view_camera",
     "predicted_image",
     "printed_image",
 ]
@@ -126,6 +127,10 @@ class CarveResult:
         The uniform depth carved, if any (the one found for ``uniform='shallowest'``).
     timings_s : dict of str to float
         Seconds per stage ('qr', 'surface', 'modules', 'depths', 'total').
+    conditions : carve.conditions.Conditions or None
+        The viewing conditions the target was judged under (``room``), else None.
+    predicted_reads : tuple of carve.room.CaseRead
+        How each case of the conditions read on photographs of the prediction.
     """
 
     symbol: QRSymbol
@@ -141,6 +146,8 @@ class CarveResult:
     layer_height: float | None
     uniform: float | None
     timings_s: dict = field(default_factory=dict)
+    conditions: object | None = None
+    predicted_reads: tuple = ()
 
     # --- numbers of the report -----------------------------------------------------------
 
@@ -176,7 +183,13 @@ class CarveResult:
 
     @property
     def meets_target(self) -> bool:
-        return self.depth.meets_target
+        """The depths meet the target; under conditions, every predicted view reads too."""
+        return self.depth.meets_target and all(r.met for r in self.predicted_reads)
+
+    @property
+    def failing_views(self) -> tuple:
+        """Labels of the cases of the conditions whose predicted photo did not read."""
+        return tuple(r.case.label for r in self.predicted_reads if not r.met)
 
     @property
     def sc_simulated(self) -> float:
@@ -203,6 +216,11 @@ class CarveResult:
         if self.meets_target:
             return ()
         out = []
+        if self.failing_views:
+            out.append(f"{len(self.failing_views)} of {len(self.predicted_reads)} views of {self.conditions.name} do not "
+                       f"read in the prediction ({'; '.join(self.failing_views[:4])}"
+                       f"{' ...' if len(self.failing_views) > 4 else ''}): smaller modules (--module-size) or a lower "
+                       "version, a flatter or thicker region, fewer or lower lamps")
         check = self.depth.check
         fails = self.failing_modules
         func = self.symbol.function_mask
@@ -276,6 +294,9 @@ def carve(
     n_rays: int | None = None,
     seed: int = DEFAULT_SEED,
     progress: Callable[[DepthIteration], None] | None = None,
+    conditions=None,
+    extra_margins: np.ndarray | None = None,
+    initial_depths: np.ndarray | None = None,
 ) -> CarveResult:
     """Carve a QR code of ``payload`` into ``mesh`` at ``placement``.
 
@@ -314,6 +335,15 @@ def carve(
         :func:`carve.depth.default_rays` of the material.
     progress : callable, optional
         Called with each iteration of the depth loop.
+    conditions : carve.conditions.Conditions or str, optional
+        Viewing conditions of a conditioned target (``room``; default the built-in
+        ``room`` panel): the depths meet the target under the worst lighting and camera,
+        and the predicted views are decoded in the loop (:mod:`carve.room`).
+    extra_margins : (n, n) float, optional
+        Margins below the goal (target units) asked for modules that path renders
+        misread (:func:`protocols.report.conditions_check`); conditioned targets only.
+    initial_depths : (n, n) float, mm, optional
+        Where the depth loop starts (e.g. the depths of an earlier carve of the same code).
 
     Returns
     -------
@@ -360,7 +390,39 @@ def carve(
     timings["modules"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    if isinstance(uniform, str):
+    panel = None
+    reads: tuple = ()
+    if tgt.name in CONDITIONED_TARGETS:
+        from carve.conditions import DEFAULT_CONDITIONS, get_conditions
+
+        panel = get_conditions(DEFAULT_CONDITIONS if conditions is None else conditions)
+        if uniform is not None:
+            raise InputError(f"the {tgt.name} target optimizes depths under its conditions; leave out uniform "
+                             "(or use the paper or iso-c target with a uniform depth)")
+    elif conditions is not None or extra_margins is not None:
+        raise InputError(f"viewing conditions go with the {', '.join(CONDITIONED_TARGETS)} target, not {tgt.name}")
+    if panel is not None:
+        from carve.room import conditions_illumination, refine_for_conditions
+
+        illumination = conditions_illumination(placement, panel)
+        offset = None if extra_margins is None else np.asarray(extra_margins, dtype=np.float64)
+        depth = optimize_depths(
+            mesh, surface, matrix, symbol.function_mask, material=mat, target=tgt,
+            layer_height=layer_height, min_depth=min_depth, max_iterations=max_iterations,
+            n_rays=n_rays, seed=seed, corner_depths=corners, progress=progress, illumination=illumination,
+            goal_offset=offset, initial=initial_depths,
+        )
+        timings["depths"] = time.perf_counter() - t
+        t = time.perf_counter()
+        refined = refine_for_conditions(
+            mesh, surface, matrix, symbol.function_mask, payload if isinstance(payload, str) else payload.decode(),
+            panel, material=mat, target=tgt, first=depth, illumination=illumination, layer_height=layer_height,
+            n_rays=n_rays, seed=seed, corner_depths=corners, extra=offset,
+            progress=None if progress is None else getattr(progress, "decode_round", None),
+        )
+        depth, reads = refined.depth, refined.reads
+        timings["decode_loop"] = time.perf_counter() - t
+    elif isinstance(uniform, str):
         if uniform != UNIFORM_SHALLOWEST:
             raise InputError(f"uniform must be a depth in mm or {UNIFORM_SHALLOWEST!r}, got {uniform!r}")
         depth = shallowest_uniform_depths(
@@ -378,7 +440,7 @@ def carve(
             layer_height=layer_height, min_depth=min_depth, max_iterations=max_iterations,
             n_rays=n_rays, seed=seed, corner_depths=corners, progress=progress,
         )
-    timings["depths"] = time.perf_counter() - t
+    timings.setdefault("depths", time.perf_counter() - t)
     carved = depth.mesh
     removed = float(mesh.volume - carved.volume)
     timings["total"] = time.perf_counter() - t0
@@ -396,6 +458,8 @@ def carve(
         layer_height=None if layer_height is None else float(layer_height),
         uniform=None if uniform is None else float(depth.depths[matrix].max()) if isinstance(uniform, str) else float(uniform),
         timings_s=timings,
+        conditions=panel,
+        predicted_reads=reads,
     )
 
 
@@ -422,12 +486,22 @@ def camera_along(
         (x, y) pixel of the symbol's top-left corner (quiet zone excluded), for
         :func:`sim.measures.measure_image`.
     """
-    p = result.placement
-    n, q = result.symbol.size, p.quiet_zone
+    return view_camera(result.placement, result.symbol.size, result.mesh, px_per_module=px_per_module,
+                       tilt_deg=tilt_deg, azimuth_deg=azimuth_deg)
+
+
+def view_camera(
+    placement: Placement, modules: int, mesh: trimesh.Trimesh, *, px_per_module: int = RENDER_PX_PER_MODULE,
+    tilt_deg: float = 0.0, azimuth_deg: float = 0.0,
+) -> tuple[Camera, tuple[float, float]]:
+    """:func:`camera_along` from its parts: the placement, the symbol's side in modules and
+    the (carved) mesh the camera must stand clear of."""
+    p = placement
+    n, q = int(modules), p.quiet_zone
     px = int(px_per_module)
     margin_px = int(round(CAMERA_MARGIN_MODULES * px))
     side_px = (n + 2 * q) * px + 2 * margin_px
-    lead = float(np.max((p.center - np.asarray(result.mesh.vertices)) @ p.d))
+    lead = float(np.max((p.center - np.asarray(mesh.vertices)) @ p.d))
     camera = Camera.view_along(
         p.center, p.d, distance=max(lead, 0.0) + CAMERA_STANDOFF_MM, up=p.v, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg,
         resolution=(side_px, side_px), width_mm=side_px * p.module_size / px,

@@ -40,16 +40,19 @@ from carve.targets import (
     evaluate_target,
     get_target,
     to_target_units,
+    worst_check,
 )
 from sim.color import srgb_decode
+from sim.conditions import Lighting, exposed_irradiance, lamp_direction
 from sim.errors import InputError, PlacementError
-from sim.irradiance import irradiance
+from sim.irradiance import irradiance, lamp_irradiance
 from sim.material import Material
 from sim.rays import engine_for
 
 __all__ = [
     "DEFAULT_N_RAYS",
     "BOUNCE_N_RAYS",
+    "LAMP_RAY_SHARE",
     "default_rays",
     "DEFAULT_SEED",
     "DEFAULT_MAX_ITERATIONS",
@@ -65,6 +68,9 @@ __all__ = [
     "REPAIR_ITERATIONS",
     "REPAIR_GROWTH",
     "SC_DARK_SHARE",
+    "Illumination",
+    "illumination_for",
+    "simulate_irradiance",
     "DepthState",
     "DepthIteration",
     "DepthResult",
@@ -88,6 +94,9 @@ DEFAULT_N_RAYS = 64
 #: one region; 96 agree within 0.003 on both regions, and the depths come out shallower
 #: (1.93 -> 1.87 mm there), at about 1.4 times the loop's time.
 BOUNCE_N_RAYS = 96
+#: The lamps' bounced light is traced on this many times fewer paths than the sky's: a lamp
+#: adds a third of the sky or less, and its direct light (shadow rays) is exact.
+LAMP_RAY_SHARE = 4
 #: Seed of that direction set.
 DEFAULT_SEED = 0
 #: Simulations of the carved geometry at most.
@@ -226,6 +235,8 @@ class DepthState:
         Predicted irradiance there, relative to open sky.
     check : TargetCheck
     seconds : float
+    lit_gray : tuple of (n, n, s, s) float
+        Predicted gray under each lighting of the :class:`Illumination` judged (empty: sky only).
     """
 
     depths: np.ndarray
@@ -234,6 +245,7 @@ class DepthState:
     irradiance: np.ndarray
     check: TargetCheck
     seconds: float
+    lit_gray: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -322,6 +334,91 @@ def _sample_origins(surface: SurfaceSamples, mesh: trimesh.Trimesh) -> tuple[np.
     return p.to_world(x, y, -start).reshape(-1, 3), d
 
 
+@dataclass(frozen=True, eq=False)
+class Illumination:
+    """The lightings a carve is judged under, with their lamps' world directions.
+
+    Attributes
+    ----------
+    lightings : tuple of sim.conditions.Lighting
+    directions : (m, 3) float
+        Unit directions towards every distinct lamp of the lightings (world frame).
+    lamp_index : tuple of tuple of int
+        Per lighting, the rows of ``directions`` of its lamps (in its ``lamps`` order).
+    blur_modules : float >= 0
+        The strongest camera blur (sigma, modules) SC is judged under.
+    """
+
+    lightings: tuple[Lighting, ...]
+    directions: np.ndarray
+    lamp_index: tuple[tuple[int, ...], ...]
+    blur_modules: float = CAMERA_BLUR_MODULES
+
+
+def illumination_for(placement, lightings, blur_modules: float = CAMERA_BLUR_MODULES) -> Illumination:
+    """An :class:`Illumination` of ``lightings`` for a code at ``placement``: lamp elevations
+    above the code's plane (normal ``-d``), azimuths from the image right ``u`` towards ``v``."""
+    lightings = tuple(lightings)
+    if not lightings or not all(isinstance(L, Lighting) for L in lightings):
+        raise InputError("lightings must be one or more sim.conditions.Lighting records")
+    keys: list[tuple[float, float]] = []
+    index = []
+    for L in lightings:
+        rows = []
+        for lamp in L.lamps:
+            key = (lamp.elevation_deg, lamp.azimuth_deg)
+            if key not in keys:
+                keys.append(key)
+            rows.append(keys.index(key))
+        index.append(tuple(rows))
+    lamps = {(x.elevation_deg, x.azimuth_deg): x for L in lightings for x in L.lamps}
+    dirs = np.array([lamp_direction(lamps[k], placement.u, placement.v, -placement.d) for k in keys]).reshape(-1, 3)
+    return Illumination(lightings=lightings, directions=dirs, lamp_index=tuple(index), blur_modules=float(blur_modules))
+
+
+def _hit_samples(carved: trimesh.Trimesh, surface: SurfaceSamples):
+    """Points (N, 3) where the sample rays along ``d`` meet ``carved`` and normals facing back."""
+    origins, d = _sample_origins(surface, carved)
+    hits = engine_for(carved).first_hit(origins, np.broadcast_to(d, origins.shape))
+    if not hits.hit.all():
+        raise PlacementError(
+            f"{int((~hits.hit).sum())} sample rays miss the carved mesh: the pockets cut through it; "
+            "use a thicker region or a larger minimum wall"
+        )
+    normals = hits.normals
+    return hits.points, np.where((normals @ d)[:, None] > 0, -normals, normals)
+
+
+def simulate_irradiance(
+    carved: trimesh.Trimesh,
+    surface: SurfaceSamples,
+    material: Material,
+    directions,
+    *,
+    n_rays: int = DEFAULT_N_RAYS,
+    seed: int = DEFAULT_SEED,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Irradiance at the symbol's samples under the sky and under each lamp (unit irradiance).
+
+    As :func:`simulate_gray`, with :func:`sim.irradiance.lamp_irradiance` on the same paths.
+
+    Returns
+    -------
+    sky : (n, n, s, s) float
+    lamps : (m, n, n, s, s) float
+    """
+    n, s = surface.modules, surface.samples
+    points, normals = _hit_samples(carved, surface)
+    dirs = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    if len(dirs) == 0:
+        sky = irradiance(carved, points, normals, albedo=material.albedo, bounces=material.bounces,
+                         n_rays=n_rays, seed=seed)
+        return sky.reshape(n, n, s, s), np.zeros((0, n, n, s, s))
+    sky, lamps = lamp_irradiance(carved, points, normals, dirs, albedo=material.albedo, bounces=material.bounces,
+                                 n_rays=n_rays, seed=seed, lamp_rays=max(1, n_rays // LAMP_RAY_SHARE))
+    return sky.reshape(n, n, s, s), lamps.reshape(len(dirs), n, n, s, s)
+
+
 def simulate_gray(
     carved: trimesh.Trimesh,
     surface: SurfaceSamples,
@@ -351,18 +448,8 @@ def simulate_gray(
     irradiance : (n, n, s, s) float, relative to open sky
     """
     n, s = surface.modules, surface.samples
-    origins, d = _sample_origins(surface, carved)
-    hits = engine_for(carved).first_hit(origins, np.broadcast_to(d, origins.shape))
-    if not hits.hit.all():
-        raise PlacementError(
-            f"{int((~hits.hit).sum())} sample rays miss the carved mesh: the pockets cut through it; "
-            "use a thicker region or a larger minimum wall"
-        )
-    normals = hits.normals
-    normals = np.where((normals @ d)[:, None] > 0, -normals, normals)
-    E = irradiance(
-        carved, hits.points, normals, albedo=material.albedo, bounces=material.bounces, n_rays=n_rays, seed=seed
-    )
+    points, normals = _hit_samples(carved, surface)
+    E = irradiance(carved, points, normals, albedo=material.albedo, bounces=material.bounces, n_rays=n_rays, seed=seed)
     gray = np.clip(material.gray(E), 0.0, 1.0)
     return gray.reshape(n, n, s, s), E.reshape(n, n, s, s)
 
@@ -380,6 +467,8 @@ def evaluate_depths(
     n_rays: int = DEFAULT_N_RAYS,
     seed: int = DEFAULT_SEED,
     camera_blur_modules: float = CAMERA_BLUR_MODULES,
+    illumination: Illumination | None = None,
+    goal_offset: np.ndarray | None = None,
 ) -> DepthState:
     """Carve ``depths`` into ``mesh``, simulate the samples and judge them against ``target``.
 
@@ -397,18 +486,46 @@ def evaluate_depths(
     n_rays, seed : as :func:`simulate_gray`
     camera_blur_modules : float >= 0
         Camera blur (sigma, modules) under which SC is judged (:func:`carve.targets.evaluate_target`).
+    illumination : Illumination, optional
+        Judge under each of its lightings (the camera exposed for each, its strongest
+        blur) and keep the worst (:func:`carve.targets.worst_check`); None: the sky alone.
+    goal_offset : (n, n) float, optional
+        Extra margin below the target's goal per black module (target units).
 
     Returns
     -------
     DepthState
+        ``gray`` and the report's prediction are under the sky alone; ``lit_gray`` under
+        each lighting; ``irradiance`` under the lighting where each module fares worst.
     """
     start = time.perf_counter()
     depths = np.asarray(depths, dtype=np.float64)
     carved = surface_pockets(mesh, surface.placement, depths, corner_depths=corner_depths)
-    gray, E = simulate_gray(carved, surface, material, n_rays=n_rays, seed=seed)
-    check = evaluate_target(
-        gray, matrix, function_mask, target, sc_blur_samples=float(camera_blur_modules) * surface.samples
-    )
+    if illumination is None:
+        gray, E = simulate_gray(carved, surface, material, n_rays=n_rays, seed=seed)
+        check = evaluate_target(
+            gray, matrix, function_mask, target, sc_blur_samples=float(camera_blur_modules) * surface.samples,
+            goal_offset=goal_offset,
+        )
+        lit: tuple = ()
+    else:
+        sky, lamps = simulate_irradiance(carved, surface, material, illumination.directions, n_rays=n_rays, seed=seed)
+        gray = np.clip(material.gray(sky), 0.0, 1.0)
+        fields, lit, checks = [], [], []
+        for L, rows in zip(illumination.lightings, illumination.lamp_index):
+            E_L = exposed_irradiance(sky, lamps[list(rows)], L)
+            g_L = np.clip(material.gray(E_L), 0.0, 1.0)
+            fields.append(E_L)
+            lit.append(_frozen(g_L))
+            checks.append(evaluate_target(
+                g_L, matrix, function_mask, target, sc_blur_samples=illumination.blur_modules * surface.samples,
+                goal_offset=goal_offset,
+            ))
+        check = worst_check(checks)
+        margins = np.stack([np.where(np.isfinite(c.margin), c.margin, np.inf) for c in checks])
+        pick = np.argmin(margins, axis=0)
+        E = np.take_along_axis(np.stack(fields), pick[None, :, :, None, None], axis=0)[0]
+        lit = tuple(lit)
     return DepthState(
         depths=_frozen(depths.copy()),
         mesh=carved,
@@ -416,6 +533,7 @@ def evaluate_depths(
         irradiance=_frozen(E),
         check=check,
         seconds=time.perf_counter() - start,
+        lit_gray=lit,
     )
 
 
@@ -514,6 +632,8 @@ def optimize_depths(
     initial=None,
     corner_depths: np.ndarray | None = None,
     progress: Callable[[DepthIteration], None] | None = None,
+    illumination: Illumination | None = None,
+    goal_offset: np.ndarray | None = None,
 ) -> DepthResult:
     """The shallowest per-module depths that make the carved code meet ``target``.
 
@@ -542,6 +662,8 @@ def optimize_depths(
         :func:`carve.pockets.grid_corner_depths` (computed when missing).
     progress : callable, optional
         Called with each :class:`DepthIteration`.
+    illumination, goal_offset
+        As :func:`evaluate_depths`: the target holds under the worst lighting.
 
     Returns
     -------
@@ -596,7 +718,8 @@ def optimize_depths(
 
     def eval_state(d):
         return evaluate_depths(
-            mesh, surface, d, black, func, material, t, corner_depths=corner_depths, n_rays=n_rays, seed=seed
+            mesh, surface, d, black, func, material, t, corner_depths=corner_depths, n_rays=n_rays, seed=seed,
+            illumination=illumination, goal_offset=goal_offset,
         )
 
     for index in range(max_iterations):

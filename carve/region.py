@@ -414,10 +414,11 @@ def _openness(mesh: trimesh.Trimesh, points: np.ndarray, dirs: np.ndarray) -> np
 
 
 def _rank(peak: np.ndarray, rms: np.ndarray, max_depth_min: np.ndarray, dirs: np.ndarray,
-          preferred_depth: float, openness: np.ndarray | None = None) -> np.ndarray:
+          preferred_depth: float, openness: np.ndarray | None = None, max_peak: float | None = None) -> np.ndarray:
     """Indices of the finite-peak candidates from best to worst.
 
-    Open before dim (``openness`` below :data:`MIN_OPENNESS`), roomy before thin
+    Open before dim (``openness`` below :data:`MIN_OPENNESS`), within ``max_peak`` (mm, the
+    most bend the views of the viewing conditions read) before beyond it, roomy before thin
     (``max_depth_min`` below ``preferred_depth``), then least peak; peaks within
     :data:`PEAK_TIE_MM` of the best count as equal and the least RMS decides, RMS within
     :data:`RMS_TIE_MM` likewise and the deepest allowed pocket decides, depths within
@@ -425,7 +426,8 @@ def _rank(peak: np.ndarray, rms: np.ndarray, max_depth_min: np.ndarray, dirs: np
     lies) decides.
     """
     dim = np.zeros(len(peak), dtype=bool) if openness is None else np.asarray(openness) < MIN_OPENNESS
-    tier = 2 * dim.astype(int) + (np.asarray(max_depth_min) < preferred_depth).astype(int)
+    bent = np.zeros(len(peak), dtype=bool) if max_peak is None else np.asarray(peak) > max_peak
+    tier = 4 * dim.astype(int) + 2 * bent.astype(int) + (np.asarray(max_depth_min) < preferred_depth).astype(int)
     order: list[int] = []
     left = np.flatnonzero(np.isfinite(peak))
     while len(left):
@@ -503,6 +505,7 @@ def find_region(
     max_jump_modules: float = MAX_DEPTH_JUMP_MODULES,
     preferred_depth: float = PREFERRED_DEPTH_MM,
     refine_rounds: int = REFINE_ROUNDS,
+    max_peak: float | None = None,
 ) -> Region:
     """The flattest region of ``mesh`` that can carry a code of ``modules`` modules a side.
 
@@ -553,6 +556,9 @@ def find_region(
     preferred_depth : float, mm, >= 0
         See above (:data:`PREFERRED_DEPTH_MM`).
     refine_rounds : int, >= 0
+    max_peak : float, mm, optional
+        Peak-to-peak relief off the best plane beyond which a region ranks after every
+        region within it (viewing conditions: :func:`carve.room.max_peak_for`).
 
     Returns
     -------
@@ -659,7 +665,7 @@ def find_region(
     peak, rms, md = fixed_up.peak[ok], fixed_up.rms[ok], fixed_up.max_depth_min[ok]
     # openness is cast once a candidate and again only where its view direction changes
     opened = _openness(mesh, points, dirs)
-    order = _rank(peak, rms, md, dirs, preferred_depth, opened)
+    order = _rank(peak, rms, md, dirs, preferred_depth, opened, max_peak)
     top = order[:REFINE_TOP]
     d_top, scores = search.refine(points[top], dirs[top], fixed_up.plane_dir[ok][top],
                                   (peak[top], rms[top], md[top]))
@@ -670,7 +676,7 @@ def find_region(
     # polish: the best few, moved a little across their view, re-screened and refined
     width = (n + 2 * quiet_zone) * module_size
     for step in POLISH_STEPS:
-        order = _rank(peak, rms, md, dirs, preferred_depth, opened)
+        order = _rank(peak, rms, md, dirs, preferred_depth, opened, max_peak)
         seeds = _spread(points, order, POLISH_TOP, POLISH_SPREAD * width)
         new_p, new_d = search.moved(points[seeds], dirs[seeds], step * width)
         if not len(new_p):
@@ -685,7 +691,7 @@ def find_region(
         dirs = np.vstack([dirs, d_new])
         peak, rms, md = (np.concatenate([a, b]) for a, b in zip((peak, rms, md), sc))
         opened = np.concatenate([opened, _openness(mesh, new_p[ok], d_new)])
-    order = _rank(peak, rms, md, dirs, preferred_depth, opened)
+    order = _rank(peak, rms, md, dirs, preferred_depth, opened, max_peak)
 
     # verify at the requested samples: the best of the first VERIFY_TOP accepted, else the next
     found: list[tuple[Placement, SurfaceSamples, PlaneDeviation]] = []
@@ -704,7 +710,7 @@ def find_region(
     found_d = np.array([f[0].d for f in found])
     open_found = _openness(mesh, np.array([f[0].point for f in found]), found_d)  # the snapped points
     pick = _rank(np.array([f[2].peak_mm for f in found]), np.array([f[2].rms_mm for f in found]),
-                 np.array([f[1].max_depth_min for f in found]), found_d, preferred_depth, open_found)[0]
+                 np.array([f[1].max_depth_min for f in found]), found_d, preferred_depth, open_found, max_peak)[0]
     placement, surface, deviation = found[pick]
     return Region(placement=placement, surface=surface, deviation=deviation, candidates=tried,
                   carvable=carvable, fixed_direction=fixed is not None, openness=float(open_found[pick]),

@@ -48,18 +48,29 @@ from sim.validation import validate_method
 
 __all__ = [
     "DEFAULT_TARGET",
+    "READ_TARGET",
     "ENCODINGS",
     "TARGETS",
+    "CONDITIONED_TARGETS",
     "Target",
     "TargetCheck",
     "get_target",
     "to_target_units",
     "blurred_samples",
     "evaluate_target",
+    "worst_check",
 ]
 
 #: Target used when none is named: the paper's, on camera-encoded gray.
 DEFAULT_TARGET = "paper"
+#: Target of ``shadowqr carve`` and the demo when none is named: readable in a room.
+READ_TARGET = "room"
+#: The ``room`` target's rules under each lighting of its conditions (camera-encoded gray):
+#: the paper's drops, a little more for data modules and SC against sensor noise and JPEG;
+#: the decoders in the loop ask for more where a view needs it (:mod:`carve.room`).
+ROOM_FUNCTION_DROP = 0.20
+ROOM_DATA_DROP = 0.14
+ROOM_MIN_SC = 0.22
 #: How a target reads gray: ``srgb`` = sRGB-encoded (camera gray), ``linear`` = reflectance.
 ENCODINGS = ("srgb", "linear")
 
@@ -126,7 +137,23 @@ TARGETS: Mapping[str, Target] = {
         min_modulation=0.30,
         description="ISO/IEC 15415 grade C on linear reflectance: SC >= 0.40, every module's MOD >= 0.30.",
     ),
+    "room": Target(
+        name="room",
+        encoding="srgb",
+        function_drop=ROOM_FUNCTION_DROP,
+        data_drop=ROOM_DATA_DROP,
+        min_sc=ROOM_MIN_SC,
+        min_modulation=None,
+        description=(
+            "Readable in a room: the paper's rules with margins for sensor noise and JPEG (black function "
+            f"modules <= white - {ROOM_FUNCTION_DROP:g}, data modules <= white - {ROOM_DATA_DROP:g}, "
+            f"SC >= {ROOM_MIN_SC:g}, camera-encoded gray) under every lighting and camera of the viewing "
+            "conditions (the worst, not the average), then views decoded in the loop and confirmed on path renders."
+        ),
+    ),
 }
+#: Targets judged under viewing conditions (lamps, cameras) rather than the uniform sky alone.
+CONDITIONED_TARGETS = ("room",)
 
 
 def get_target(target: str | Target) -> Target:
@@ -266,6 +293,7 @@ def evaluate_target(
     target: str | Target = DEFAULT_TARGET,
     *,
     sc_blur_samples: float = 0.0,
+    goal_offset: ArrayLike | None = None,
 ) -> TargetCheck:
     """Judge per-sample linear grays of a symbol against a named target.
 
@@ -284,6 +312,9 @@ def evaluate_target(
         SC (and the modulation's SC) are taken after a Gaussian blur of this sigma (sample
         pitches) of the sample image: the camera's blur when the samples predict a blurred
         render or photo (:func:`blurred_samples`). 0: on the samples as they are.
+    goal_offset : (n, n) float >= 0, target units, optional
+        Black modules must reach this much below the target's goal as well (a margin the
+        decoders asked for: :mod:`carve.room`).
 
     Returns
     -------
@@ -329,6 +360,11 @@ def evaluate_target(
         half = 0.5 * t.min_modulation * sc
         goal = np.minimum(goal, gt - half)
         floor = np.maximum(floor, gt + half)
+    if goal_offset is not None:
+        offset = np.asarray(goal_offset, dtype=np.float64)
+        if offset.shape != means.shape or not np.all(np.isfinite(offset)):
+            raise InputError(f"goal_offset must be a finite {means.shape} array, got {offset.shape}")
+        goal = goal - offset
     goal = np.where(black, goal, np.nan)
     floor = np.where(black, np.nan, floor)
     module_ok = np.where(black, means <= goal, means >= floor)
@@ -344,4 +380,47 @@ def evaluate_target(
         floor=_frozen(floor),
         module_ok=_frozen(module_ok),
         sc_ok=bool(sc >= t.min_sc - 1e-12),
+    )
+
+
+def worst_check(checks) -> TargetCheck:
+    """One check that holds only where every one of ``checks`` holds (the same symbol seen
+    under several lightings or cameras): each module as under the check where its margin
+    is least, SC the least SC.
+
+    Parameters
+    ----------
+    checks : sequence of TargetCheck, at least one, of one target and symbol size
+
+    Returns
+    -------
+    TargetCheck
+        ``meets`` exactly when every check meets; ``values``, ``white`` and ``threshold``
+        those of the check with the least SC.
+    """
+    checks = tuple(checks)
+    if not checks:
+        raise InputError("worst_check needs at least one TargetCheck")
+    if len(checks) == 1:
+        return checks[0]
+    margins = np.stack([np.where(np.isfinite(c.margin), c.margin, np.inf) for c in checks])
+    pick = np.argmin(margins, axis=0)
+
+    def per_module(name: str) -> np.ndarray:
+        stack = np.stack([getattr(c, name) for c in checks])
+        return _frozen(np.take_along_axis(stack, pick[None], axis=0)[0])
+
+    low = min(checks, key=lambda c: c.sc)
+    return TargetCheck(
+        target=checks[0].target,
+        values=low.values,
+        module_means=per_module("module_means"),
+        white=low.white,
+        sc=low.sc,
+        threshold=low.threshold,
+        modulation=per_module("modulation"),
+        goal=per_module("goal"),
+        floor=per_module("floor"),
+        module_ok=_frozen(np.all(np.stack([c.module_ok for c in checks]), axis=0)),
+        sc_ok=all(c.sc_ok for c in checks),
     )

@@ -15,7 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SCHEMA_VERSION", "RENDER_SPP", "RENDER_BLUR_PX", "TILT_AZIMUTHS_DEG", "final_render", "tilt_check", "build_report"]
+__all__ = [
+    "SCHEMA_VERSION", "RENDER_SPP", "RENDER_BLUR_PX", "TILT_AZIMUTHS_DEG", "final_render", "tilt_check", "build_report",
+    "CONDITIONS_SKY_SPP", "CONDITIONS_LAMP_SPP", "PATH_ROUNDS", "conditions_check", "confirm_on_path", "contact_sheet",
+]
 
 #: report.json schema version.
 SCHEMA_VERSION = 1
@@ -216,3 +219,195 @@ def tilt_check(
             "printed_decoded_by": {n: r.text == payload for n, r in decode_all(ink).items()},
         })
     return views
+
+
+#: Samples per pixel of the sky-only path render of each view in :func:`conditions_check`,
+#: and of each lamp-only one (a lamp adds a third of the sky or less, so its noise is smaller).
+CONDITIONS_SKY_SPP = 48
+CONDITIONS_LAMP_SPP = 24
+#: Gaussian blur (camera pixels) applied to the path renders of :func:`conditions_check`
+#: before the camera model, to even out Monte Carlo noise (not a camera's blur).
+CONDITIONS_DENOISE_PX = 0.5
+#: Carves again, at most, with the modules that path renders misread given more margin.
+PATH_ROUNDS = 2
+#: Side (px) of one view's tile on the contact sheet.
+SHEET_TILE_PX = 240
+
+
+def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, seed: int):
+    """Per-pixel irradiance of a path render under the unit sky and under each lamp alone.
+
+    A path trace is linear in its lights, so every lighting of a panel is a weighted sum
+    of these fields (:func:`sim.conditions.exposed_irradiance`).
+
+    Returns
+    -------
+    alpha : (H, W) float, coverage
+    sky : (H, W) float, E under the sky
+    lamps : (m, H, W) float, E under each lamp at unit irradiance
+    """
+    from sim.path import path_radiance
+    from sim.render import DirectionalLight
+
+    albedo = result.material.albedo
+    bounces = result.material.bounces
+
+    def field(ambient, light, spp, s):
+        r = path_radiance(result.mesh, camera, albedo=albedo, ambient=ambient, light=light, bounces=bounces,
+                          spp=spp, seed=s)
+        a = r.alpha.astype(np.float64)
+        E = np.where(a > 0, np.maximum(r.radiance, 0.0) / (albedo * np.maximum(a, 1e-9)), 0.0)
+        return a, E
+
+    alpha, sky = field(1.0, None, sky_spp, seed)
+    lamps = [field(0.0, DirectionalLight(tuple(d), irradiance=1.0), lamp_spp, seed + 1 + j)[1]
+             for j, d in enumerate(np.asarray(directions).reshape(-1, 3))]
+    return alpha, sky, np.array(lamps).reshape(-1, *sky.shape)
+
+
+def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = CONDITIONS_SKY_SPP,
+                     lamp_spp: int = CONDITIONS_LAMP_SPP, measure: bool = True):
+    """Confirm a conditioned carve on ``path`` renders of every case of its conditions.
+
+    Per view of the panel, one path render under the sky and one under each lamp alone,
+    at the panel's largest pixels a module; every lighting is their sum, exposed for the
+    open surface; every camera takes its photograph of it (resampled to its pixels a
+    module, blur, noise, sRGB, JPEG: :func:`sim.conditions.photograph`), which every
+    decoder of the panel reads and the validator measures.
+
+    Returns
+    -------
+    rows : list of dict
+        One a case: ``lighting``, ``lighting_text``, ``camera``, ``tilt_deg``,
+        ``view_azimuth_deg``, ``decoded_by`` (decoder -> bool), ``met`` (the panel's
+        requirement) and ``validator_margin`` (least signed reflectance margin of the
+        modules, 2 (R - GT) / SC towards their side; None when not measured or not located).
+    photos : list of (H, W) uint8
+        The photographs, in ``rows`` order.
+    misread : (n, n) bool
+        Black modules that a failing case's photograph reads on the wrong side of its
+        threshold or near it (:func:`carve.room.misread_modules`): where deeper pockets help.
+    """
+    from carve.carving import view_camera
+    from carve.room import case_index, conditions_illumination, misread_modules, module_values, read_case
+    from sim.conditions import exposed_irradiance, photograph
+
+    panel = result.conditions
+    if panel is None:
+        raise ValueError("conditions_check needs a carve made under viewing conditions (the room target)")
+    illumination = conditions_illumination(result.placement, panel)
+    px = int(round(panel.max_px_per_module))
+    s = result.surface.samples
+    centre = np.asarray(result.surface.points)[:, :, s // 2, s // 2, :]
+    black = np.asarray(result.matrix, dtype=bool)
+    rows, photos = [], []
+    misread = np.zeros(black.shape, dtype=bool)
+    fields = {}
+    for v_index, view in enumerate(panel.views):
+        camera, _origin = view_camera(result.placement, result.symbol.size, result.mesh, px_per_module=px,
+                                      tilt_deg=view.tilt_deg, azimuth_deg=view.azimuth_deg)
+        fields[view] = (camera, _path_fields(result, camera, illumination.directions, sky_spp=sky_spp,
+                                             lamp_spp=lamp_spp, seed=seed + 101 * v_index))
+    for i, case in enumerate(panel.cases()):
+        camera, (alpha, sky, lamps) = fields[case.view]
+        j = case_index(panel, case)
+        E = exposed_irradiance(sky, lamps[list(illumination.lamp_index[j])], case.lighting)
+        gray = alpha * np.clip(result.material.gray(E), 0.0, 1.0)
+        scale = case.camera.px_per_module / px
+        denoise = CONDITIONS_DENOISE_PX / scale
+        if denoise > 0:
+            from scipy.ndimage import gaussian_filter
+
+            gray = gaussian_filter(gray, denoise, mode="nearest")
+        photo = photograph(gray, case.camera, scale=scale, seed=seed + 7 * i + 3)
+        decoded = read_case(photo, payload, panel, all_decoders=True)
+        met = panel.decoders.met_by(x for x, ok in decoded.items() if ok)
+        margin = None
+        if measure:
+            from protocols.validate import validate
+
+            v = validate(photo, expected=payload, decoders=[x for x, ok in decoded.items() if ok][:1] or None,
+                         retries=())
+            margin = None if v.min_reflectance_margin is None else float(v.min_reflectance_margin)
+        if not met:
+            misread |= misread_modules(module_values(photo, camera, centre, photo.shape[1] / camera.width_px), black)
+        rows.append({
+            "lighting": case.lighting.name,
+            "lighting_text": case.lighting.describe(),
+            "camera": case.camera.name,
+            "tilt_deg": case.view.tilt_deg,
+            "view_azimuth_deg": case.view.azimuth_deg,
+            "decoded_by": decoded,
+            "met": bool(met),
+            "validator_margin": margin,
+        })
+        photos.append(photo)
+    return rows, photos, misread
+
+
+def confirm_on_path(result, recarve, payload: str, *, seed: int = 0, rounds: int = PATH_ROUNDS):
+    """Path renders of every view of the carve's conditions; when some do not read, carve
+    again with the modules they misread given more margin (``recarve(extra, start)``),
+    up to ``rounds`` times, and keep the carve that reads in the most views.
+
+    Returns
+    -------
+    result, rows, photos
+        The carve chosen and its :func:`protocols.report.conditions_check` rows and photos.
+    """
+    from carve.room import DECODE_STEP
+
+    rows, photos, misread = conditions_check(result, payload, seed=seed)
+    best = (sum(r["met"] for r in rows), result, rows, photos)
+    extra = np.zeros(result.matrix.shape)
+    for _ in range(rounds):
+        if best[0] == len(rows) or not misread.any():
+            break
+        extra = extra + np.where(misread, 2 * DECODE_STEP, 0.0)
+        again = recarve(extra, result.depths)
+        rows2, photos2, misread = conditions_check(again, payload, seed=seed)
+        n = sum(r["met"] for r in rows2)
+        if n >= best[0]:
+            best = (n, again, rows2, photos2)
+        result = again
+    return best[1], best[2], best[3]
+
+
+def contact_sheet(photos, rows, *, tile: int = SHEET_TILE_PX, columns: int | None = None) -> np.ndarray:
+    """Every view of a conditions check side by side, each marked read or not.
+
+    Parameters
+    ----------
+    photos : list of (H, W) uint8, sRGB
+    rows : list of dict, as :func:`conditions_check` returns (``lighting``, ``camera``,
+        ``tilt_deg``, ``decoded_by``, ``met``)
+    tile : int, px
+    columns : int, optional (default: two cameras x views a row, at most 8)
+
+    Returns
+    -------
+    (H, W, 3) uint8, **RGB**
+    """
+    import cv2
+
+    n = len(photos)
+    cols = columns or max(1, min(8, n))
+    label_h = 34
+    grid_rows = (n + cols - 1) // cols
+    sheet = np.full((grid_rows * (tile + label_h), cols * tile, 3), 255, np.uint8)
+    for i, (photo, row) in enumerate(zip(photos, rows)):
+        r, c = divmod(i, cols)
+        y0, x0 = r * (tile + label_h), c * tile
+        img = cv2.resize(np.asarray(photo, np.uint8), (tile, tile), interpolation=cv2.INTER_AREA)
+        sheet[y0 + label_h:y0 + label_h + tile, x0:x0 + tile] = img[:, :, None]
+        ok = bool(row["met"])
+        colour = (0, 140, 0) if ok else (200, 0, 0)
+        sheet[y0:y0 + label_h, x0:x0 + tile] = (230, 245, 230) if ok else (250, 225, 225)
+        readers = sum(bool(x) for x in row["decoded_by"].values())
+        tilt = "" if not row["tilt_deg"] else f" {row['tilt_deg']:g}deg"
+        cv2.putText(sheet, f"{row['lighting']} {row['camera']}{tilt}", (x0 + 4, y0 + 14), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(sheet, f"{'READ' if ok else 'NOT READ'} {readers}/{len(row['decoded_by'])}", (x0 + 4, y0 + 29),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.4, colour, 1, cv2.LINE_AA)
+        cv2.rectangle(sheet, (x0, y0), (x0 + tile - 1, y0 + label_h + tile - 1), colour, 2)
+    return sheet

@@ -308,6 +308,7 @@ def lamp_irradiance(
     bounces: int | None = None,
     n_rays: int = DEFAULT_N_RAYS,
     seed: int = DEFAULT_SEED,
+    lamp_rays: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Irradiance under the sky and under each of ``m`` directional lamps, on one set of paths.
 
@@ -333,6 +334,10 @@ def lamp_irradiance(
         As :func:`irradiance`: 0 is AO and direct lamp light only.
     n_rays : int >= 1
     seed : int >= 0
+    lamp_rays : int >= 1, optional
+        Paths a point for the lamps' bounced light, when fewer than ``n_rays`` will do
+        (the sky is then traced on its own ``n_rays`` paths, the lamps on the first
+        ``lamp_rays`` of another set); None: the lamps share the sky's paths.
 
     Returns
     -------
@@ -359,5 +364,9 @@ def lamp_irradiance(
             direct[j, lit] = np.where(shadowed, 0.0, cos[lit])
     if depth_max == 0 or albedo == 0.0:
         return ambient_occlusion(mesh, pts, nrm, n_rays=n_rays, seed=seed), direct
-    sky, bounced = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, lamps)
+    if lamp_rays is None or check_positive_int(lamp_rays, "lamp_rays") >= n_rays:
+        sky, bounced = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, lamps)
+    else:
+        sky = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)))[0]
+        bounced = _trace(mesh, pts, nrm, albedo, depth_max, int(lamp_rays), seed + 1, lamps)[1]
     return sky, direct + bounced

@@ -28,18 +28,21 @@ from pathlib import Path
 import numpy as np
 
 from protocols.commands.options import positive_mm, vector3
-from protocols.report import RENDER_SPP, build_report, final_render, tilt_check
+from protocols.report import RENDER_SPP, build_report, confirm_on_path, final_render, tilt_check
 
-__all__ = ["add_arguments", "run", "auto_placement", "MAX_TILT_DEG"]
+__all__ = ["add_arguments", "run", "auto_placement", "MAX_TILT_DEG", "OUTPUTS"]
 
 #: Largest --tilt-check (degrees): beyond it the surface is seen too obliquely to judge.
 MAX_TILT_DEG = 60.0
+#: Everything a carve writes (views.png: the room target's contact sheet of its path-rendered views).
+OUTPUTS = ("carved.stl", "carved.3mf", "placement.json", "report.json", "simulated.png", "render.png", "views.png")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from carve.carving import UNIFORM_SHALLOWEST
     from carve.placement import DEFAULT_MODULE_SIZE
-    from carve.targets import DEFAULT_TARGET, TARGETS
+    from carve.conditions import DEFAULT_CONDITIONS
+    from carve.targets import READ_TARGET, TARGETS
     from sim.material import DEFAULT_MATERIAL
 
     parser.add_argument("mesh", type=Path, help="mesh file to carve (STL, 3MF, OBJ, PLY, OFF), mm")
@@ -56,7 +59,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ecc", default="M", choices=("L", "M", "Q", "H"), help="error correction (default M)")
     parser.add_argument("--profile", default=DEFAULT_MATERIAL,
                         help=f"material profile: built-in name or .toml file (default {DEFAULT_MATERIAL})")
-    parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS), help="readability target")
+    parser.add_argument("--target", default=READ_TARGET, choices=tuple(TARGETS),
+                        help=f"readability target (default {READ_TARGET}: decoded under every view of --conditions, "
+                             "confirmed on path renders; paper and iso-c assume a uniform sky)")
+    parser.add_argument("--conditions", default=None, metavar="NAME|FILE",
+                        help=f"viewing conditions of the room target: built-in name or .toml file (default "
+                             f"{DEFAULT_CONDITIONS}; `shadowqr conditions show {DEFAULT_CONDITIONS} --toml` prints one)")
     parser.add_argument("--layer-height", type=float, default=None, help="snap depths up to whole layers (mm)")
     parser.add_argument("--uniform", type=positive_mm(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
                         help="carve every black module this deep (mm), or at the shallowest one depth that "
@@ -87,11 +95,13 @@ def _tilt(text: str) -> float:
 
 
 def auto_placement(mesh, modules: int, *, module_size: float, samples: int = 5, direction=None, up=None,
-                   seed: int = 0):
+                   seed: int = 0, conditions=None):
     """A placement without --at: the flattest carvable region (:func:`carve.region.find_region`).
 
     With ``direction`` (--direction) the view direction is fixed and only the point is
-    searched; ``up`` (--up) orients the grid.
+    searched; ``up`` (--up) orients the grid. With viewing ``conditions`` a region their
+    most tilted view sees bent beyond what decoders read ranks last, and regions allowing
+    :data:`carve.room.ROOM_PREFERRED_DEPTH_MM` of pocket first.
 
     Returns
     -------
@@ -101,8 +111,14 @@ def auto_placement(mesh, modules: int, *, module_size: float, samples: int = 5, 
     """
     from carve.region import find_region
 
+    kw = {}
+    if conditions is not None:
+        # the views of the conditions: a region they see bent too much loses, and room carves need depth
+        from carve.room import ROOM_PREFERRED_DEPTH_MM, max_peak_for
+
+        kw = {"max_peak": max_peak_for(conditions, module_size), "preferred_depth": ROOM_PREFERRED_DEPTH_MM}
     region = find_region(mesh, modules, module_size=module_size, samples=samples, direction=direction, up=up,
-                         seed=seed)
+                         seed=seed, **kw)
     return region.placement, "no --at given: the code goes on " + region.describe()
 
 
@@ -133,7 +149,17 @@ def run(args: argparse.Namespace) -> int:
     inputs = [args.mesh]
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} is a file; give a folder")
-    for name in ("carved.stl", "carved.3mf", "placement.json", "report.json", "simulated.png", "render.png"):
+    from carve.conditions import load_conditions
+    from carve.targets import CONDITIONED_TARGETS
+
+    conditions = None
+    if args.target in CONDITIONED_TARGETS:
+        conditions = load_conditions(args.conditions or DEFAULT_CONDITIONS)
+        if args.conditions is not None and Path(args.conditions).is_file():
+            inputs.append(Path(args.conditions))
+    elif args.conditions is not None:
+        raise InputError(f"--conditions goes with --target {'/'.join(CONDITIONED_TARGETS)}, not {args.target}")
+    for name in OUTPUTS:
         check_not_input(out / name, inputs)
     material = resolve_profile(args.profile)
     t = time.perf_counter()
@@ -147,11 +173,12 @@ def run(args: argparse.Namespace) -> int:
                              f"{it.n_failing} failing, SC {it.sc:.3f}   ")
             sys.stderr.flush()
 
-    def do(placement):
+    def do(placement, **more):
         return carve(
             mesh, args.data, placement, material=material, target=args.target, version=args.version,
             ecc=args.ecc, layer_height=args.layer_height, uniform=args.uniform,
             optimize_modules=not args.no_module_optimization, n_rays=rays, seed=args.seed, progress=progress,
+            conditions=conditions, **more,
         )
 
     where = None
@@ -164,10 +191,16 @@ def run(args: argparse.Namespace) -> int:
 
         modules = encode(args.data, version=args.version, ecc=args.ecc).size
         placement, where = auto_placement(mesh, modules, module_size=args.module_size, samples=samples,
-                                          direction=args.direction, up=args.up, seed=args.seed)
+                                          direction=args.direction, up=args.up, seed=args.seed, conditions=conditions)
         result = do(placement)
     if progress is not None:
         sys.stderr.write("\n")
+    room_rows = room_photos = None
+    if result.conditions is not None:
+        t = time.perf_counter()
+        result, room_rows, room_photos = confirm_on_path(result, lambda extra, start: do(
+            result.placement, extra_margins=extra, initial_depths=start), args.data, seed=args.seed)
+        room_s = time.perf_counter() - t
 
     t = time.perf_counter()
     image, sc_path, rms = final_render(result, px_per_module=px, spp=spp, seed=args.seed)
@@ -196,6 +229,14 @@ def run(args: argparse.Namespace) -> int:
     timings.update({"load": load_s, "render": render_s, "decode": decode_s})
     if views is not None:
         timings["tilt_check"] = tilt_s
+    n_read = None
+    if room_rows is not None:
+        from protocols.report import contact_sheet
+
+        timings["path_views"] = room_s
+        ok, png = cv2.imencode(".png", cv2.cvtColor(contact_sheet(room_photos, room_rows), cv2.COLOR_RGB2BGR))
+        atomic_write_bytes(out / "views.png", png.tobytes())
+        n_read = sum(r["met"] for r in room_rows)
     timings["total"] = time.perf_counter() - t0
     report = build_report(result, payload=args.data, profile=str(args.profile), render=image, decoded=decoded,
                           sc_path=sc_path, rms_path=rms, timings=timings)
@@ -203,9 +244,16 @@ def run(args: argparse.Namespace) -> int:
         report["placement_chosen"] = where
     if views is not None:
         report["tilt_check"] = views
+    if room_rows is not None:
+        report["conditions"] = {"name": result.conditions.name, "requirement": result.conditions.decoders.describe(),
+                                "views_read": n_read, "views": len(room_rows), "met": n_read == len(room_rows)}
+        report["views"] = room_rows
+        report["meets_target"] = bool(result.meets_target and n_read == len(room_rows))
     atomic_write_json(out / "report.json", report)
 
     met = result.meets_target and any(read.values())
+    if room_rows is not None:
+        met = met and n_read == len(room_rows)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -224,9 +272,20 @@ def run(args: argparse.Namespace) -> int:
             print(f"seen {args.tilt_check:g} deg off axis towards {towards} deg: read by {carved} decoders; "
                   f"the same code in ink by {ink} (bend {result.plane_deviation.bend_modules(args.tilt_check):.1f} "
                   f"modules)")
-        print(f"wrote {out}/: carved.stl carved.3mf placement.json report.json simulated.png render.png "
-              f"({timings['total']:.1f} s)")
-    if not result.meets_target:
+        if room_rows is not None:
+            print(f"read in {n_read} of {len(room_rows)} views of {result.conditions.name} (path renders; "
+                  f"{result.conditions.decoders.describe()})")
+        names = " ".join(x for x in OUTPUTS if x != "views.png" or room_rows is not None)
+        print(f"wrote {out}/: {names} ({timings['total']:.1f} s)")
+    if room_rows is not None and n_read < len(room_rows):
+        failing = [f"{r['lighting']}/{r['camera']}" + (f" tilt {r['tilt_deg']:g}" if r["tilt_deg"] else "")
+                   for r in room_rows if not r["met"]]
+        sys.stderr.write(
+            f"shadowqr carve: the {result.target.name} target was not met: {len(failing)} of {len(room_rows)} views of "
+            f"{result.conditions.name} do not read on path renders ({'; '.join(failing[:6])}"
+            f"{' ...' if len(failing) > 6 else ''}); what helps: larger modules (--module-size), a lower version "
+            "or level, a flatter or thicker region, fewer or lower lamps in --conditions\n")
+    elif not result.meets_target:
         sys.stderr.write("shadowqr carve: the target was not met: " + "; ".join(result.advice()) + "\n")
     elif not any(read.values()):
         sys.stderr.write("shadowqr carve: no decoder read the path render\n")

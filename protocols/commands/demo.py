@@ -4,7 +4,7 @@ The demo is ``shadowqr carve`` on built-in inputs: it generates the shape (a 56 
 block, 16 mm thick in the middle, its top a spherical cap of radius 150 mm; see
 data_fixtures/README.md), writes it to ``--out``/shape.stl, and carves the built-in
 payload into the middle of the top with the default profile (``pla-white-measured``)
-and target (``paper``): module and depth optimization, the pockets, the ``path`` render
+and target (``room``: read under the ``room`` conditions, confirmed on path renders): module and depth optimization, the pockets, the ``path`` render
 looking along the view direction and its decoding. ``--out`` then holds ``shape.stl``
 (the input) and what ``shadowqr carve`` writes: ``carved.stl``, ``carved.3mf``,
 ``placement.json``, ``report.json``, ``simulated.png`` and ``render.png``.
@@ -62,13 +62,16 @@ def demo_shape(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from carve.targets import DEFAULT_TARGET, TARGETS
+    from carve.targets import READ_TARGET, TARGETS
     from sim.material import DEFAULT_MATERIAL
 
     parser.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder (default: demo_out)")
     parser.add_argument("--payload", default=DEFAULT_PAYLOAD, help="text to encode")
     parser.add_argument("--profile", default=DEFAULT_MATERIAL, help=f"material profile (default {DEFAULT_MATERIAL})")
-    parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS), help="readability target")
+    parser.add_argument("--target", default=READ_TARGET, choices=tuple(TARGETS),
+                        help=f"readability target (default {READ_TARGET}: read under the room conditions)")
+    parser.add_argument("--conditions", default=None, metavar="NAME|FILE",
+                        help="viewing conditions of the room target (default room)")
     parser.add_argument("--ecc", default="M", choices=("L", "M", "Q", "H"), help="error correction (default M)")
     parser.add_argument("--px-per-module", type=int, default=8, help="pixels a module of render.png")
     parser.add_argument("--spp", type=int, default=64, help="samples per pixel of the path render")
@@ -93,5 +96,6 @@ def run(args: argparse.Namespace) -> int:
         module_size=1.2, version=None, ecc=args.ecc, profile=args.profile, target=args.target,
         layer_height=None, uniform=None, no_module_optimization=False, samples=5, rays=None,
         px_per_module=args.px_per_module, spp=args.spp, seed=args.seed, json=args.json, tilt_check=None,
+        conditions=args.conditions,
     )
     return carve_command.run(carve_args)

@@ -1,0 +1,106 @@
+"""The room target: lamps in the depth loop, decoders in the loop, confirmed on path renders."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from carve.carving import carve
+from carve.conditions import Conditions, DecoderRequirement, conditions_to_toml
+from carve.placement import placement_for
+from protocols.cli import main
+from protocols.report import conditions_check, confirm_on_path
+from sim.conditions import CameraModel, Lamp, Lighting, View
+from sim.path import mitsuba_available
+
+PAYLOAD = "shadowqr"
+#: Small and quick: Version 1, 3 x 3 samples a module, 32 ray directions.
+FAST = dict(version=1, n_rays=32, material="lambertian-0.87")
+SAMPLES = 3
+LAMP_60 = Lighting("lamp-60", lamps=(Lamp(60.0, 0.0, 1.0 / 3.0),))
+#: The sky and one lamp at 60 degrees along the image right, a camera at 8 px a module.
+PANEL = Conditions(
+    name="lamp-60",
+    lightings=(Lighting("sky"), LAMP_60),
+    cameras=(CameraModel("cam", px_per_module=8.0, blur_sigma_px=0.5, noise_sigma=0.004),),
+    views=(View(),),
+    decoders=DecoderRequirement(min_count=2),
+)
+
+needs_path = pytest.mark.skipif(not mitsuba_available(), reason="the path engine needs Mitsuba 3")
+
+
+def _plate():
+    return trimesh.creation.box((40.0, 40.0, 8.0))
+
+
+def _cap():
+    """A 44 mm block topped by a spherical cap of radius 60 mm (about 1.3 mm of relief over the code)."""
+    import manifold3d
+
+    from carve.mesh import from_manifold
+
+    side, thick, radius = 44.0, 12.0, 60.0
+    block = manifold3d.Manifold.cube((side, side, thick + radius)).translate((-side / 2, -side / 2, 0.0))
+    sphere = manifold3d.Manifold.sphere(radius, 512).translate((0.0, 0.0, thick - radius))
+    return from_manifold(block ^ sphere)
+
+
+def _lamp_row(result):
+    rows, _photos, _misread = conditions_check(dataclasses.replace(result, conditions=PANEL), PAYLOAD, measure=False)
+    return next(r for r in rows if r["lighting"] == "lamp-60")
+
+
+@needs_path
+@pytest.mark.parametrize("shape", [_plate, _cap], ids=["plate", "cap"])
+def test_room_carve_reads_under_a_60_degree_lamp_where_paper_does_not(shape):
+    mesh = shape()
+    top = float(mesh.bounds[1, 2])
+    placement = placement_for(mesh, (0.0, 0.0, top), module_size=1.2, samples=SAMPLES)
+    paper = carve(mesh, PAYLOAD, placement, target="paper", **FAST)
+    first = carve(mesh, PAYLOAD, placement, target="room", conditions=PANEL, **FAST)
+
+    def recarve(extra, start):
+        return carve(mesh, PAYLOAD, placement, target="room", conditions=PANEL, extra_margins=extra,
+                     initial_depths=start, **FAST)
+
+    room, rows, photos = confirm_on_path(first, recarve, PAYLOAD)
+    assert room.mesh.is_watertight and room.mesh.body_count == 1
+    assert not _lamp_row(paper)["met"]
+    assert all(r["met"] for r in rows), [(r["lighting"], r["decoded_by"]) for r in rows]
+    assert len(photos) == len(PANEL.cases())
+
+
+@needs_path
+def test_cli_room_carve_writes_views_and_rows(tmp_path, capsys):
+    mesh = _plate()
+    src = tmp_path / "plate.stl"
+    mesh.export(src)
+    panel = tmp_path / "panel.toml"
+    panel.write_text(conditions_to_toml(PANEL), encoding="utf-8")
+    out = tmp_path / "out"
+    code = main(["carve", str(src), "--data", PAYLOAD, "--out", str(out), "--at", "0,0,4", "--version", "1",
+                 "--profile", "lambertian-0.87", "--samples", "3", "--rays", "32", "--spp", "32",
+                 "--conditions", str(panel)])
+    text = capsys.readouterr().out
+    report = json.loads((out / "report.json").read_text())
+    assert report["target"] == "room"
+    assert len(report["views"]) == len(PANEL.cases())
+    assert {"lighting", "camera", "tilt_deg", "decoded_by", "met", "validator_margin"} <= set(report["views"][0])
+    n = report["conditions"]["views_read"]
+    assert f"read in {n} of {len(PANEL.cases())} views of lamp-60" in text
+    assert (out / "views.png").is_file()
+    assert code == (0 if n == len(PANEL.cases()) else 1)
+
+
+def test_conditions_only_with_the_room_target(tmp_path, capsys):
+    src = tmp_path / "plate.stl"
+    _plate().export(src)
+    code = main(["carve", str(src), "--data", PAYLOAD, "--out", str(tmp_path / "o"), "--target", "paper",
+                 "--conditions", "room"])
+    assert code == 2
+    assert capsys.readouterr().err.count("\n") == 1
