@@ -34,6 +34,7 @@ import numpy as np
 
 from sim.color import to_uint8_srgb
 from sim.errors import InputError
+from sim.validation import check_finite
 
 __all__ = [
     "RESPONSES",
@@ -59,16 +60,7 @@ MIN_PX_PER_MODULE = 3.0
 NOISE_STREAM = 0x5E46
 
 
-def _number(value, name: str) -> float:
-    if isinstance(value, bool):
-        raise InputError(f"{name} must be a number, got {value!r}")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise InputError(f"{name} must be a finite number, got {value!r}")
-    return number
+_number = check_finite
 
 
 def _name(value, what: str) -> str:

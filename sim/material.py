@@ -57,7 +57,7 @@ from scipy.interpolate import PchipInterpolator
 
 from sim.color import srgb_decode_unbounded, srgb_encode_unbounded
 from sim.errors import InputError, ProfileError
-from sim.validation import validate_method
+from sim.validation import check_finite, validate_method
 
 __all__ = [
     "ResponseCurve",
@@ -130,13 +130,7 @@ def _positive(value: Any, name: str) -> float:
 
 def _finite(value: Any, name: str) -> float:
     """Return ``value`` as a finite float."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a finite number, got {value!r}") from None
-    if not np.isfinite(number):
-        raise InputError(f"{name} must be a finite number, got {value!r}")
-    return number
+    return check_finite(value, name)
 
 
 @runtime_checkable

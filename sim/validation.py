@@ -18,6 +18,7 @@ __all__ = [
     "check_positive_int",
     "check_nonnegative_int",
     "check_seed",
+    "check_finite",
 ]
 
 #: A direction whose length is within this of 1 is kept as given (exact round trips).
@@ -111,3 +112,14 @@ def check_nonnegative_int(value, name: str) -> int:
 def check_seed(seed, name: str = "seed") -> int:
     """Return a random seed as an int >= 0, or raise naming the argument."""
     return check_nonnegative_int(seed, name)
+
+
+def check_finite(value, name: str) -> float:
+    """``value`` as a finite float, or InputError naming ``name``."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a finite number, got {value!r}") from None
+    if not np.isfinite(number):
+        raise InputError(f"{name} must be a finite number, got {value!r}")
+    return number

@@ -182,7 +182,7 @@ def test_tilt_check_reports_each_azimuth_beside_the_ink_control(plate_file, tmp_
     code = main([
         "carve", str(plate_file), "--data", PAYLOAD, "--out", str(out), "--version", "1", "--profile",
         "lambertian-0.87", "--at", "20,20,8", "--samples", str(SAMPLES), "--rays", "16", "--spp", "16",
-        "--tilt-check", "20",
+        "--tilt-check", "20", "--target", "paper",
     ])
     printed = capsys.readouterr().out
     report = json.loads((out / "report.json").read_text())

@@ -42,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from carve.carving import UNIFORM_SHALLOWEST
     from carve.placement import DEFAULT_MODULE_SIZE
     from carve.conditions import DEFAULT_CONDITIONS
-    from carve.targets import READ_TARGET, TARGETS
+    from carve.targets import DEFAULT_TARGET, READ_TARGET, TARGETS
     from sim.material import DEFAULT_MATERIAL
 
     parser.add_argument("mesh", type=Path, help="mesh file to carve (STL, 3MF, OBJ, PLY, OFF), mm")
@@ -59,9 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ecc", default="M", choices=("L", "M", "Q", "H"), help="error correction (default M)")
     parser.add_argument("--profile", default=DEFAULT_MATERIAL,
                         help=f"material profile: built-in name or .toml file (default {DEFAULT_MATERIAL})")
-    parser.add_argument("--target", default=READ_TARGET, choices=tuple(TARGETS),
+    parser.add_argument("--target", default=None, choices=tuple(TARGETS),
                         help=f"readability target (default {READ_TARGET}: decoded under every view of --conditions, "
-                             "confirmed on path renders; paper and iso-c assume a uniform sky)")
+                             f"confirmed on path renders; with --uniform, the paper comparison {DEFAULT_TARGET}; "
+                             "paper and iso-c assume a uniform sky)")
     parser.add_argument("--conditions", default=None, metavar="NAME|FILE",
                         help=f"viewing conditions of the room target: built-in name or .toml file (default "
                              f"{DEFAULT_CONDITIONS}; `shadowqr conditions show {DEFAULT_CONDITIONS} --toml` prints one)")
@@ -149,9 +150,12 @@ def run(args: argparse.Namespace) -> int:
     inputs = [args.mesh]
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} is a file; give a folder")
-    from carve.conditions import load_conditions
-    from carve.targets import CONDITIONED_TARGETS
+    from carve.conditions import DEFAULT_CONDITIONS, load_conditions
+    from carve.targets import CONDITIONED_TARGETS, DEFAULT_TARGET, READ_TARGET
 
+    if args.target is None:
+        # a uniform depth is the paper's comparison (carve.depth.shallowest_uniform_depths)
+        args.target = DEFAULT_TARGET if args.uniform is not None else READ_TARGET
     conditions = None
     if args.target in CONDITIONED_TARGETS:
         conditions = load_conditions(args.conditions or DEFAULT_CONDITIONS)
@@ -218,6 +222,8 @@ def run(args: argparse.Namespace) -> int:
         tilt_s = time.perf_counter() - t
 
     out.mkdir(parents=True, exist_ok=True)
+    if room_rows is None and (out / "views.png").is_file():
+        (out / "views.png").unlink()  # one run's outputs form a set: no contact sheet of an earlier carve
     export_mesh(result.mesh, out / "carved.stl", inputs=inputs)
     export_mesh(result.mesh, out / "carved.3mf", inputs=inputs)
     write_placement(result.placement, out / "placement.json", inputs=inputs)

@@ -1,0 +1,161 @@
+"""The price of reading in a room: depth against views read, paper / iso-c / room, three shapes.
+
+``python -m bench.bench_room --full`` carves the bench's Version-4 code (level M, 1.2 mm
+modules, ``lambertian-0.87``: the physics of the path renders, as issue 12 measured) into
+
+- ``bunny``: the Stanford bunny at 150 mm, the region ``shadowqr carve`` chooses without
+  ``--at`` under the ``room`` conditions (:func:`protocols.commands.carve.auto_placement`);
+- ``demo``: the demo's block with its gently curved top (:func:`protocols.commands.demo.demo_shape`),
+  code at the top's apex;
+- ``plate``: a flat 60 x 60 x 10 mm plate, code in its middle;
+
+for each of the ``paper``, ``iso-c`` and ``room`` targets, and checks every carve on path
+renders of every view of the built-in ``room`` panel (:func:`protocols.report.conditions_check`;
+the room carves also go through :func:`protocols.report.confirm_on_path`, as ``shadowqr
+carve`` runs them). Printed per carve: black-area and code-area mean depth, views read
+(the panel's requirement: 3 of 5 decoders, zxing-cpp among them), views read by each
+decoder, and wall time (carve, and for room its path confirmation). ``--plot FILE`` draws
+black-area mean depth against views read, one curve per shape.
+
+Without ``--full`` (``python -m bench``): the plate only, with a Version-1 code, 3 x 3
+samples and 32 rays (a minute or two).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["SHAPES", "TARGETS", "run", "plot"]
+
+SHAPES = ("bunny", "demo", "plate")
+TARGETS = ("paper", "iso-c", "room")
+MATERIAL = "lambertian-0.87"
+PLATE_MM = (60.0, 60.0, 10.0)
+#: The fast default: the plate, a Version-1 code, small sampling.
+QUICK = dict(version=1, n_rays=32, samples=3, payload="shadowqr")
+
+
+def _shape(name: str, modules: int, module_mm: float, samples: int):
+    """(mesh, placement, where) of a bench shape."""
+    from bench.bench_carve import bunny
+    from carve.conditions import ROOM
+    from carve.pockets import pocketed_plate
+    from carve.placement import placement_for
+    from protocols.commands.carve import auto_placement
+    from protocols.commands.demo import demo_shape
+
+    if name == "bunny":
+        mesh = bunny()
+        placement, where = auto_placement(mesh, modules, module_size=module_mm, samples=samples, conditions=ROOM)
+        return mesh, placement, where
+    if name == "demo":
+        mesh = demo_shape()
+        top = float(np.asarray(mesh.bounds)[1, 2])
+        return mesh, placement_for(mesh, (0.0, 0.0, top), module_size=module_mm, samples=samples), "apex of the top"
+    w, h, t = PLATE_MM
+    mesh = pocketed_plate(w, h, t)
+    return mesh, placement_for(mesh, (w / 2, h / 2, t), module_size=module_mm, samples=samples), "middle"
+
+
+def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0) -> list[dict]:
+    """Print the table; return its rows (one dict a shape and target)."""
+    import dataclasses
+
+    from bench.bench_carve import ECC, MODULE_MM, PAYLOAD, VERSION
+    from carve.carving import carve
+    from carve.conditions import ROOM
+    from carve.decoders import DECODERS
+    from carve.qr import encode
+    from protocols.report import conditions_check, confirm_on_path
+
+    cfg = dict(version=VERSION, n_rays=None, samples=5, payload=PAYLOAD) if full else QUICK
+    shapes = shapes or (SHAPES if full else ("plate",))
+    payload = cfg["payload"]
+    modules = encode(payload, version=cfg["version"], ecc=ECC).size
+    rows = []
+    names = tuple(DECODERS)
+    print(f"V{cfg['version']}-{ECC}, {MODULE_MM} mm modules, {MATERIAL}; views of {ROOM.name}: "
+          f"{len(ROOM.cases())} ({ROOM.decoders.describe()})")
+    print(f"{'shape':6s} {'target':6s} {'mean mm':>8s} {'code mm':>8s} {'views':>7s} "
+          + " ".join(f"{n[:8]:>8s}" for n in names) + f" {'carve s':>8s} {'check s':>8s}", flush=True)
+    for shape in shapes:
+        mesh, placement, where = _shape(shape, modules, MODULE_MM, cfg["samples"])
+        print(f"  {shape}: {where}", flush=True)
+        for target in targets:
+            kw = dict(material=MATERIAL, target=target, version=cfg["version"], ecc=ECC, n_rays=cfg["n_rays"],
+                      seed=seed)
+            t = time.perf_counter()
+            result = carve(mesh, payload, placement, **kw)
+            carve_s = time.perf_counter() - t
+            t = time.perf_counter()
+            if target == "room":
+                result, views, _photos = confirm_on_path(result, lambda extra, start: carve(
+                    mesh, payload, placement, extra_margins=extra, initial_depths=start, **kw), payload, seed=seed)
+            else:
+                views, _photos, _ = conditions_check(dataclasses.replace(result, conditions=ROOM), payload,
+                                                     seed=seed, measure=False)
+            check_s = time.perf_counter() - t
+            read = sum(v["met"] for v in views)
+            per = {n: sum(bool(v["decoded_by"].get(n)) for v in views) for n in names}
+            row = dict(shape=shape, target=target, mean_depth_mm=result.mean_depth_mm,
+                       mean_depth_code_mm=result.mean_depth_code_mm, views_read=read, views=len(views),
+                       by_decoder=per, carve_s=carve_s, check_s=check_s, meets=result.meets_target)
+            rows.append(row)
+            print(f"{shape:6s} {target:6s} {row['mean_depth_mm']:8.2f} {row['mean_depth_code_mm']:8.2f} "
+                  f"{read:3d}/{len(views):<3d} " + " ".join(f"{per[n]:8d}" for n in names)
+                  + f" {carve_s:8.1f} {check_s:8.1f}", flush=True)
+    return rows
+
+
+def plot(rows, path) -> Path:
+    """Black-area mean depth against views read, one curve per shape (targets marked); PNG at ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for shape in dict.fromkeys(r["shape"] for r in rows):
+        pts = sorted((r["mean_depth_mm"], r["views_read"], r["target"]) for r in rows if r["shape"] == shape)
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=shape)
+        for x, y, name in pts:
+            ax.annotate(name, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    total = max(r["views"] for r in rows)
+    ax.set_xlabel("mean depth of the black modules (mm)")
+    ax.set_ylabel(f"views of room read (of {total})")
+    ax.set_ylim(-0.5, total + 0.5)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("the price of robustness: depth against views read")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+if __name__ == "__main__":  # pragma: no cover
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--full", action="store_true", help="Version 4 on the bunny, demo block and plate (long)")
+    parser.add_argument("--shape", action="append", choices=SHAPES, help="shapes to run (repeatable)")
+    parser.add_argument("--target", action="append", choices=TARGETS, help="targets to run (repeatable)")
+    parser.add_argument("--plot", type=Path, default=None, help="write the depth-vs-views plot here (PNG)")
+    parser.add_argument("--rows", type=Path, default=None,
+                        help="append the rows to this JSON-lines file; the plot then draws every row in it "
+                             "(so shapes and targets can run as separate commands)")
+    args = parser.parse_args()
+    table = run(full=args.full, shapes=args.shape, targets=tuple(args.target or TARGETS))
+    if args.rows is not None:
+        import json
+
+        with open(args.rows, "a", encoding="utf-8") as f:
+            for row in table:
+                f.write(json.dumps(row) + "\n")
+        table = [json.loads(line) for line in args.rows.read_text(encoding="utf-8").splitlines() if line.strip()]
+    if args.plot is not None and table:
+        print(f"plot: {plot(table, args.plot)}")
