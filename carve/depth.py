@@ -40,16 +40,19 @@ from carve.targets import (
     evaluate_target,
     get_target,
     to_target_units,
+    worst_check,
 )
 from sim.color import srgb_decode
+from sim.conditions import Lighting, exposed_irradiance, lamp_direction
 from sim.errors import InputError, PlacementError
-from sim.irradiance import irradiance
+from sim.irradiance import irradiance, lamp_irradiance
 from sim.material import Material
 from sim.rays import engine_for
 
 __all__ = [
     "DEFAULT_N_RAYS",
     "BOUNCE_N_RAYS",
+    "LAMP_RAY_SHARE",
     "default_rays",
     "DEFAULT_SEED",
     "DEFAULT_MAX_ITERATIONS",
@@ -66,6 +69,9 @@ __all__ = [
     "REPAIR_GROWTH",
     "SC_DARK_SHARE",
     "DARK_RECAST_FACTOR",
+    "Illumination",
+    "illumination_for",
+    "simulate_irradiance",
     "DepthState",
     "DepthIteration",
     "DepthResult",
@@ -89,6 +95,9 @@ DEFAULT_N_RAYS = 64
 #: one region; 96 agree within 0.003 on both regions, and the depths come out shallower
 #: (1.93 -> 1.87 mm there), at about 1.4 times the loop's time.
 BOUNCE_N_RAYS = 96
+#: The lamps' bounced light is traced on this many times fewer paths than the sky's: a lamp
+#: adds a third of the sky or less, and its direct light (shadow rays) is exact.
+LAMP_RAY_SHARE = 4
 #: Seed of that direction set.
 DEFAULT_SEED = 0
 #: A sample none of whose rays escaped is traced again with this many times the rays. Deep
@@ -233,6 +242,8 @@ class DepthState:
         Predicted irradiance there, relative to open sky.
     check : TargetCheck
     seconds : float
+    lit_gray : tuple of (n, n, s, s) float
+        Predicted gray under each lighting of the :class:`Illumination` judged (empty: sky only).
     """
 
     depths: np.ndarray
@@ -241,6 +252,7 @@ class DepthState:
     irradiance: np.ndarray
     check: TargetCheck
     seconds: float
+    lit_gray: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -329,6 +341,91 @@ def _sample_origins(surface: SurfaceSamples, mesh: trimesh.Trimesh) -> tuple[np.
     return p.to_world(x, y, -start).reshape(-1, 3), d
 
 
+@dataclass(frozen=True, eq=False)
+class Illumination:
+    """The lightings a carve is judged under, with their lamps' world directions.
+
+    Attributes
+    ----------
+    lightings : tuple of sim.conditions.Lighting
+    directions : (m, 3) float
+        Unit directions towards every distinct lamp of the lightings (world frame).
+    lamp_index : tuple of tuple of int
+        Per lighting, the rows of ``directions`` of its lamps (in its ``lamps`` order).
+    blur_modules : float >= 0
+        The strongest camera blur (sigma, modules) SC is judged under.
+    """
+
+    lightings: tuple[Lighting, ...]
+    directions: np.ndarray
+    lamp_index: tuple[tuple[int, ...], ...]
+    blur_modules: float = CAMERA_BLUR_MODULES
+
+
+def illumination_for(placement, lightings, blur_modules: float = CAMERA_BLUR_MODULES) -> Illumination:
+    """An :class:`Illumination` of ``lightings`` for a code at ``placement``: lamp elevations
+    above the code's plane (normal ``-d``), azimuths from the image right ``u`` towards ``v``."""
+    lightings = tuple(lightings)
+    if not lightings or not all(isinstance(L, Lighting) for L in lightings):
+        raise InputError("lightings must be one or more sim.conditions.Lighting records")
+    keys: list[tuple[float, float]] = []
+    index = []
+    for L in lightings:
+        rows = []
+        for lamp in L.lamps:
+            key = (lamp.elevation_deg, lamp.azimuth_deg)
+            if key not in keys:
+                keys.append(key)
+            rows.append(keys.index(key))
+        index.append(tuple(rows))
+    lamps = {(x.elevation_deg, x.azimuth_deg): x for L in lightings for x in L.lamps}
+    dirs = np.array([lamp_direction(lamps[k], placement.u, placement.v, -placement.d) for k in keys]).reshape(-1, 3)
+    return Illumination(lightings=lightings, directions=dirs, lamp_index=tuple(index), blur_modules=float(blur_modules))
+
+
+def _hit_samples(carved: trimesh.Trimesh, surface: SurfaceSamples):
+    """Points (N, 3) where the sample rays along ``d`` meet ``carved`` and normals facing back."""
+    origins, d = _sample_origins(surface, carved)
+    hits = engine_for(carved).first_hit(origins, np.broadcast_to(d, origins.shape))
+    if not hits.hit.all():
+        raise PlacementError(
+            f"{int((~hits.hit).sum())} sample rays miss the carved mesh: the pockets cut through it; "
+            "use a thicker region or a larger minimum wall"
+        )
+    normals = hits.normals
+    return hits.points, np.where((normals @ d)[:, None] > 0, -normals, normals)
+
+
+def simulate_irradiance(
+    carved: trimesh.Trimesh,
+    surface: SurfaceSamples,
+    material: Material,
+    directions,
+    *,
+    n_rays: int = DEFAULT_N_RAYS,
+    seed: int = DEFAULT_SEED,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Irradiance at the symbol's samples under the sky and under each lamp (unit irradiance).
+
+    As :func:`simulate_gray`, with :func:`sim.irradiance.lamp_irradiance` on the same paths.
+
+    Returns
+    -------
+    sky : (n, n, s, s) float
+    lamps : (m, n, n, s, s) float
+    """
+    n, s = surface.modules, surface.samples
+    points, normals = _hit_samples(carved, surface)
+    dirs = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    if len(dirs) == 0:
+        sky = _resolved_irradiance(carved, points, normals, material, n_rays=n_rays, seed=seed)
+        return sky.reshape(n, n, s, s), np.zeros((0, n, n, s, s))
+    sky, lamps = lamp_irradiance(carved, points, normals, dirs, albedo=material.albedo, bounces=material.bounces,
+                                 n_rays=n_rays, seed=seed, lamp_rays=max(1, n_rays // LAMP_RAY_SHARE))
+    sky = _resolved_irradiance(carved, points, normals, material, n_rays=n_rays, seed=seed, estimate=sky)
+    return sky.reshape(n, n, s, s), lamps.reshape(len(dirs), n, n, s, s)
+
+
 def simulate_gray(
     carved: trimesh.Trimesh,
     surface: SurfaceSamples,
@@ -359,25 +456,19 @@ def simulate_gray(
         mesh is traced again with more rays: :data:`DARK_RECAST_FACTOR`)
     """
     n, s = surface.modules, surface.samples
-    origins, d = _sample_origins(surface, carved)
-    hits = engine_for(carved).first_hit(origins, np.broadcast_to(d, origins.shape))
-    if not hits.hit.all():
-        raise PlacementError(
-            f"{int((~hits.hit).sum())} sample rays miss the carved mesh: the pockets cut through it; "
-            "use a thicker region or a larger minimum wall"
-        )
-    normals = hits.normals
-    normals = np.where((normals @ d)[:, None] > 0, -normals, normals)
-    E = _resolved_irradiance(carved, hits.points, normals, material, n_rays=n_rays, seed=seed)
+    points, normals = _hit_samples(carved, surface)
+    E = _resolved_irradiance(carved, points, normals, material, n_rays=n_rays, seed=seed)
     gray = np.clip(material.gray(E), 0.0, 1.0)
     return gray.reshape(n, n, s, s), E.reshape(n, n, s, s)
 
 
-def _resolved_irradiance(carved, points, normals, material: Material, *, n_rays: int, seed: int) -> np.ndarray:
-    """:func:`sim.irradiance` at ``points``; where no ray escaped, again with
-    :data:`DARK_RECAST_FACTOR` times the rays (an estimate of 0 from a few rays is no measure)."""
+def _resolved_irradiance(carved, points, normals, material: Material, *, n_rays: int, seed: int,
+                         estimate: np.ndarray | None = None) -> np.ndarray:
+    """:func:`sim.irradiance` at ``points`` (or the sky's ``estimate`` made there already); where
+    no ray escaped, again with :data:`DARK_RECAST_FACTOR` times the rays (an estimate of 0 from
+    a few rays is no measure)."""
     kw = {"albedo": material.albedo, "bounces": material.bounces, "seed": seed}
-    E = irradiance(carved, points, normals, n_rays=n_rays, **kw)
+    E = irradiance(carved, points, normals, n_rays=n_rays, **kw) if estimate is None else np.array(estimate)
     dark = np.flatnonzero(E <= 0.0)
     if len(dark):
         E[dark] = irradiance(carved, points[dark], normals[dark], n_rays=n_rays * DARK_RECAST_FACTOR, **kw)
@@ -397,6 +488,8 @@ def evaluate_depths(
     n_rays: int = DEFAULT_N_RAYS,
     seed: int = DEFAULT_SEED,
     camera_blur_modules: float = CAMERA_BLUR_MODULES,
+    illumination: Illumination | None = None,
+    goal_offset: np.ndarray | None = None,
 ) -> DepthState:
     """Carve ``depths`` into ``mesh``, simulate the samples and judge them against ``target``.
 
@@ -414,18 +507,46 @@ def evaluate_depths(
     n_rays, seed : as :func:`simulate_gray`
     camera_blur_modules : float >= 0
         Camera blur (sigma, modules) under which SC is judged (:func:`carve.targets.evaluate_target`).
+    illumination : Illumination, optional
+        Judge under each of its lightings (the camera exposed for each, its strongest
+        blur) and keep the worst (:func:`carve.targets.worst_check`); None: the sky alone.
+    goal_offset : (n, n) float, optional
+        Extra margin below the target's goal per black module (target units).
 
     Returns
     -------
     DepthState
+        ``gray`` and the report's prediction are under the sky alone; ``lit_gray`` under
+        each lighting; ``irradiance`` under the lighting where each module fares worst.
     """
     start = time.perf_counter()
     depths = np.asarray(depths, dtype=np.float64)
     carved = surface_pockets(mesh, surface.placement, depths, corner_depths=corner_depths)
-    gray, E = simulate_gray(carved, surface, material, n_rays=n_rays, seed=seed)
-    check = evaluate_target(
-        gray, matrix, function_mask, target, sc_blur_samples=float(camera_blur_modules) * surface.samples
-    )
+    if illumination is None:
+        gray, E = simulate_gray(carved, surface, material, n_rays=n_rays, seed=seed)
+        check = evaluate_target(
+            gray, matrix, function_mask, target, sc_blur_samples=float(camera_blur_modules) * surface.samples,
+            goal_offset=goal_offset,
+        )
+        lit: tuple = ()
+    else:
+        sky, lamps = simulate_irradiance(carved, surface, material, illumination.directions, n_rays=n_rays, seed=seed)
+        gray = np.clip(material.gray(sky), 0.0, 1.0)
+        fields, lit, checks = [], [], []
+        for L, rows in zip(illumination.lightings, illumination.lamp_index):
+            E_L = exposed_irradiance(sky, lamps[list(rows)], L)
+            g_L = np.clip(material.gray(E_L), 0.0, 1.0)
+            fields.append(E_L)
+            lit.append(_frozen(g_L))
+            checks.append(evaluate_target(
+                g_L, matrix, function_mask, target, sc_blur_samples=illumination.blur_modules * surface.samples,
+                goal_offset=goal_offset,
+            ))
+        check = worst_check(checks)
+        margins = np.stack([np.where(np.isfinite(c.margin), c.margin, np.inf) for c in checks])
+        pick = np.argmin(margins, axis=0)
+        E = np.take_along_axis(np.stack(fields), pick[None, :, :, None, None], axis=0)[0]
+        lit = tuple(lit)
     return DepthState(
         depths=_frozen(depths.copy()),
         mesh=carved,
@@ -433,6 +554,7 @@ def evaluate_depths(
         irradiance=_frozen(E),
         check=check,
         seconds=time.perf_counter() - start,
+        lit_gray=lit,
     )
 
 
@@ -531,6 +653,8 @@ def optimize_depths(
     initial=None,
     corner_depths: np.ndarray | None = None,
     progress: Callable[[DepthIteration], None] | None = None,
+    illumination: Illumination | None = None,
+    goal_offset: np.ndarray | None = None,
 ) -> DepthResult:
     """The shallowest per-module depths that make the carved code meet ``target``.
 
@@ -559,6 +683,8 @@ def optimize_depths(
         :func:`carve.pockets.grid_corner_depths` (computed when missing).
     progress : callable, optional
         Called with each :class:`DepthIteration`.
+    illumination, goal_offset
+        As :func:`evaluate_depths`: the target holds under the worst lighting.
 
     Returns
     -------
@@ -613,7 +739,8 @@ def optimize_depths(
 
     def eval_state(d):
         return evaluate_depths(
-            mesh, surface, d, black, func, material, t, corner_depths=corner_depths, n_rays=n_rays, seed=seed
+            mesh, surface, d, black, func, material, t, corner_depths=corner_depths, n_rays=n_rays, seed=seed,
+            illumination=illumination, goal_offset=goal_offset,
         )
 
     for index in range(max_iterations):

@@ -40,7 +40,7 @@ from protocols.commands.options import (
     positive_mm,
     vector3,
 )
-from protocols.report import RENDER_SPP, build_report, final_render, tilt_check
+from protocols.report import RENDER_SPP, build_report, confirm_on_path, final_render, tilt_check
 
 __all__ = [
     "add_arguments",
@@ -54,12 +54,14 @@ __all__ = [
     "OUTPUTS",
     "MARKER",
     "CarveJob",
+    "conditions_input",
 ]
 
 #: Largest --tilt-check (degrees): beyond it the surface is seen too obliquely to judge.
 MAX_TILT_DEG = 60.0
-#: The files of one carve, written as a set; the marker (report.json) last.
-OUTPUTS = ("carved.stl", "carved.3mf", "placement.json", "simulated.png", "render.png", "report.json")
+#: The files of one carve, written as a set; the marker (report.json) last (views.png: the
+#: room target's contact sheet of its path-rendered views).
+OUTPUTS = ("carved.stl", "carved.3mf", "placement.json", "simulated.png", "render.png", "views.png", "report.json")
 MARKER = "report.json"
 
 
@@ -81,13 +83,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def add_carve_options(parser: argparse.ArgumentParser) -> None:
     """The options of the carve itself, shared by ``carve`` and ``demo``."""
     from carve.carving import UNIFORM_SHALLOWEST
+    from carve.conditions import DEFAULT_CONDITIONS
     from carve.placement import DEFAULT_MODULE_SIZE, DEFAULT_SAMPLES
+    from carve.targets import DEFAULT_TARGET, READ_TARGET
 
     parser.add_argument("--module-size", type=positive_mm(), default=DEFAULT_MODULE_SIZE, metavar="MM",
                         help=f"module size, mm (default {DEFAULT_MODULE_SIZE:g})")
     add_symbol(parser)
     add_profile(parser)
-    add_target(parser)
+    add_target(parser, default=None,
+               help_default=f"{READ_TARGET}: decoded under every view of --conditions, confirmed on path renders; "
+                            f"with --uniform, the paper comparison {DEFAULT_TARGET}; paper and iso-c assume a "
+                            "uniform sky")
+    parser.add_argument("--conditions", default=None, metavar="NAME|FILE",
+                        help=f"viewing conditions of the room target: built-in name or .toml file (default "
+                             f"{DEFAULT_CONDITIONS}; 'shadowqr conditions show {DEFAULT_CONDITIONS} --toml' prints one)")
     parser.add_argument("--layer-height", type=positive_mm(), default=None, metavar="MM",
                         help="snap depths up to whole layers, mm (default: no snapping)")
     parser.add_argument("--uniform", type=positive_mm(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
@@ -120,11 +130,13 @@ def _tilt(text: str) -> float:
 
 
 def auto_placement(mesh, modules: int, *, module_size: float, samples: int = 5, direction=None, up=None,
-                   seed: int = 0):
+                   seed: int = 0, conditions=None):
     """A placement without --at: the flattest carvable region (:func:`carve.region.find_region`).
 
     With ``direction`` (--direction) the view direction is fixed and only the point is
-    searched; ``up`` (--up) orients the grid.
+    searched; ``up`` (--up) orients the grid. With viewing ``conditions`` a region their
+    most tilted view sees bent beyond what decoders read ranks last, and regions allowing
+    :data:`carve.room.ROOM_PREFERRED_DEPTH_MM` of pocket first.
 
     Returns
     -------
@@ -134,8 +146,14 @@ def auto_placement(mesh, modules: int, *, module_size: float, samples: int = 5, 
     """
     from carve.region import find_region
 
+    kw = {}
+    if conditions is not None:
+        # the views of the conditions: a region they see bent too much loses, and room carves need depth
+        from carve.room import ROOM_PREFERRED_DEPTH_MM, max_peak_for
+
+        kw = {"max_peak": max_peak_for(conditions, module_size), "preferred_depth": ROOM_PREFERRED_DEPTH_MM}
     region = find_region(mesh, modules, module_size=module_size, samples=samples, direction=direction, up=up,
-                         seed=seed)
+                         seed=seed, **kw)
     return region.placement, "no --at given: the code goes on " + region.describe()
 
 
@@ -151,6 +169,10 @@ class CarveJob:
         Modules a side of the encoded symbol (the payload fits).
     samples, rays, px, spp : int
         Checked counts (``rays`` None: the material's default).
+    target : str
+        The readability target (--target, else room; paper with --uniform).
+    conditions : carve.conditions.Conditions or None
+        The viewing conditions of a conditioned target (room), else None.
     """
 
     material: object
@@ -159,13 +181,18 @@ class CarveJob:
     rays: int | None
     px: int
     spp: int
+    target: str
+    conditions: object = None
 
 
 def prepare(args: argparse.Namespace, *, inputs=()) -> CarveJob:
     """Check every input of a carve (not the mesh) before any work; raise ShadowQRError."""
     from calib.profile import resolve_profile
+    from carve.conditions import DEFAULT_CONDITIONS, load_conditions
     from carve.placement import check_module_size
     from carve.qr import encode
+    from carve.targets import CONDITIONED_TARGETS, DEFAULT_TARGET, READ_TARGET
+    from sim.errors import InputError
     from sim.validation import check_positive_int
 
     check_module_size(args.module_size, "--module-size")
@@ -173,11 +200,25 @@ def prepare(args: argparse.Namespace, *, inputs=()) -> CarveJob:
     rays = None if args.rays is None else check_positive_int(args.rays, "--rays")
     material = resolve_profile(args.profile)
     modules = encode(args.data, version=args.version, ecc=args.ecc).size  # PayloadError if it does not fit
+    target = args.target
+    if target is None:
+        # a uniform depth is the paper's comparison (carve.depth.shallowest_uniform_depths)
+        target = DEFAULT_TARGET if args.uniform is not None else READ_TARGET
+    conditions = None
+    if target in CONDITIONED_TARGETS:
+        conditions = load_conditions(args.conditions or DEFAULT_CONDITIONS)
+    elif args.conditions is not None:
+        raise InputError(f"--conditions goes with --target {'/'.join(CONDITIONED_TARGETS)}, not {target}")
     return CarveJob(material=material, modules=modules, samples=samples, rays=rays, px=int(args.px_per_module),
-                    spp=int(args.spp))
+                    spp=int(args.spp), target=target, conditions=conditions)
 
 
-def progress_stages(args, *, at_given: bool, extra=()) -> list[str]:
+def conditions_input(args: argparse.Namespace) -> list[Path]:
+    """The --conditions file, when one was given (an input no output may replace)."""
+    return [Path(args.conditions)] if args.conditions is not None and Path(args.conditions).is_file() else []
+
+
+def progress_stages(args, *, at_given: bool, extra=(), job: CarveJob | None = None) -> list[str]:
     """The labels of a carve's stages in the order they run (for :class:`protocols.progress.StageBar`)."""
     from protocols.progress import CARVE_STAGE_LABELS
 
@@ -186,6 +227,8 @@ def progress_stages(args, *, at_given: bool, extra=()) -> list[str]:
         stages.append("region search")
     lib = [k for k in CARVE_STAGE_LABELS if k != "modules" or not args.no_module_optimization]
     stages += [CARVE_STAGE_LABELS[k] for k in lib]
+    if job is not None and job.conditions is not None:
+        stages.append("path views")
     stages += ["path render", "decode"]
     if args.tilt_check is not None:
         stages.append("tilt check")
@@ -217,14 +260,27 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
         bar.stage("region search")
         t = time.perf_counter()
         placement, where = auto_placement(mesh, job.modules, module_size=args.module_size, samples=job.samples,
-                                          direction=args.direction, up=args.up, seed=args.seed)
+                                          direction=args.direction, up=args.up, seed=args.seed,
+                                          conditions=job.conditions)
         timings["region_search"] = time.perf_counter() - t
-    result = carve(
-        mesh, args.data, placement, material=job.material, target=args.target, version=args.version,
-        ecc=args.ecc, layer_height=args.layer_height, uniform=args.uniform,
-        optimize_modules=not args.no_module_optimization, n_rays=job.rays, seed=args.seed,
-        progress=bar.iteration, stage=bar.library_stage,
-    )
+
+    def do(placement, **more):
+        return carve(
+            mesh, args.data, placement, material=job.material, target=job.target, version=args.version,
+            ecc=args.ecc, layer_height=args.layer_height, uniform=args.uniform,
+            optimize_modules=not args.no_module_optimization, n_rays=job.rays, seed=args.seed,
+            progress=bar.iteration, stage=bar.library_stage, conditions=job.conditions, **more,
+        )
+
+    result = do(placement)
+    room_rows = room_photos = None
+    if result.conditions is not None:
+        # "met" means read on path renders of every view: modules they misread are carved again
+        bar.stage("path views")
+        t = time.perf_counter()
+        result, room_rows, room_photos = confirm_on_path(result, lambda extra, start: do(
+            result.placement, extra_margins=extra, initial_depths=start), args.data, seed=args.seed)
+        timings["path_views"] = time.perf_counter() - t
 
     bar.stage("path render")
     t = time.perf_counter()
@@ -245,7 +301,7 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
         tilt_s = time.perf_counter() - t
 
     bar.stage("write")
-    inputs = [args.mesh]
+    inputs = [args.mesh, *conditions_input(args)]
     export_mesh(result.mesh, files.path("carved.stl"), inputs=inputs)
     export_mesh(result.mesh, files.path("carved.3mf"), inputs=inputs)
     write_placement(result.placement, files.path("placement.json"), inputs=inputs)
@@ -257,6 +313,13 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
     timings.update({"render": render_s, "decode": decode_s})
     if views is not None:
         timings["tilt_check"] = tilt_s
+    n_read = None
+    if room_rows is not None:
+        from protocols.report import contact_sheet
+
+        ok, png = cv2.imencode(".png", cv2.cvtColor(contact_sheet(room_photos, room_rows), cv2.COLOR_RGB2BGR))
+        atomic_write_bytes(files.path("views.png"), png.tobytes())
+        n_read = sum(r["met"] for r in room_rows)
     timings["total"] = time.perf_counter() - t0
     report = build_report(result, payload=args.data, profile=str(args.profile), render=image, decoded=decoded,
                           sc_path=sc_path, rms_path=rms, timings=timings)
@@ -265,12 +328,19 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
     report["mesh_repairs"] = list(mesh_repairs(mesh))
     if views is not None:
         report["tilt_check"] = views
+    if room_rows is not None:
+        report["conditions"] = {"name": result.conditions.name, "requirement": result.conditions.decoders.describe(),
+                                "views_read": n_read, "views": len(room_rows), "met": n_read == len(room_rows)}
+        report["views"] = room_rows
+        report["meets_target"] = bool(result.meets_target and n_read == len(room_rows))
     atomic_write_json(files.path(MARKER), report)
     files.commit()
     bar.close()
 
     out = files.folder
     met = result.meets_target and any(read.values())
+    if room_rows is not None:
+        met = met and n_read == len(room_rows)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -289,9 +359,21 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
             print(f"seen {args.tilt_check:g} deg off axis towards {towards} deg: read by {carved} decoders; "
                   f"the same code in ink by {ink} (bend {result.plane_deviation.bend_modules(args.tilt_check):.1f} "
                   f"modules)")
-        print(f"wrote {out}/: {' '.join(files.names)} ({timings['total']:.1f} s)")
+        if room_rows is not None:
+            print(f"read in {n_read} of {len(room_rows)} views of {result.conditions.name} (path renders; "
+                  f"{result.conditions.decoders.describe()})")
+        names = " ".join(x for x in files.names if x != "views.png" or room_rows is not None)
+        print(f"wrote {out}/: {names} ({timings['total']:.1f} s)")
     command = f"shadowqr {getattr(args, 'command', 'carve')}"  # demo runs this too
-    if not result.meets_target:
+    if room_rows is not None and n_read < len(room_rows):
+        failing = [f"{r['lighting']}/{r['camera']}" + (f" tilt {r['tilt_deg']:g}" if r["tilt_deg"] else "")
+                   for r in room_rows if not r["met"]]
+        sys.stderr.write(
+            f"{command}: the {result.target.name} target was not met: {len(failing)} of {len(room_rows)} views of "
+            f"{result.conditions.name} do not read on path renders ({'; '.join(failing[:6])}"
+            f"{' ...' if len(failing) > 6 else ''}); what helps: smaller modules (--module-size) or a lower "
+            "version, a flatter or thicker region, fewer or lower lamps in --conditions\n")
+    elif not result.meets_target:
         sys.stderr.write(f"{command}: the target was not met: " + "; ".join(result.advice()) + "\n")
     elif not any(read.values()):
         sys.stderr.write(f"{command}: no decoder read the path render\n")
@@ -304,9 +386,10 @@ def run(args: argparse.Namespace) -> int:
     from protocols.progress import StageBar
 
     t0 = time.perf_counter()
-    files = OutputSet(args.out, OUTPUTS, marker=MARKER, inputs=[args.mesh])  # refuses an input as an output
+    # refuses an input as an output
+    files = OutputSet(args.out, OUTPUTS, marker=MARKER, inputs=[args.mesh, *conditions_input(args)])
     job = prepare(args)
-    with StageBar(progress_stages(args, at_given=args.at is not None), enabled=not args.json) as bar:
+    with StageBar(progress_stages(args, at_given=args.at is not None, job=job), enabled=not args.json) as bar:
         bar.stage("load")
         t = time.perf_counter()
         mesh = load_mesh(args.mesh, scale=args.scale)

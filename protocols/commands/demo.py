@@ -3,7 +3,8 @@
 The demo is 'shadowqr carve' on built-in inputs: it generates the shape (a 56 x 56 mm
 block, 16 mm thick in the middle, its top a spherical cap of radius 150 mm; see
 data_fixtures/README.md) and carves the built-in payload into the middle of the top with
-the default profile (pla-white-measured) and target (paper): module and depth
+the default profile (pla-white-measured) and target (room: read under the room
+conditions, confirmed on path renders): module and depth
 optimization, the pockets, the path render looking along the view direction and its
 decoding. --out then holds shape.stl (the input) and what 'shadowqr carve' writes:
 carved.stl, carved.3mf, placement.json, report.json, simulated.png and render.png, written
@@ -88,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     carve_args = argparse.Namespace(**vars(args), mesh=Path(args.out) / SHAPE_FILE, at=None, direction=None,
                                     up=None, scale=1.0)
     job = carve_command.prepare(carve_args)  # every input checked before anything is made or written
-    stages = carve_command.progress_stages(carve_args, at_given=True, extra=["built-in shape"])
+    stages = carve_command.progress_stages(carve_args, at_given=True, extra=["built-in shape"], job=job)
     with StageBar(stages, enabled=not args.json) as bar:
         bar.stage("built-in shape")
         t = time.perf_counter()

@@ -188,13 +188,20 @@ def add_profile(parser) -> None:
                     f"from 'shadowqr calibrate' (default {DEFAULT_MATERIAL})")
 
 
-def add_target(parser) -> None:
-    """``--target NAME``: the readability target the depths are optimized to."""
+def add_target(parser, *, default: str | None = None, help_default: str | None = None) -> None:
+    """``--target NAME``: the readability target the depths are optimized to.
+
+    ``default`` None is :data:`carve.targets.DEFAULT_TARGET`; ``help_default`` says in the
+    help what a default the command resolves itself (``default=None``) is.
+    """
     from carve.targets import DEFAULT_TARGET, TARGETS
 
-    parser.add_argument("--target", default=DEFAULT_TARGET, choices=tuple(TARGETS),
-                        help=f"readability target: 'paper' (the paper's per-module rules on camera gray) or "
-                             f"'iso-c' (ISO/IEC 15415 grade C on reflectance) (default {DEFAULT_TARGET})")
+    if default is None and help_default is None:
+        default = DEFAULT_TARGET
+    parser.add_argument("--target", default=default, choices=tuple(TARGETS),
+                        help="readability target: 'room' (decoded under viewing conditions, confirmed on path "
+                             "renders), 'paper' (the paper's per-module rules on camera gray) or 'iso-c' "
+                             f"(ISO/IEC 15415 grade C on reflectance) (default {help_default or default})")
 
 
 def add_view(parser, *, direction_default=None, direction_help: str, up_help: str) -> None:
