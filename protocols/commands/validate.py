@@ -60,7 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     expect.add_argument("--expect-beside", action="store_true",
                         help="each image's expected text is in NAME.txt beside it (UTF-8)")
     expect.add_argument("--expect-from", default=None, metavar="CSV",
-                        help="a CSV with columns image,expected (paths relative to the CSV's folder)")
+                        help="a CSV with columns image,expected (paths relative to the CSV's folder) (default: none)")
     parser.add_argument("--json", action="store_true",
                         help="print a JSON list, one record per image with the tool and decoder versions "
                              "(instead of the lines and the summary)")
@@ -86,7 +86,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--angle", type=float, default=None, metavar="DEG",
                         help="lighting angle, degrees from the symbol plane (default: unknown)")
     parser.add_argument("--max-pixels", type=int, default=MAX_IMAGE_PIXELS, metavar="N",
-                        help=f"refuse larger images (default {MAX_IMAGE_PIXELS:,} pixels)")
+                        help=f"refuse images of more pixels than N (default {MAX_IMAGE_PIXELS})")
 
 
 def _natural_key(path: Path) -> list:
