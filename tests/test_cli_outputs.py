@@ -26,6 +26,8 @@ from sim.versions import SCHEMA_VERSION, tool_version
 #: A quick carve: Version 1 on a flat plate at one uniform depth, 3 x 3 samples, 16 rays, 4 spp.
 FAST = ["--data", "shadowqr", "--qr-version", "1", "--at", "20,20,8", "--uniform", "3", "--samples", "3",
         "--rays", "16", "--spp", "4"]
+#: What a carve with FAST (--uniform: the paper target) writes: no contact sheet of room views.
+PAPER_OUTPUTS = tuple(name for name in OUTPUTS if name != "views.png")
 #: Seconds before the timer interrupts a path render that would take minutes.
 INTERRUPT_AFTER_S = 0.5
 
@@ -136,7 +138,7 @@ def test_a_complete_carve_replaces_the_old_set(plate_mesh, old_set, tmp_path, ca
     before = _snapshot(out)
     assert main(["carve", str(plate_mesh), "--out", str(out), *FAST, "--json"]) in (0, 1)
     after = _snapshot(out)
-    assert sorted(after) == sorted(OUTPUTS) and after["report.json"] != before["report.json"]
+    assert sorted(after) == sorted(PAPER_OUTPUTS) and after["report.json"] != before["report.json"]
     report = json.loads(capsys.readouterr().out)
     assert report == json.loads(after["report.json"])
     assert report["schema_version"] == SCHEMA_VERSION and report["shadowqr_version"] == tool_version()
@@ -206,7 +208,7 @@ def test_demo_writes_its_shape_with_the_carve_as_one_stamped_set(tmp_path, capsy
                  "--spp", "4"])
     captured = capsys.readouterr()
     assert code in (0, 1) and "shadowqr carve" not in captured.err
-    assert sorted(p.name for p in out.iterdir()) == sorted(("shape.stl", *OUTPUTS))
+    assert sorted(p.name for p in out.iterdir()) == sorted(("shape.stl", *PAPER_OUTPUTS))
     report = json.loads((out / "report.json").read_text())
     assert report["payload"] == "HI" and report["shadowqr_version"] == tool_version()
     assert {"shape", "load", "render", "total"} <= set(report["timings_s"])
