@@ -45,6 +45,7 @@ from carve.carving import RENDER_PX_PER_MODULE
 from sim.path import MAX_PATH_SEED
 from sim.errors import InputError, ShadowQRError
 from sim.validation import check_positive_int, check_seed, validate_method
+from sim.versions import stamp
 
 __all__ = [
     "BatchSettings",
@@ -317,7 +318,7 @@ def write_row(output: RowOutput, inputs: Sequence[str | Path] = ()) -> dict:
     if output.render_png is not None:
         atomic_write_bytes(out / "render.png", output.render_png)
     if output.validation is not None:
-        atomic_write_json(out / "validation.json", output.validation)
+        atomic_write_json(out / "validation.json", stamp(output.validation))
     atomic_write_json(out / "report.json", output.report)  # last: marks the row done
     return output.row
 
@@ -470,8 +471,8 @@ def run_batch(
     writer.writerows(rows)
     summary_csv = atomic_write_text(out / "summary.csv", buf.getvalue())
     met = sum(r["status"] == "done" and _true(r["meets_target"]) and _true(r["decoded"]) for r in rows)
-    atomic_write_json(out / "summary.json", {"rows": len(rows), "met_and_decoded": met, "run": len(todo),
+    atomic_write_json(out / "summary.json", stamp({"rows": len(rows), "met_and_decoded": met, "run": len(todo),
                                              "skipped": skipped, "seconds": round(time.perf_counter() - start, 3),
-                                             "results": list(rows)})
+                                             "results": list(rows)}))
     return BatchResult(out=str(out), summary_csv=str(summary_csv), rows=rows, n_run=len(todo), n_skipped=skipped,
                        seconds=time.perf_counter() - start)

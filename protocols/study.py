@@ -88,6 +88,7 @@ from carve.files import atomic_write_bytes, atomic_write_json, atomic_write_text
 from protocols.runner import check_dask_scheduler, run_tasks
 from sim.errors import InputError
 from sim.validation import as_vector, check_positive_int, validate_method
+from sim.versions import stamp
 
 __all__ = [
     "FACTORS",
@@ -1201,10 +1202,10 @@ def run_study(
     runner = {"workers": workers, "dask": dask_address}
 
     def study_record(complete: bool, seconds: float) -> dict:
-        return {"schema_version": STUDY_SCHEMA_VERSION, "name": protocol.name, "complete": complete,
+        return stamp({"schema_version": STUDY_SCHEMA_VERSION, "name": protocol.name, "complete": complete,
                 "trials": len(specs), "run": len(todo), "skipped": skipped, "seconds": round(seconds, 3),
                 "started_utc": started_utc, "finished_utc": utc_now() if complete else None, "runner": runner,
-                **made_with, "protocol": record}
+                **made_with, "protocol": record})
 
     if dask_address is not None and todo:
         check_dask_scheduler(dask_address)  # before anything is written

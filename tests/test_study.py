@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sim.versions import tool_version
+
 from protocols.cli import main
 from protocols.study import (
     VALIDATOR_LINE,
@@ -594,6 +596,7 @@ def test_cli_shipped_protocol_by_name_from_anywhere_records_how_it_was_made(tmp_
     assert summary["trials"] == 6 and summary["run"] == 6
     record = json.loads((tmp_path / "out" / "study.json").read_text(encoding="utf-8"))
     assert record["schema_version"] >= 2 and record["complete"] is True
+    assert record["shadowqr_version"] == tool_version()
     shipped = (STUDIES / "quick.toml").read_text(encoding="utf-8")
     assert record["protocol"]["text"] == shipped and record["protocol"]["trials"] == 1
     for name in ("shadowqr", "mitsuba", "embreex", "zxing-cpp", "pyzbar", "numpy"):
