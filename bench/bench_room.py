@@ -61,8 +61,9 @@ def _shape(name: str, modules: int, module_mm: float, samples: int):
     return mesh, placement_for(mesh, (w / 2, h / 2, t), module_size=module_mm, samples=samples), "middle"
 
 
-def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0) -> list[dict]:
-    """Print the table; return its rows (one dict a shape and target)."""
+def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_rounds: int | None = None) -> list[dict]:
+    """Print the table; return its rows (one dict a shape and target). ``path_rounds``: re-carves
+    of the room target after its path check (default :data:`protocols.report.PATH_ROUNDS`)."""
     import dataclasses
 
     from bench.bench_carve import ECC, MODULE_MM, PAYLOAD, VERSION
@@ -70,7 +71,7 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0) -> list
     from carve.conditions import ROOM
     from carve.decoders import DECODERS
     from carve.qr import encode
-    from protocols.report import conditions_check, confirm_on_path
+    from protocols.report import PATH_ROUNDS, conditions_check, confirm_on_path
 
     cfg = dict(version=VERSION, n_rays=None, samples=5, payload=PAYLOAD) if full else QUICK
     shapes = shapes or (SHAPES if full else ("plate",))
@@ -94,12 +95,17 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0) -> list
             t = time.perf_counter()
             if target == "room":
                 result, views, _photos = confirm_on_path(result, lambda extra, start: carve(
-                    mesh, payload, placement, extra_margins=extra, initial_depths=start, **kw), payload, seed=seed)
+                    mesh, payload, placement, extra_margins=extra, initial_depths=start, **kw), payload, seed=seed,
+                    rounds=PATH_ROUNDS if path_rounds is None else path_rounds)
             else:
                 views, _photos, _ = conditions_check(dataclasses.replace(result, conditions=ROOM), payload,
                                                      seed=seed, measure=False)
             check_s = time.perf_counter() - t
             read = sum(v["met"] for v in views)
+            if target == "room":
+                print(f"    room: depth loop {result.timings_s.get('depths', 0):.1f} s, decode loop "
+                      f"{result.timings_s.get('decode_loop', 0):.1f} s, predicted views read "
+                      f"{sum(r.met for r in result.predicted_reads)}/{len(result.predicted_reads)}", flush=True)
             per = {n: sum(bool(v["decoded_by"].get(n)) for v in views) for n in names}
             row = dict(shape=shape, target=target, mean_depth_mm=result.mean_depth_mm,
                        mean_depth_code_mm=result.mean_depth_code_mm, views_read=read, views=len(views),
@@ -145,11 +151,12 @@ if __name__ == "__main__":  # pragma: no cover
     parser.add_argument("--shape", action="append", choices=SHAPES, help="shapes to run (repeatable)")
     parser.add_argument("--target", action="append", choices=TARGETS, help="targets to run (repeatable)")
     parser.add_argument("--plot", type=Path, default=None, help="write the depth-vs-views plot here (PNG)")
+    parser.add_argument("--path-rounds", type=int, default=None, help="re-carves of room after its path check")
     parser.add_argument("--rows", type=Path, default=None,
                         help="append the rows to this JSON-lines file; the plot then draws every row in it "
                              "(so shapes and targets can run as separate commands)")
     args = parser.parse_args()
-    table = run(full=args.full, shapes=args.shape, targets=tuple(args.target or TARGETS))
+    table = run(full=args.full, shapes=args.shape, targets=tuple(args.target or TARGETS), path_rounds=args.path_rounds)
     if args.rows is not None:
         import json
 

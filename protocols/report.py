@@ -223,13 +223,13 @@ def tilt_check(
 
 #: Samples per pixel of the sky-only path render of each view in :func:`conditions_check`,
 #: and of each lamp-only one (a lamp adds a third of the sky or less, so its noise is smaller).
-CONDITIONS_SKY_SPP = 48
-CONDITIONS_LAMP_SPP = 24
+CONDITIONS_SKY_SPP = 32
+CONDITIONS_LAMP_SPP = 16
 #: Gaussian blur (camera pixels) applied to the path renders of :func:`conditions_check`
 #: before the camera model, to even out Monte Carlo noise (not a camera's blur).
 CONDITIONS_DENOISE_PX = 0.5
 #: Carves again, at most, with the modules that path renders misread given more margin.
-PATH_ROUNDS = 2
+PATH_ROUNDS = 1
 #: Side (px) of one view's tile on the contact sheet.
 SHEET_TILE_PX = 240
 

@@ -104,3 +104,24 @@ def test_conditions_only_with_the_room_target(tmp_path, capsys):
                  "--conditions", "room"])
     assert code == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_worst_check_holds_only_where_every_check_holds():
+    from carve.targets import evaluate_target, worst_check
+
+    rng = np.random.default_rng(0)
+    matrix = rng.random((5, 5)) < 0.5
+    func = np.zeros((5, 5), bool)
+    gray = np.where(matrix[:, :, None, None], 0.2, 0.85) * np.ones((5, 5, 3, 3))
+    lit = gray.copy()
+    row, col = np.argwhere(matrix)[0]
+    lit[row, col] = 0.7  # one black module washed out under a lamp
+    checks = [evaluate_target(g, matrix, func, "room") for g in (gray, lit)]
+    worst = worst_check(checks)
+    assert checks[0].meets and not checks[1].meets and not worst.meets
+    assert not worst.module_ok[row, col] and worst.module_means[row, col] == checks[1].module_means[row, col]
+    assert worst.sc == min(c.sc for c in checks)
+    # a margin asked for below the goal tightens the rule
+    offset = np.zeros((5, 5))
+    offset[matrix] = 1.0
+    assert not evaluate_target(gray, matrix, func, "room", goal_offset=offset).meets
