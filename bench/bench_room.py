@@ -124,6 +124,8 @@ def plot(rows, path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    # the last row of a shape and target wins (a JSON-lines file may hold reruns)
+    rows = list({(r["shape"], r["target"]): r for r in rows}.values())
     fig, ax = plt.subplots(figsize=(6, 4))
     for shape in dict.fromkeys(r["shape"] for r in rows):
         pts = sorted((r["mean_depth_mm"], r["views_read"], r["target"]) for r in rows if r["shape"] == shape)
