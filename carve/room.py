@@ -52,6 +52,7 @@ __all__ = [
     "module_values",
     "misread_modules",
     "read_case",
+    "module_centres",
     "read_cases",
     "refine_for_conditions",
 ]
@@ -316,18 +317,29 @@ def read_case(photo, payload: str, conditions: Conditions, *, all_decoders: bool
     return out
 
 
+def module_centres(surface, depths) -> np.ndarray:
+    """(n, n, 3) float, mm: the centre of each module as a camera sees it, on its pocket's floor
+    (the surface's centre sample moved ``depth`` along ``d``), for :func:`module_values`."""
+    s = surface.samples
+    centre = np.asarray(surface.points)[:, :, s // 2, s // 2, :]
+    return centre + np.asarray(depths, dtype=np.float64)[:, :, None] * surface.placement.d
+
+
 def read_cases(
     mesh, surface, matrix, lit_gray, material, conditions: Conditions, illumination: Illumination, payload: str, *,
-    n_rays: int, seed: int = 0,
+    n_rays: int, seed: int = 0, depths=None,
 ) -> tuple[CaseRead, ...]:
     """Photograph the prediction in every case of the panel (:func:`predicted_photo`) and decode it.
 
     The camera rays and the walls' irradiance are traced once a (pixels a module, view);
-    lightings and cameras of the same geometry reuse them.
+    lightings and cameras of the same geometry reuse them. ``depths`` (n, n) mm place each
+    module's centre on its floor for reading misread modules (None: on the surface).
     """
+    if depths is None:
+        depths = np.zeros(np.asarray(matrix).shape)
     s = surface.samples
     placement = surface.placement
-    centre = np.asarray(surface.points)[:, :, s // 2, s // 2, :]
+    centre = module_centres(surface, depths)
     white = float(np.clip(material.gray(1.0), 0.0, 1.0))
     cache: dict = {}
     reads = []
@@ -403,7 +415,7 @@ def refine_for_conditions(
     done = 0
     for round_ in range(rounds + 1):
         reads = read_cases(state.mesh, surface, black, state.lit_gray, material, conditions, illumination, payload,
-                           n_rays=WALL_RAYS, seed=seed)
+                           n_rays=WALL_RAYS, seed=seed, depths=state.depths)
         n_met = sum(r.met for r in reads)
         if best is None or n_met > best[0]:
             best = (n_met, state, reads)

@@ -289,7 +289,14 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
         threshold or near it (:func:`carve.room.misread_modules`): where deeper pockets help.
     """
     from carve.carving import view_camera
-    from carve.room import case_index, conditions_illumination, misread_modules, module_values, read_case
+    from carve.room import (
+        case_index,
+        conditions_illumination,
+        misread_modules,
+        module_centres,
+        module_values,
+        read_case,
+    )
     from sim.conditions import exposed_irradiance, photograph
 
     panel = result.conditions
@@ -297,8 +304,7 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
         raise ValueError("conditions_check needs a carve made under viewing conditions (the room target)")
     illumination = conditions_illumination(result.placement, panel)
     px = int(round(panel.max_px_per_module))
-    s = result.surface.samples
-    centre = np.asarray(result.surface.points)[:, :, s // 2, s // 2, :]
+    centre = module_centres(result.surface, result.depths)
     black = np.asarray(result.matrix, dtype=bool)
     rows, photos = [], []
     misread = np.zeros(black.shape, dtype=bool)
