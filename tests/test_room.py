@@ -21,6 +21,8 @@ PAYLOAD = "shadowqr"
 #: Small and quick: Version 1, 3 x 3 samples a module, 32 ray directions.
 FAST = dict(version=1, n_rays=32, material="lambertian-0.87")
 SAMPLES = 3
+#: Re-carves after the path check (the CLI does one; two let the small code settle).
+PATH_ROUNDS = 2
 LAMP_60 = Lighting("lamp-60", lamps=(Lamp(60.0, 0.0, 1.0 / 3.0),))
 #: The sky and one lamp at 60 degrees along the image right, a camera at 8 px a module.
 PANEL = Conditions(
@@ -68,7 +70,7 @@ def test_room_carve_reads_under_a_60_degree_lamp_where_paper_does_not(shape):
         return carve(mesh, PAYLOAD, placement, target="room", conditions=PANEL, extra_margins=extra,
                      initial_depths=start, **FAST)
 
-    room, rows, photos = confirm_on_path(first, recarve, PAYLOAD)
+    room, rows, photos = confirm_on_path(first, recarve, PAYLOAD, rounds=PATH_ROUNDS)
     assert room.mesh.is_watertight and room.mesh.body_count == 1
     assert not _lamp_row(paper)["met"]
     assert all(r["met"] for r in rows), [(r["lighting"], r["decoded_by"]) for r in rows]
