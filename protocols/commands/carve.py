@@ -254,20 +254,22 @@ def run(args: argparse.Namespace) -> int:
         report["conditions"] = {"name": result.conditions.name, "requirement": result.conditions.decoders.describe(),
                                 "views_read": n_read, "views": len(room_rows), "met": n_read == len(room_rows)}
         report["views"] = room_rows
-        report["meets_target"] = bool(result.meets_target and n_read == len(room_rows))
+        # met means confirmed on path renders, whatever the prediction said
+        report["meets_target"] = bool(n_read == len(room_rows))
     atomic_write_json(out / "report.json", report)
 
     met = result.meets_target and any(read.values())
     if room_rows is not None:
-        met = met and n_read == len(room_rows)
+        met = n_read == len(room_rows)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
         if where:
             print(where)
         readers = ", ".join(n for n, ok_ in read.items() if ok_) or "none"
+        verdict = result.meets_target if room_rows is None else n_read == len(room_rows)
         print(f"carved a {result.symbol.version}-{result.symbol.ecc} code ({result.depth.method} depths, "
-              f"target {result.target.name} {'met' if result.meets_target else 'NOT met'}): "
+              f"target {result.target.name} {'met' if verdict else 'NOT met'}): "
               f"mean depth {result.mean_depth_mm:.2f} mm (code area {result.mean_depth_code_mm:.2f} mm), "
               f"max {result.max_depth_mm:.2f} mm, {result.flipped_modules} modules flipped")
         print(f"SC simulated {result.sc_simulated:.3f}, path {sc_path:.3f}; read by: {readers}")
@@ -291,8 +293,8 @@ def run(args: argparse.Namespace) -> int:
             f"{result.conditions.name} do not read on path renders ({'; '.join(failing[:6])}"
             f"{' ...' if len(failing) > 6 else ''}); what helps: larger modules (--module-size), a lower version "
             "or level, a flatter or thicker region, fewer or lower lamps in --conditions\n")
-    elif not result.meets_target:
+    elif room_rows is None and not result.meets_target:
         sys.stderr.write("shadowqr carve: the target was not met: " + "; ".join(result.advice()) + "\n")
-    elif not any(read.values()):
+    elif room_rows is None and not any(read.values()):
         sys.stderr.write("shadowqr carve: no decoder read the path render\n")
     return 0 if met else 1
