@@ -225,13 +225,13 @@ def tilt_check(
 
 #: Samples per pixel of the sky-only path render of each view in :func:`conditions_check`,
 #: and of each lamp-only one (a lamp adds a third of the sky or less, so its noise is smaller).
-CONDITIONS_SKY_SPP = 48
-CONDITIONS_LAMP_SPP = 24
+CONDITIONS_SKY_SPP = 32
+CONDITIONS_LAMP_SPP = 16
 #: Gaussian blur (camera pixels) applied to the path renders of :func:`conditions_check`
 #: before the camera model, to even out Monte Carlo noise (not a camera's blur).
 CONDITIONS_DENOISE_PX = 0.5
 #: Carves again, at most, with the modules that path renders misread given more margin.
-PATH_ROUNDS = 2
+PATH_ROUNDS = 1
 #: Side (px) of one view's tile on the contact sheet.
 SHEET_TILE_PX = 240
 
@@ -291,7 +291,14 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
         threshold or near it (:func:`carve.room.misread_modules`): where deeper pockets help.
     """
     from carve.carving import view_camera
-    from carve.room import case_index, conditions_illumination, misread_modules, module_values, read_case
+    from carve.room import (
+        case_index,
+        conditions_illumination,
+        misread_modules,
+        module_centres,
+        module_values,
+        read_case,
+    )
     from sim.conditions import exposed_irradiance, photograph
 
     panel = result.conditions
@@ -299,8 +306,7 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
         raise ValueError("conditions_check needs a carve made under viewing conditions (the room target)")
     illumination = conditions_illumination(result.placement, panel)
     px = int(round(panel.max_px_per_module))
-    s = result.surface.samples
-    centre = np.asarray(result.surface.points)[:, :, s // 2, s // 2, :]
+    centre = module_centres(result.surface, result.depths)
     black = np.asarray(result.matrix, dtype=bool)
     rows, photos = [], []
     misread = np.zeros(black.shape, dtype=bool)

@@ -21,6 +21,8 @@ PAYLOAD = "shadowqr"
 #: Small and quick: Version 1, 3 x 3 samples a module, 32 ray directions.
 FAST = dict(version=1, n_rays=32, material="lambertian-0.87")
 SAMPLES = 3
+#: Re-carves after the path check (the CLI does one; two let the small code settle).
+PATH_ROUNDS = 2
 LAMP_60 = Lighting("lamp-60", lamps=(Lamp(60.0, 0.0, 1.0 / 3.0),))
 #: The sky and one lamp at 60 degrees along the image right, a camera at 8 px a module.
 PANEL = Conditions(
@@ -68,7 +70,7 @@ def test_room_carve_reads_under_a_60_degree_lamp_where_paper_does_not(shape):
         return carve(mesh, PAYLOAD, placement, target="room", conditions=PANEL, extra_margins=extra,
                      initial_depths=start, **FAST)
 
-    room, rows, photos = confirm_on_path(first, recarve, PAYLOAD)
+    room, rows, photos = confirm_on_path(first, recarve, PAYLOAD, rounds=PATH_ROUNDS)
     assert room.mesh.is_watertight and room.mesh.body_count == 1
     assert not _lamp_row(paper)["met"]
     assert all(r["met"] for r in rows), [(r["lighting"], r["decoded_by"]) for r in rows]
@@ -104,3 +106,24 @@ def test_conditions_only_with_the_room_target(tmp_path, capsys):
                  "--conditions", "room"])
     assert code == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_worst_check_holds_only_where_every_check_holds():
+    from carve.targets import evaluate_target, worst_check
+
+    rng = np.random.default_rng(0)
+    matrix = rng.random((5, 5)) < 0.5
+    func = np.zeros((5, 5), bool)
+    gray = np.where(matrix[:, :, None, None], 0.2, 0.85) * np.ones((5, 5, 3, 3))
+    lit = gray.copy()
+    row, col = np.argwhere(matrix)[0]
+    lit[row, col] = 0.7  # one black module washed out under a lamp
+    checks = [evaluate_target(g, matrix, func, "room") for g in (gray, lit)]
+    worst = worst_check(checks)
+    assert checks[0].meets and not checks[1].meets and not worst.meets
+    assert not worst.module_ok[row, col] and worst.module_means[row, col] == checks[1].module_means[row, col]
+    assert worst.sc == min(c.sc for c in checks)
+    # a margin asked for below the goal tightens the rule
+    offset = np.zeros((5, 5))
+    offset[matrix] = 1.0
+    assert not evaluate_target(gray, matrix, func, "room", goal_offset=offset).meets
