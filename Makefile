@@ -15,8 +15,9 @@ $(STAMP): pyproject.toml requirements.lock scripts/setup.sh
 	bash scripts/setup.sh $(PY) $(VENV)
 	touch $(STAMP)
 
+# exit 1 is a finished demo whose target was not met (written, and said so): not a make error
 demo: $(STAMP)
-	$(BIN)/shadowqr demo --out demo_out
+	$(BIN)/shadowqr demo --out demo_out || [ $$? -eq 1 ]
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
