@@ -2,7 +2,8 @@
 
 ``python -m bench`` runs each ``bench/bench_*.py`` in name order by calling its
 ``run()`` with no arguments (fast defaults); ``python -m bench rays decoders`` runs
-only the named ones (``bench_`` prefix optional). A module that fails is reported
+only the named ones (``bench_`` prefix optional); options after one name go to that
+module's own command line (``python -m bench carve --profile``). A module that fails is reported
 and the others still run; the exit code is 1 if any failed.
 """
 
@@ -28,7 +29,22 @@ def bench_modules() -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench", description="Run the shadowqr benchmarks.")
     parser.add_argument("names", nargs="*", help="modules to run (default: all), e.g. rays decoders")
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        # options go to one module's own command line: python -m bench carve --profile
+        if len(args.names) != 1:
+            parser.error(f"options {' '.join(extra)} need exactly one benchmark name")
+        import runpy
+
+        name = args.names[0] if args.names[0].startswith(PREFIX) else PREFIX + args.names[0]
+        if name not in bench_modules():
+            parser.error(f"no benchmark {args.names[0]!r}; have {', '.join(bench_modules())}")
+        sys.argv = [f"bench.{name}", *extra]
+        try:
+            runpy.run_module(f"bench.{name}", run_name="__main__")
+        except SystemExit as done:
+            return int(done.code or 0)
+        return 0
     available = bench_modules()
     wanted = [n if n.startswith(PREFIX) else PREFIX + n for n in args.names] or available
     unknown = [n for n in wanted if n not in available]

@@ -32,21 +32,31 @@ modules printed in ink on the uncarved bunny, seen by the same camera
 relief off the best plane (:class:`carve.surface.PlaneDeviation`); what the printed control
 does not decode fails on the geometry, whatever the pockets. ``--full`` also carves the same
 code with the same material on a flat plate (``FLAT_PLATE_MM``), seen likewise.
+
+Cost (:mod:`bench.cost`): every optimized carve also prints its wall and CPU time, the
+Embree rays it cast, the time raw Embree needs for those rays (measured in the same run)
+and the ratio. ``--cli`` runs the command line's bunny case (:data:`CLI_ARGS`: region
+search, carve, path render, decode, files), ``--profile`` the same under cProfile with the
+functions where the time goes; ``--scaling`` carves Version 2, 4, 7 and 10 on a flat plate
+(:data:`SCALING_VERSIONS`) and prints the cost against the number of modules.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import time
 from pathlib import Path
 
 import numpy as np
 
+from bench.cost import cost_line, measure, profile, raw_embree_seconds
 from carve.carving import carve
 from carve.mesh import load_mesh
 from carve.placement import placement_for
 
-__all__ = ["BUNNY", "BUNNY_LENGTH_MM", "bunny", "bunny_placement", "run"]
+__all__ = ["BUNNY", "BUNNY_LENGTH_MM", "CLI_ARGS", "SCALING_VERSIONS", "bunny", "bunny_placement", "cli_case", "run",
+           "scaling"]
 
 BUNNY = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "bunny.off"
 BUNNY_LENGTH_MM = 150.0
@@ -68,6 +78,15 @@ REGIONS = ("centre", "flattest")
 NOISE_SIGMA = 0.01
 PAPER = {"uniform": 8.16, "uniform+modules": 5.44, "optimized": 1.86}
 PAPER_MATERIAL = "pla-white-measured"
+#: --cli / --profile: the command line's bunny case (its scale makes the bunny 150 mm long);
+#: ``--material lambertian-0.87`` is added for that material.
+CLI_ARGS = ("carve", str(BUNNY), "--scale", "961.5", "--data", PAYLOAD, "--target", "paper",
+            "--qr-version", str(VERSION), "--json")
+#: --scaling: versions carved on a flat plate (pla-white-measured, paper target), their margin
+#: around the quiet zone (modules) and the plate's thickness (mm).
+SCALING_VERSIONS = (2, 4, 7, 10)
+SCALING_MARGIN_MODULES = 4
+SCALING_THICKNESS_MM = 10.0
 #: --full: the flat control, a plate (width, height, thickness in mm) with the code in its middle.
 FLAT_PLATE_MM = (60.0, 60.0, 10.0)
 
@@ -184,9 +203,9 @@ def run(full: bool = False, regions: tuple[str, ...] | None = None) -> list[dict
                           mean_depth_mm=res.mean_depth_mm, mean_depth_code_mm=res.mean_depth_code_mm,
                           seconds=time.perf_counter() - t, sc=res.sc_simulated, readers=None, sc_path=None,
                           rms=None))
-            t = time.perf_counter()
-            res = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC)
-            carve_s = time.perf_counter() - t
+            res, cost = measure(lambda: carve(mesh, PAYLOAD, placement, material=material, target=target,
+                                              version=VERSION, ecc=ECC))
+            carve_s = cost.wall_s
             render_s, sc_path, rms, readers = _final_check(res)
             emit(dict(region=region, material=material, target=target, carve="optimized", meets=res.meets_target,
                       mean_depth_mm=res.mean_depth_mm, mean_depth_code_mm=res.mean_depth_code_mm,
@@ -196,6 +215,8 @@ def run(full: bool = False, regions: tuple[str, ...] | None = None) -> list[dict
             if full and material == "lambertian-0.87":
                 print("  robustness of the optimized carve (path renders, converged bounces):", flush=True)
                 _robustness(mesh, res)
+            print("  " + cost_line("optimized carve (no render)", cost, raw_embree_seconds(res.mesh, res.surface, cost)),
+                  flush=True)
     if full:
         material, target = MATERIALS_FULL[-1]
         plate_mesh, plate = _flat_control(material, target)
@@ -206,10 +227,74 @@ def run(full: bool = False, regions: tuple[str, ...] | None = None) -> list[dict
     return rows
 
 
+def cli_case(material: str = PAPER_MATERIAL, with_profile: bool = False) -> dict:
+    """``shadowqr carve`` on the bunny (:data:`CLI_ARGS`) in this process: its cost line
+    (everything included) and, ``with_profile``, where the time went. Returns the report."""
+    import contextlib
+    import json
+    import tempfile
+
+    from carve.placement import read_placement
+    from carve.surface import project_grid
+    from protocols.cli import main
+
+    with tempfile.TemporaryDirectory() as tmp:
+        argv = [*CLI_ARGS, "--out", str(Path(tmp) / "out")]
+        if material != PAPER_MATERIAL:
+            argv += ["--material", material]
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            code, cost = (profile if with_profile else measure)(lambda: main(argv))
+        report = json.loads(buf.getvalue())
+        carved = load_mesh(Path(tmp) / "out" / "carved.stl")
+        placement = read_placement(Path(tmp) / "out" / "placement.json")
+        uncarved = load_mesh(BUNNY)
+        uncarved.apply_scale(float(CLI_ARGS[CLI_ARGS.index("--scale") + 1]))
+        raw = raw_embree_seconds(carved, project_grid(uncarved, placement, report["modules"]), cost)
+    stages = ", ".join(f"{k} {v:.1f}" for k, v in report["timings_s"].items() if k != "total")
+    read = sum(report["decoded_by"].values())
+    print(cost_line(f"cli bunny {material}", cost, raw,
+                    f"  exit {code}, {report['iterations']} iterations, mean {report['mean_depth_mm']:.2f} mm, "
+                    f"read by {read} decoders\n    stages (s): {stages}"), flush=True)
+    return report
+
+
+def scaling(versions=SCALING_VERSIONS) -> list[dict]:
+    """Carve each version on a flat plate and print its cost against its number of modules."""
+    from carve.pockets import pocketed_plate
+
+    rows = []
+    for version in versions:
+        n = 4 * version + 17
+        side = (n + 2 * 4 + 2 * SCALING_MARGIN_MODULES) * MODULE_MM
+        plate = pocketed_plate(side, side, SCALING_THICKNESS_MM)
+        placement = placement_for(plate, (side / 2.0, side / 2.0, SCALING_THICKNESS_MM), module_size=MODULE_MM)
+        res, cost = measure(lambda: carve(plate, "shadowqr", placement, material=PAPER_MATERIAL, target="paper",
+                                          version=version, ecc=ECC))
+        raw = raw_embree_seconds(res.mesh, res.surface, cost)
+        rows.append(dict(version=version, modules=n * n, cost=cost, raw=raw, meets=res.meets_target))
+        base = rows[0]
+        per = (cost.wall_s / (n * n)) / (base["cost"].wall_s / base["modules"])
+        print(cost_line(f"plate V{version} ({n}x{n})", cost, raw,
+                        f"  met {res.meets_target}, {len(res.depth.iterations)} iterations, "
+                        f"wall a module x{per:.2f} of V{versions[0]}'s"), flush=True)
+    return rows
+
+
 if __name__ == "__main__":  # pragma: no cover
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--full", action="store_true", help="also the ideal matte material (minutes)")
     parser.add_argument("--region", choices=(*REGIONS, "both"), default=None,
                         help="where the code goes (default: centre; with --full both)")
+    parser.add_argument("--cli", action="store_true", help="only the command line's bunny case, its cost")
+    parser.add_argument("--profile", action="store_true", help="the command line's bunny case under cProfile")
+    parser.add_argument("--material", default=PAPER_MATERIAL, help="material of --cli / --profile")
+    parser.add_argument("--scaling", action="store_true", help="only the cost of V2, V4, V7, V10 on a flat plate")
     args = parser.parse_args()
+    if args.cli or args.profile or args.scaling:
+        if args.cli or args.profile:
+            cli_case(args.material, with_profile=args.profile)
+        if args.scaling:
+            scaling()
+        raise SystemExit(0)
     run(full=args.full, regions={None: None, "both": REGIONS}.get(args.region, (args.region,)))

@@ -37,6 +37,8 @@ __all__ = [
     "ray_offset",
     "engine_for",
     "default_threads",
+    "RayTally",
+    "ray_tally",
 ]
 
 #: Offset of a ray origin off its surface, in float32 spacings (ulps) at the coordinates.
@@ -55,6 +57,40 @@ def default_threads() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+class RayTally:
+    """Running count of the rays every :class:`RayEngine` of this process has traced.
+
+    Counted where rays reach Embree (:meth:`RayEngine.occluded_block`,
+    :meth:`RayEngine.intersect_block`), so every query of the library is in it, whatever
+    called it; Mitsuba's rays are not. Read it before and after a piece of work
+    (:meth:`snapshot`) to know what that work cast: ``bench carve`` compares the wall
+    time of a carve with what raw Embree needs for the same number of rays.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.occluded = 0
+        self.intersect = 0
+
+    def add(self, query: str, n: int) -> None:
+        with self._lock:
+            setattr(self, query, getattr(self, query) + int(n))
+
+    def snapshot(self) -> dict[str, int]:
+        """``{'occluded': rays, 'intersect': rays}`` so far."""
+        with self._lock:
+            return {"occluded": self.occluded, "intersect": self.intersect}
+
+
+#: The process-wide tally (:class:`RayTally`).
+_TALLY = RayTally()
+
+
+def ray_tally() -> RayTally:
+    """The process-wide :class:`RayTally`."""
+    return _TALLY
 
 
 _POOL: ThreadPoolExecutor | None = None
@@ -247,6 +283,7 @@ class RayEngine:
         """
         if len(origins32) == 0:
             return np.zeros(0, dtype=bool)
+        _TALLY.add("occluded", len(origins32))
         # OCCLUDED returns a geometry id per ray: 0 (our only geometry) for a hit, -1 for a miss
         geom = self.scene.run(origins32, directions32, dists=tmax32, query="OCCLUDED")
         return np.asarray(geom) >= 0
@@ -258,6 +295,7 @@ class RayEngine:
         """
         if len(origins32) == 0:
             return np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.float32)
+        _TALLY.add("intersect", len(origins32))
         out = self.scene.run(origins32, directions32, dists=tmax32, output=1)
         return out["primID"], out["tfar"]
 
