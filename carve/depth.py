@@ -51,6 +51,8 @@ from sim.rays import engine_for
 
 __all__ = [
     "DEFAULT_N_RAYS",
+    "REUSE_UNCARVED",
+    "uncarved_irradiance",
     "BOUNCE_N_RAYS",
     "LAMP_RAY_SHARE",
     "default_rays",
@@ -90,6 +92,12 @@ __all__ = [
 #: Ray directions per sample point in the loop (one fixed stratified set), for a material
 #: without inter-reflection (ambient occlusion).
 DEFAULT_N_RAYS = 64
+#: :func:`optimize_depths` traces the samples of uncarved modules in its first iteration
+#: only (:func:`uncarved_irradiance`), for ambient occlusion: on the bench's bunny
+#: (pla-white-measured, paper, flattest region) the depths come out identical and the loop
+#: casts half the rays (14.2 M against 29.1 M). With bounced light the depths moved by up
+#: to 2 mm (the optimizer follows small changes of the white level), so it is off there.
+REUSE_UNCARVED = True
 #: The same for a material with bounced light, whose estimates are noisier: on the bench's
 #: bunny (lambertian-0.87) 64 rays left the predicted SC 0.014 below the path render's on
 #: one region; 96 agree within 0.003 on both regions, and the depths come out shallower
@@ -134,6 +142,21 @@ LAYER_EPS_MM = 1e-6
 #: path render is blurred 1 px at 8 px a module. SC is predicted after it, as the render's
 #: is measured; without it the predicted SC ran 0.02 above the render's on the bunny.
 CAMERA_BLUR_MODULES = 0.125
+
+
+def uncarved_irradiance(irradiance, carved) -> np.ndarray:
+    """``irradiance`` (n, n, s, s) at the samples of uncarved modules, nan at carved ones.
+
+    The samples of a module left uncarved lie on the original surface, and their rays
+    leave it above its tangent plane: a pocket, all below the surface, changes whether
+    such a ray is blocked only where it dips into an opening and out again, a grazing
+    few. So their ambient occlusion does not change with the depths, and
+    :func:`optimize_depths` traces them once (:data:`REUSE_UNCARVED`). Not so with
+    bounced light, which pockets also send up onto the surface around them.
+    """
+    E = np.array(irradiance, dtype=np.float64)
+    E[np.asarray(carved, dtype=bool)] = np.nan
+    return E
 
 
 def default_rays(material: Material) -> int:
@@ -433,6 +456,7 @@ def simulate_gray(
     *,
     n_rays: int = DEFAULT_N_RAYS,
     seed: int = DEFAULT_SEED,
+    known_irradiance: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Predicted gray at the symbol's samples on a carved mesh, looking along ``d``.
 
@@ -448,6 +472,9 @@ def simulate_gray(
     material : Material
     n_rays : int >= 1
     seed : int >= 0
+    known_irradiance : (n, n, s, s) float, optional
+        Irradiance already known at some samples (nan where not): those are taken as
+        given and not traced (:func:`optimize_depths` passes its uncarved modules').
 
     Returns
     -------
@@ -457,7 +484,16 @@ def simulate_gray(
     """
     n, s = surface.modules, surface.samples
     points, normals = _hit_samples(carved, surface)
-    E = _resolved_irradiance(carved, points, normals, material, n_rays=n_rays, seed=seed)
+    if known_irradiance is None:
+        E = _resolved_irradiance(carved, points, normals, material, n_rays=n_rays, seed=seed)
+    else:
+        # every sample's rays are its own (a fixed direction set turned into its frame), so
+        # tracing a subset gives those samples the values a full pass would
+        E = np.array(known_irradiance, dtype=np.float64).reshape(-1)
+        if E.shape != (len(points),):
+            raise InputError(f"known_irradiance must be ({n}, {n}, {s}, {s}), got {np.shape(known_irradiance)}")
+        todo = np.flatnonzero(~np.isfinite(E))
+        E[todo] = _resolved_irradiance(carved, points[todo], normals[todo], material, n_rays=n_rays, seed=seed)
     gray = np.clip(material.gray(E), 0.0, 1.0)
     return gray.reshape(n, n, s, s), E.reshape(n, n, s, s)
 
@@ -490,6 +526,7 @@ def evaluate_depths(
     camera_blur_modules: float = CAMERA_BLUR_MODULES,
     illumination: Illumination | None = None,
     goal_offset: np.ndarray | None = None,
+    known_irradiance: np.ndarray | None = None,
 ) -> DepthState:
     """Carve ``depths`` into ``mesh``, simulate the samples and judge them against ``target``.
 
@@ -512,6 +549,9 @@ def evaluate_depths(
         blur) and keep the worst (:func:`carve.targets.worst_check`); None: the sky alone.
     goal_offset : (n, n) float, optional
         Extra margin below the target's goal per black module (target units).
+    known_irradiance : (n, n, s, s) float, optional
+        Sky irradiance known at some samples (nan elsewhere), not traced again
+        (:func:`simulate_gray`); used without ``illumination`` only.
 
     Returns
     -------
@@ -523,7 +563,7 @@ def evaluate_depths(
     depths = np.asarray(depths, dtype=np.float64)
     carved = surface_pockets(mesh, surface.placement, depths, corner_depths=corner_depths)
     if illumination is None:
-        gray, E = simulate_gray(carved, surface, material, n_rays=n_rays, seed=seed)
+        gray, E = simulate_gray(carved, surface, material, n_rays=n_rays, seed=seed, known_irradiance=known_irradiance)
         check = evaluate_target(
             gray, matrix, function_mask, target, sc_blur_samples=float(camera_blur_modules) * surface.samples,
             goal_offset=goal_offset,
@@ -655,6 +695,7 @@ def optimize_depths(
     progress: Callable[[DepthIteration], None] | None = None,
     illumination: Illumination | None = None,
     goal_offset: np.ndarray | None = None,
+    reuse_uncarved: bool | None = None,
 ) -> DepthResult:
     """The shallowest per-module depths that make the carved code meet ``target``.
 
@@ -685,6 +726,10 @@ def optimize_depths(
         Called with each :class:`DepthIteration`.
     illumination, goal_offset
         As :func:`evaluate_depths`: the target holds under the worst lighting.
+    reuse_uncarved : bool, optional
+        Trace the samples of uncarved modules once, in the first iteration, and reuse
+        their irradiance after (default :data:`REUSE_UNCARVED`); for ambient occlusion
+        (``material.bounces == 0``) under the sky alone only.
 
     Returns
     -------
@@ -737,14 +782,19 @@ def optimize_depths(
     history: list[DepthIteration] = []
     converged = False
 
+    known = None
+    reuse = (REUSE_UNCARVED if reuse_uncarved is None else bool(reuse_uncarved)) and material.bounces == 0
+
     def eval_state(d):
         return evaluate_depths(
             mesh, surface, d, black, func, material, t, corner_depths=corner_depths, n_rays=n_rays, seed=seed,
-            illumination=illumination, goal_offset=goal_offset,
+            illumination=illumination, goal_offset=goal_offset, known_irradiance=known,
         )
 
     for index in range(max_iterations):
         state = eval_state(depth)
+        if known is None and reuse and illumination is None:
+            known = uncarved_irradiance(state.irradiance, black)
         it = _iteration(index, state, black)
         history.append(it)
         if progress is not None:

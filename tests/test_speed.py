@@ -1,0 +1,102 @@
+"""Shortcuts of the carve loop against the full computation: same depths, same decodes.
+
+Every shortcut that saves rays (issue 13) is checked here on small cases, a Version-1
+code on a flat plate and on a spherical cap: the depths stay within ``DEPTH_RTOL`` of the
+full computation's and the same decoders read the path render.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import carve.depth as depth_module
+from carve.carving import carve
+from carve.decoders import decode_all
+from carve.placement import placement_for
+from carve.pockets import pocketed_plate
+from protocols.report import final_render
+from sim import ambient_occlusion
+from sim.path import mitsuba_available
+from sim.rays import engine_for, ray_tally
+
+PAYLOAD = "shadowqr"
+#: Small and quick: Version 1, 3 x 3 samples a module, 32 ray directions, 32 spp renders.
+FAST = dict(version=1, n_rays=32)
+SAMPLES = 3
+SPP = 32
+PX = 8
+#: The issue's tolerance: depths of a shortcut within 3% of the full computation's.
+DEPTH_RTOL = 0.03
+#: Reusing the uncarved modules' samples saves at least this share of the carve's occlusion rays
+#: (a V1 code is 40-50% black; module optimization casts rays of its own).
+MIN_RAYS_SAVED = 0.2
+
+
+def _plate():
+    return pocketed_plate(40.0, 40.0, 8.0)
+
+
+def _cap():
+    return trimesh.creation.icosphere(subdivisions=5, radius=35.0)
+
+
+def _carve(mesh, reuse: bool, monkeypatch):
+    monkeypatch.setattr(depth_module, "REUSE_UNCARVED", reuse)
+    placement = placement_for(mesh, (float(mesh.centroid[0]), float(mesh.centroid[1]), float(mesh.bounds[1, 2])),
+                              samples=SAMPLES)
+    before = ray_tally().snapshot()["occluded"]
+    result = carve(mesh, PAYLOAD, placement, material="pla-white-measured", target="paper", **FAST)
+    return result, ray_tally().snapshot()["occluded"] - before
+
+
+def _readers(result) -> set[str]:
+    image, _sc, _rms = final_render(result, px_per_module=PX, spp=SPP, seed=0)
+    return {name for name, r in decode_all(image.to_uint8()).items() if r.text == PAYLOAD}
+
+
+@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (scalar_rgb) is not installed")
+@pytest.mark.parametrize("make", [_plate, _cap], ids=["plate", "cap"])
+def test_reusing_uncarved_samples_keeps_depths_and_decodes(make, monkeypatch):
+    mesh = make()
+    full, full_rays = _carve(mesh, False, monkeypatch)
+    fast, fast_rays = _carve(mesh, True, monkeypatch)
+    assert fast.meets_target == full.meets_target
+    assert np.array_equal(fast.carved, full.carved)
+    carved = full.carved
+    assert np.allclose(fast.depths[carved], full.depths[carved], rtol=DEPTH_RTOL, atol=0.0)
+    assert fast_rays <= (1.0 - MIN_RAYS_SAVED) * full_rays
+    readers = _readers(full)
+    assert readers, "no decoder read the full computation's path render"
+    assert _readers(fast) == readers
+
+
+def test_bounced_light_is_traced_in_full_every_iteration(monkeypatch):
+    # the pockets send light up onto the white modules: no reuse with bounces
+    monkeypatch.setattr(depth_module, "REUSE_UNCARVED", True)
+    plate = _plate()
+    placement = placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES)
+    seen = []
+    original = depth_module.evaluate_depths
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("known_irradiance"))
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(depth_module, "evaluate_depths", spy)
+    carve(plate, PAYLOAD, placement, material="lambertian-0.87", target="paper", max_iterations=2, **FAST)
+    assert seen and all(k is None for k in seen)
+
+
+def test_ray_tally_counts_what_the_engine_traces():
+    plate = _plate()
+    engine = engine_for(plate)
+    points = np.array([[20.0, 20.0, 8.0], [10.0, 10.0, 8.0]])
+    normals = np.array([[0.0, 0.0, 1.0]] * 2)
+    before = ray_tally().snapshot()
+    ambient_occlusion(plate, points, normals, n_rays=16)
+    engine.first_hit(points + (0, 0, 5.0), np.array([[0.0, 0.0, -1.0]] * 2))
+    after = ray_tally().snapshot()
+    assert after["occluded"] - before["occluded"] == 2 * 16
+    assert after["intersect"] - before["intersect"] == 2
