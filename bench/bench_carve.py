@@ -244,7 +244,7 @@ def cli_case(material: str = PAPER_MATERIAL, with_profile: bool = False) -> dict
             argv += ["--material", material]
         buf = io.StringIO()
         with contextlib.redirect_stdout(buf):
-            code, cost = (profile if with_profile else measure)(lambda: main(argv))
+            code, cost, *text = (profile if with_profile else measure)(lambda: main(argv))
         report = json.loads(buf.getvalue())
         carved = load_mesh(Path(tmp) / "out" / "carved.stl")
         placement = read_placement(Path(tmp) / "out" / "placement.json")
@@ -256,6 +256,8 @@ def cli_case(material: str = PAPER_MATERIAL, with_profile: bool = False) -> dict
     print(cost_line(f"cli bunny {material}", cost, raw,
                     f"  exit {code}, {report['iterations']} iterations, mean {report['mean_depth_mm']:.2f} mm, "
                     f"read by {read} decoders\n    stages (s): {stages}"), flush=True)
+    if text:
+        print(text[0], flush=True)
     return report
 
 

@@ -61,17 +61,19 @@ def measure(func):
 
 
 def profile(func, top: int = PROFILE_TOP):
-    """:func:`measure` under cProfile; prints the ``top`` functions by cumulative and own time."""
+    """:func:`measure` under cProfile: ``(func(), Cost, text)``, ``text`` the ``top``
+    functions by cumulative and by own time (printed by the caller: ``func`` may own stdout)."""
     prof = cProfile.Profile()
     out, cost = measure(lambda: prof.runcall(func))
+    text = []
     for key in ("cumulative", "tottime"):
         buf = io.StringIO()
         pstats.Stats(prof, stream=buf).strip_dirs().sort_stats(key).print_stats(top)
         lines = buf.getvalue().splitlines()
         start = next((i for i, ln in enumerate(lines) if ln.lstrip().startswith("ncalls")), 0)
-        print(f"  top {top} by {key} time:")
-        print("\n".join("    " + ln for ln in lines[start:] if ln.strip()))
-    return out, cost
+        text.append(f"  top {top} by {key} time:")
+        text.extend("    " + ln for ln in lines[start:] if ln.strip())
+    return out, cost, "\n".join(text)
 
 
 def raw_embree_seconds(mesh, surface, cost: Cost) -> float:
