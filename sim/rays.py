@@ -259,8 +259,8 @@ class RayEngine:
         d = np.asarray(directions, dtype=np.float64)
         if d.shape != (n, 3):
             raise InputError(f"directions must have shape ({n}, 3) like origins, got {d.shape}")
-        length = np.linalg.norm(d, axis=1)
-        if not np.all(np.isfinite(length)) or np.any(length < 1e-12):
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        if not (np.isfinite(length).all() and (length >= 1e-12).all()):
             raise InputError("directions must be finite, non-zero vectors")
         return np.ascontiguousarray(d / length[:, None], dtype=np.float32)
 
@@ -353,10 +353,10 @@ class RayEngine:
             tri, far = np.zeros(0, dtype=np.int64), np.zeros(0)
         hit = tri >= 0
         distance = np.where(hit, far, np.inf)
-        points = np.full((n, 3), np.nan)
-        points[hit] = o64[hit] + far[hit, None] * d[hit].astype(np.float64)
-        normals = np.full((n, 3), np.nan)
-        normals[hit] = self.face_normals[tri[hit]]
+        # whole-array arithmetic (nan where missed), no fancy-indexed copies: the same values
+        points = o64 + np.where(hit, far, np.nan)[:, None] * d
+        normals = self.face_normals[np.where(hit, tri, 0)] if self.n_faces else np.full((n, 3), np.nan)
+        normals[~hit] = np.nan
         return RayHits(triangle=tri, distance=distance, points=points, normals=normals)
 
 
