@@ -83,10 +83,11 @@ PAPER_MATERIAL = "pla-white-measured"
 CLI_ARGS = ("carve", str(BUNNY), "--scale", "961.5", "--data", PAYLOAD, "--target", "paper",
             "--qr-version", str(VERSION), "--json")
 #: --scaling: versions carved on a flat plate (pla-white-measured, paper target), their margin
-#: around the quiet zone (modules) and the plate's thickness (mm).
+#: around the quiet zone (modules) and the plate's thickness (mm; at 10 mm the flat curve of
+#: pla-white-measured wants deeper finder pockets than the plate allows).
 SCALING_VERSIONS = (2, 4, 7, 10)
 SCALING_MARGIN_MODULES = 4
-SCALING_THICKNESS_MM = 10.0
+SCALING_THICKNESS_MM = 30.0
 #: --full: the flat control, a plate (width, height, thickness in mm) with the code in its middle.
 FLAT_PLATE_MM = (60.0, 60.0, 10.0)
 
