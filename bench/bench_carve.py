@@ -293,11 +293,20 @@ if __name__ == "__main__":  # pragma: no cover
     parser.add_argument("--profile", action="store_true", help="the command line's bunny case under cProfile")
     parser.add_argument("--material", default=PAPER_MATERIAL, help="material of --cli / --profile")
     parser.add_argument("--scaling", action="store_true", help="only the cost of V2, V4, V7, V10 on a flat plate")
+    parser.add_argument("--compare", action="store_true",
+                        help="with --cli / --scaling: each case also without the loop's reuse of uncarved "
+                             "samples (carve.depth.REUSE_UNCARVED), interleaved, as the baseline")
     args = parser.parse_args()
     if args.cli or args.profile or args.scaling:
-        if args.cli or args.profile:
-            cli_case(args.material, with_profile=args.profile)
-        if args.scaling:
-            scaling()
+        import carve.depth as depth_module
+
+        for reuse in ((False, True) if args.compare else (depth_module.REUSE_UNCARVED,)):
+            depth_module.REUSE_UNCARVED = reuse
+            if args.compare:
+                print(f"-- carve.depth.REUSE_UNCARVED = {reuse}", flush=True)
+            if args.cli or args.profile:
+                cli_case(args.material, with_profile=args.profile)
+            if args.scaling:
+                scaling()
         raise SystemExit(0)
     run(full=args.full, regions={None: None, "both": REGIONS}.get(args.region, (args.region,)))
