@@ -295,7 +295,7 @@ if __name__ == "__main__":  # pragma: no cover
     parser.add_argument("--scaling", action="store_true", help="only the cost of V2, V4, V7, V10 on a flat plate")
     parser.add_argument("--compare", action="store_true",
                         help="with --cli / --scaling: each case also without the loop's reuse of uncarved "
-                             "samples (carve.depth.REUSE_UNCARVED), interleaved, as the baseline")
+                             "samples (carve.depth.REUSE_UNCARVED), first, as the baseline of the same run")
     args = parser.parse_args()
     if args.cli or args.profile or args.scaling:
         import carve.depth as depth_module

@@ -49,15 +49,17 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.interpolate import PchipInterpolator
 
 from sim.color import srgb_decode_unbounded, srgb_encode_unbounded
 from sim.errors import InputError, ProfileError
 from sim.validation import check_finite, validate_method
+
+if TYPE_CHECKING:
+    from scipy.interpolate import PchipInterpolator
 
 __all__ = [
     "ResponseCurve",
@@ -395,6 +397,9 @@ class SplineCurve:
             )
         object.__setattr__(self, "knots_irradiance", tuple(float(v) for v in e))
         object.__setattr__(self, "knots_gray", tuple(float(v) for v in g))
+        # imported here: scipy.interpolate costs most of a second, and only spline curves need it
+        from scipy.interpolate import PchipInterpolator
+
         pchip = PchipInterpolator(e, g, extrapolate=False)
         derivative = pchip.derivative()
         secants = np.diff(g) / np.diff(e)
