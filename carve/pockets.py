@@ -276,59 +276,42 @@ def _pinches(depths: np.ndarray) -> list[tuple[int, int, float]]:
     return out
 
 
-#: Prism faces (8 vertices a prism: top 0-3, floor 4-7, in the order (i, j), (i, j+1),
-#: (i+1, j+1), (i+1, j)). Seen from the camera (looking along +z in grid units, x right,
-#: y up) the top is wound clockwise, so that its normal points to -z (out of the prism,
-#: towards the camera).
-_PRISM_FACES = np.array(
-    [
-        [0, 1, 2], [0, 2, 3],  # top (z = top, normal -z)
-        [4, 6, 5], [4, 7, 6],  # floor (normal +z)
-        [0, 4, 5], [0, 5, 1],  # row i side
-        [1, 5, 6], [1, 6, 2],  # column j + 1 side
-        [2, 6, 7], [2, 7, 3],  # row i + 1 side
-        [3, 7, 4], [3, 4, 0],  # column j side
-    ],
-    dtype=np.uint32,
-)
-
-
 def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float):
-    """Manifolds of the module prisms in grid units: x = column, y = -row (modules), z = depth (mm).
+    """Manifolds of the module prisms in grid units: x = column, y = -row (modules), z = depth (mm)."""
+    import manifold3d
 
-    Prisms whose row and column have the same parity never touch, nor do the corner
-    connectors: each such class is one manifold of disjoint prisms (one mesh, no
-    boolean), so that uniting the tools takes a handful of booleans, not one a module.
-    """
     rows, cols = np.nonzero(depths > 0)
-    # per prism: its square (k, 4, 2) in the order above and its floor (k, 4)
-    xy = np.stack([np.column_stack([cols, -rows]), np.column_stack([cols + 1, -rows]),
-                   np.column_stack([cols + 1, -rows - 1]), np.column_stack([cols, -rows - 1])], axis=1)
-    floor = np.stack([corners[rows, cols], corners[rows, cols + 1], corners[rows + 1, cols + 1],
-                      corners[rows + 1, cols]], axis=1) + depths[rows, cols][:, None]
-    klass = (rows % 2) * 2 + cols % 2
-    e = CONNECTOR_HALF_WIDTH_MODULES
-    pinches = _pinches(depths)
-    if pinches:
-        # grid corner (i, j): x = j, y = -i
-        i, j, depth = (np.array(a, dtype=np.float64) for a in zip(*pinches))
-        sq = np.array([[-e, e], [e, e], [e, -e], [-e, -e]])
-        xy = np.concatenate([xy, np.column_stack([j, -i])[:, None, :] + sq[None]])
-        pinch_floor = corners[i.astype(np.int64), j.astype(np.int64)] + depth + CONNECTOR_EXTRA_DEPTH_MM
-        floor = np.concatenate([floor, np.repeat(pinch_floor[:, None], 4, axis=1)])
-        klass = np.concatenate([klass, np.full(len(pinches), 4)])
-    xy = xy.astype(np.float64)
-    verts = np.concatenate([np.concatenate([xy, np.full(floor.shape + (1,), top)], axis=2),
-                            np.concatenate([xy, floor[:, :, None]], axis=2)], axis=1)  # (k, 8, 3)
+    # 8 vertices a prism: top 0-3, floor 4-7, in the order (i, j), (i, j+1), (i+1, j+1), (i+1, j)
+    # seen from the camera (looking along +z in these units, x right, y up) the top is wound
+    # clockwise, so that its normal points to -z (out of the prism, towards the camera)
+    faces = np.array(
+        [
+            [0, 1, 2], [0, 2, 3],  # top (z = top, normal -z)
+            [4, 6, 5], [4, 7, 6],  # floor (normal +z)
+            [0, 4, 5], [0, 5, 1],  # row i side
+            [1, 5, 6], [1, 6, 2],  # column j + 1 side
+            [2, 6, 7], [2, 7, 3],  # row i + 1 side
+            [3, 7, 4], [3, 4, 0],  # column j side
+        ],
+        dtype=np.uint32,
+    )
     tools = []
-    for k in np.unique(klass):
-        pick = np.flatnonzero(klass == k)
-        v = verts[pick].reshape(-1, 3)
-        f = (_PRISM_FACES[None] + (8 * np.arange(len(pick), dtype=np.uint32))[:, None, None]).reshape(-1, 3)
-        tool = manifold_or_none(v, f)
+    boxes = []
+    for r, c in zip(rows, cols):
+        xy = np.array([[c, -r], [c + 1, -r], [c + 1, -r - 1], [c, -r - 1]], dtype=np.float64)
+        floor = np.array([corners[r, c], corners[r, c + 1], corners[r + 1, c + 1], corners[r + 1, c]]) + depths[r, c]
+        boxes.append((xy, floor))
+    e = CONNECTOR_HALF_WIDTH_MODULES
+    for i, j, depth in _pinches(depths):
+        # grid corner (i, j): x = j, y = -i
+        xy = np.array([[j - e, -i + e], [j + e, -i + e], [j + e, -i - e], [j - e, -i - e]], dtype=np.float64)
+        boxes.append((xy, np.full(4, corners[i, j] + depth + CONNECTOR_EXTRA_DEPTH_MM)))
+    for xy, floor in boxes:
+        verts = np.vstack([np.column_stack([xy, np.full(4, top)]), np.column_stack([xy, floor])])
+        tool = manifold_or_none(verts, faces)
         if tool is None:
             # the winding convention above failed (a mirrored frame): flip it
-            tool = manifold_or_none(v, f[:, ::-1])
+            tool = manifold_or_none(verts, faces[:, ::-1])
         if tool is None:
             raise MeshError("a pocket prism is degenerate; check the placement's frame (u, v, d)")
         tools.append(tool)
