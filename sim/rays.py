@@ -37,6 +37,8 @@ __all__ = [
     "ray_offset",
     "engine_for",
     "default_threads",
+    "RayTally",
+    "ray_tally",
 ]
 
 #: Offset of a ray origin off its surface, in float32 spacings (ulps) at the coordinates.
@@ -55,6 +57,40 @@ def default_threads() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+class RayTally:
+    """Running count of the rays every :class:`RayEngine` of this process has traced.
+
+    Counted where rays reach Embree (:meth:`RayEngine.occluded_block`,
+    :meth:`RayEngine.intersect_block`), so every query of the library is in it, whatever
+    called it; Mitsuba's rays are not. Read it before and after a piece of work
+    (:meth:`snapshot`) to know what that work cast: ``bench carve`` compares the wall
+    time of a carve with what raw Embree needs for the same number of rays.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.occluded = 0
+        self.intersect = 0
+
+    def add(self, query: str, n: int) -> None:
+        with self._lock:
+            setattr(self, query, getattr(self, query) + int(n))
+
+    def snapshot(self) -> dict[str, int]:
+        """``{'occluded': rays, 'intersect': rays}`` so far."""
+        with self._lock:
+            return {"occluded": self.occluded, "intersect": self.intersect}
+
+
+#: The process-wide tally (:class:`RayTally`).
+_TALLY = RayTally()
+
+
+def ray_tally() -> RayTally:
+    """The process-wide :class:`RayTally`."""
+    return _TALLY
 
 
 _POOL: ThreadPoolExecutor | None = None
@@ -223,8 +259,8 @@ class RayEngine:
         d = np.asarray(directions, dtype=np.float64)
         if d.shape != (n, 3):
             raise InputError(f"directions must have shape ({n}, 3) like origins, got {d.shape}")
-        length = np.linalg.norm(d, axis=1)
-        if not np.all(np.isfinite(length)) or np.any(length < 1e-12):
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        if not (np.isfinite(length).all() and (length >= 1e-12).all()):
             raise InputError("directions must be finite, non-zero vectors")
         return np.ascontiguousarray(d / length[:, None], dtype=np.float32)
 
@@ -247,6 +283,7 @@ class RayEngine:
         """
         if len(origins32) == 0:
             return np.zeros(0, dtype=bool)
+        _TALLY.add("occluded", len(origins32))
         # OCCLUDED returns a geometry id per ray: 0 (our only geometry) for a hit, -1 for a miss
         geom = self.scene.run(origins32, directions32, dists=tmax32, query="OCCLUDED")
         return np.asarray(geom) >= 0
@@ -258,6 +295,7 @@ class RayEngine:
         """
         if len(origins32) == 0:
             return np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.float32)
+        _TALLY.add("intersect", len(origins32))
         out = self.scene.run(origins32, directions32, dists=tmax32, output=1)
         return out["primID"], out["tfar"]
 
@@ -315,10 +353,10 @@ class RayEngine:
             tri, far = np.zeros(0, dtype=np.int64), np.zeros(0)
         hit = tri >= 0
         distance = np.where(hit, far, np.inf)
-        points = np.full((n, 3), np.nan)
-        points[hit] = o64[hit] + far[hit, None] * d[hit].astype(np.float64)
-        normals = np.full((n, 3), np.nan)
-        normals[hit] = self.face_normals[tri[hit]]
+        # whole-array arithmetic (nan where missed), no fancy-indexed copies: the same values
+        points = o64 + np.where(hit, far, np.nan)[:, None] * d
+        normals = self.face_normals[np.where(hit, tri, 0)] if self.n_faces else np.full((n, 3), np.nan)
+        normals[~hit] = np.nan
         return RayHits(triangle=tri, distance=distance, points=points, normals=normals)
 
 
