@@ -54,7 +54,7 @@ except ModuleNotFoundError:  # Python 3.10: tomli is the same parser
 
 import numpy as np
 
-from carve.files import atomic_write_text, check_not_input
+from carve.files import atomic_write_text, check_not_input, read_user_text
 from sim.errors import InputError, ProfileError
 from sim.material import RESPONSE_METHODS, Material, ResponseCurve, response_curve
 
@@ -442,14 +442,7 @@ def read_profile(path: str | Path) -> Profile:
     ProfileError
         The file is missing, unreadable, not TOML, has a wrong field or a newer schema.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ProfileError(f"profile file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ProfileError(f"cannot read profile file {path}: {exc}") from None
-    return parse_profile(text, str(path))
+    return parse_profile(read_user_text(path, "profile file", ProfileError), str(path))
 
 
 # ---------------------------------------------------------------------------- writing

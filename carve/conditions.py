@@ -61,6 +61,7 @@ except ModuleNotFoundError:  # Python 3.10: tomli is the same parser
     import tomli as tomllib
 
 from carve.decoders import DECODERS
+from carve.files import read_user_text
 from sim.conditions import CameraModel, Lamp, Lighting, View
 from sim.errors import InputError
 
@@ -380,14 +381,7 @@ def parse_conditions(text: str, source: str = "conditions") -> Conditions:
 
 def read_conditions(path: str | Path) -> Conditions:
     """Read and validate the conditions file ``path``."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConditionsError(f"conditions file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConditionsError(f"cannot read conditions file {path}: {exc}") from None
-    return parse_conditions(text, str(path))
+    return parse_conditions(read_user_text(path, "conditions file", ConditionsError), str(path))
 
 
 def get_conditions(name: str | Conditions) -> Conditions:

@@ -20,11 +20,29 @@ __all__ = [
     "atomic_write_text",
     "atomic_write_json",
     "check_not_input",
+    "read_user_text",
     "png_bytes",
     "strict_json",
     "OutputSet",
     "STAGING_PREFIX",
 ]
+
+def read_user_text(path: str | Path, what: str, error: type[Exception] = InputError) -> str:
+    """The UTF-8 text of a file the user named; ``error`` with one line naming ``what`` otherwise.
+
+    >>> read_user_text("/no/such.toml", "profile file")
+    Traceback (most recent call last):
+    ...
+    sim.errors.InputError: profile file /no/such.toml not found; give the path to an existing file
+    """
+    path = Path(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(f"{what} {path} not found; give the path to an existing file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"cannot read {what} {path}: {exc}") from None
+
 
 #: Name prefix of the hidden folder an :class:`OutputSet` stages its files in.
 STAGING_PREFIX = ".shadowqr-staging-"

@@ -26,7 +26,7 @@ from typing import Iterable
 import numpy as np
 import trimesh
 
-from carve.files import atomic_write_json, check_not_input
+from carve.files import atomic_write_json, check_not_input, read_user_text
 from sim.errors import PlacementError
 from sim.validation import UNIT_TOLERANCE, as_direction, as_vector, check_mesh
 from sim.versions import stamp
@@ -379,12 +379,7 @@ def read_placement(path: str | Path) -> Placement:
         The file is missing, not JSON, or malformed (the message names the field).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise PlacementError(f"placement file {str(path)!r} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PlacementError(f"cannot read placement file {str(path)!r}: {exc}") from None
+    text = read_user_text(path, "placement file", PlacementError)
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as exc:
