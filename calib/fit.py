@@ -32,7 +32,7 @@ from sim.color import srgb_encode
 from sim.errors import InputError
 from sim.irradiance import irradiance as sim_irradiance
 from sim.material import ResponseCurve, response_curve
-from sim.validation import check_positive_int, check_seed, validate_method
+from sim.checks import check_positive_int, check_seed, validate_method
 
 __all__ = [
     "FIT_METHODS",

@@ -38,7 +38,7 @@ import numpy as np
 from calib.plate import FLOOR_INNER_FRACTION, MARK_OUTER_MM, Plate
 from sim.color import luminance, srgb_decode
 from sim.errors import InputError, PhotoError
-from sim.validation import validate_method
+from sim.checks import validate_method
 from sim.warp import apply_homography, homography_from_points, sample_bilinear
 
 __all__ = [

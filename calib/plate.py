@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from carve.export import export_mesh
-from carve.files import atomic_write_json
+from sim.files import atomic_write_json
 from carve.pockets import Pocket, pocketed_plate
 from sim.errors import InputError
 from sim.versions import stamp

@@ -54,7 +54,7 @@ except ModuleNotFoundError:  # Python 3.10: tomli is the same parser
 
 import numpy as np
 
-from carve.files import atomic_write_text, check_not_input, read_user_text
+from sim.files import atomic_write_text, check_not_input, read_user_text
 from sim.errors import InputError, ProfileError
 from sim.material import RESPONSE_METHODS, Material, ResponseCurve, response_curve
 

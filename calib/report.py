@@ -25,7 +25,7 @@ from calib.photo import Photo, PlateMeasurement
 from calib.plate import FLOOR_INNER_FRACTION, Plate
 from calib.profile import Profile
 from calib.sheet import PAGE_STYLE, png_data_uri
-from carve.files import atomic_write_text
+from sim.files import atomic_write_text
 from sim.errors import InputError
 
 __all__ = [

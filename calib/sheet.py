@@ -51,7 +51,7 @@ from calib.plate import (
     Plate,
     plate_mesh,
 )
-from carve.files import atomic_write_bytes, atomic_write_text
+from sim.files import atomic_write_bytes, atomic_write_text
 from sim.errors import InputError
 
 __all__ = [

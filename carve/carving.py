@@ -53,7 +53,7 @@ from carve.targets import CONDITIONED_TARGETS, DEFAULT_TARGET, Target, get_targe
 from sim.camera import Camera
 from sim.errors import InputError
 from sim.material import DEFAULT_MATERIAL, Material, get_material
-from sim.validation import check_mesh
+from sim.checks import check_mesh
 
 __all__ = [
     "DEFAULT_ECC",
@@ -555,7 +555,7 @@ def printed_image(mesh: trimesh.Trimesh, result: CarveResult, camera: Camera, *,
     from skimage.transform import downscale_local_mean
 
     from sim.rays import engine_for
-    from sim.validation import check_positive_int
+    from sim.checks import check_positive_int
 
     k = check_positive_int(supersample, "supersample")
     p = result.placement

@@ -61,7 +61,7 @@ except ModuleNotFoundError:  # Python 3.10: tomli is the same parser
     import tomli as tomllib
 
 from carve.decoders import DECODERS
-from carve.files import read_user_text
+from sim.files import read_user_text
 from sim.conditions import CameraModel, Lamp, Lighting, View
 from sim.errors import InputError
 

@@ -46,7 +46,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from sim.errors import BackendUnavailable, InputError
-from sim.validation import validate_method
+from sim.checks import validate_method
 
 __all__ = [
     "DecodeResult",

@@ -1,6 +1,6 @@
 """Writing a carved mesh for printing: STL (binary), 3MF, PLY (binary) or OBJ, by suffix.
 
-Files are written atomically (temp file + rename, :mod:`carve.files`), never over an
+Files are written atomically (temp file + rename, :mod:`sim.files`), never over an
 input file, and only for a closed volume unless asked otherwise: a slicer given an
 open mesh guesses, and the pockets are what it would guess wrong.
 
@@ -19,9 +19,9 @@ from typing import Iterable
 import numpy as np
 import trimesh
 
-from carve.files import atomic_write_bytes, check_not_input
+from sim.files import atomic_write_bytes, check_not_input
 from sim.errors import InputError, MeshError
-from sim.validation import check_mesh
+from sim.checks import check_mesh
 
 __all__ = ["EXPORT_SUFFIXES", "export_mesh", "mesh_bytes", "three_mf_bytes"]
 

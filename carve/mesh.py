@@ -18,7 +18,7 @@ import numpy as np
 import trimesh
 
 from sim.errors import MeshError
-from sim.validation import check_mesh
+from sim.checks import check_mesh
 
 __all__ = [
     "MESH_SUFFIXES",

@@ -47,7 +47,7 @@ import numpy as np
 from carve.qr import N_MASKS, QRSymbol, with_codewords
 from carve.rs import ec_bit_basis
 from sim.errors import InputError
-from sim.validation import check_nonnegative_int, check_positive_int, check_seed, validate_method
+from sim.checks import check_nonnegative_int, check_positive_int, check_seed, validate_method
 
 __all__ = [
     "DEFAULT_LAM",

@@ -26,9 +26,9 @@ from typing import Iterable
 import numpy as np
 import trimesh
 
-from carve.files import atomic_write_json, check_not_input, read_user_text
+from sim.files import atomic_write_json, check_not_input, read_user_text
 from sim.errors import PlacementError
-from sim.validation import UNIT_TOLERANCE, as_direction, as_vector, check_mesh
+from sim.checks import UNIT_TOLERANCE, as_direction, as_vector, check_mesh
 from sim.versions import stamp
 
 __all__ = [

@@ -56,7 +56,7 @@ from carve.surface import (
 )
 from sim.errors import PlacementError
 from sim.rays import engine_for
-from sim.validation import as_direction, check_positive_int, check_seed
+from sim.checks import as_direction, check_positive_int, check_seed
 
 __all__ = [
     "DEFAULT_CANDIDATES",

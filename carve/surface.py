@@ -23,7 +23,7 @@ import trimesh
 from carve.placement import Placement
 from sim.errors import PlacementError
 from sim.rays import engine_for
-from sim.validation import check_mesh
+from sim.checks import check_mesh
 
 __all__ = [
     "MIN_WALL_MM",

@@ -44,7 +44,7 @@ from numpy.typing import ArrayLike
 from sim.color import srgb_encode
 from sim.errors import InputError
 from sim.measures import SC_FRACTION, module_means_from_samples, symbol_contrast
-from sim.validation import validate_method
+from sim.checks import validate_method
 
 __all__ = [
     "DEFAULT_TARGET",

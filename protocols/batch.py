@@ -34,7 +34,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from carve.files import (
+from sim.files import (
     atomic_write_bytes,
     atomic_write_json,
     atomic_write_text,
@@ -44,7 +44,7 @@ from carve.files import (
 from carve.carving import RENDER_PX_PER_MODULE
 from sim.path import MAX_PATH_SEED
 from sim.errors import InputError, ShadowQRError
-from sim.validation import check_positive_int, check_seed, validate_method
+from sim.checks import check_positive_int, check_seed, validate_method
 from sim.versions import stamp
 
 __all__ = [

@@ -16,7 +16,7 @@ import threading
 from typing import Any, Callable, Sequence
 
 from sim.errors import BackendUnavailable, InputError
-from sim.validation import check_positive_int
+from sim.checks import check_positive_int
 
 __all__ = ["DASK_CONNECT_TIMEOUT_S", "check_dask_scheduler", "run_tasks"]
 

@@ -84,10 +84,10 @@ try:
 except ModuleNotFoundError:  # Python 3.10: tomli is the same parser
     import tomli as tomllib
 
-from carve.files import atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input
+from sim.files import atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input
 from protocols.runner import check_dask_scheduler, run_tasks
 from sim.errors import InputError
-from sim.validation import as_vector, check_positive_int, validate_method
+from sim.checks import as_vector, check_positive_int, validate_method
 from sim.versions import stamp
 
 __all__ = [

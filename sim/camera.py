@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.errors import InputError
-from sim.validation import as_direction, as_points, as_vector, check_positive_int, validate_method
+from sim.checks import as_direction, as_points, as_vector, check_positive_int, validate_method
 
 __all__ = [
     "Camera",

@@ -34,7 +34,7 @@ import numpy as np
 
 from sim.color import to_uint8_srgb
 from sim.errors import InputError
-from sim.validation import check_finite
+from sim.checks import check_finite
 
 __all__ = [
     "RESPONSES",

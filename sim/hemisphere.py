@@ -12,7 +12,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from sim.validation import as_unit_vectors, check_positive_int, check_seed
+from sim.checks import as_unit_vectors, check_positive_int, check_seed
 
 __all__ = ["cosine_directions", "sphere_directions", "tangent_frames", "to_world", "R2_GENERATOR"]
 

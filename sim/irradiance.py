@@ -37,7 +37,7 @@ import numpy as np
 from sim.errors import InputError
 from sim.hemisphere import cosine_directions, sphere_directions, tangent_frames
 from sim.rays import RayEngine, engine_for, parallel_map
-from sim.validation import as_points, as_unit_vectors, check_mesh, check_positive_int, check_seed
+from sim.checks import as_points, as_unit_vectors, check_mesh, check_positive_int, check_seed
 
 __all__ = [
     "DEFAULT_N_RAYS",

@@ -56,7 +56,7 @@ from numpy.typing import ArrayLike
 
 from sim.color import srgb_decode_unbounded, srgb_encode_unbounded
 from sim.errors import InputError, ProfileError
-from sim.validation import check_finite, validate_method
+from sim.checks import check_finite, validate_method
 
 if TYPE_CHECKING:
     from scipy.interpolate import PchipInterpolator

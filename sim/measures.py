@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from sim.errors import InputError
-from sim.validation import check_positive_int
+from sim.checks import check_positive_int
 
 __all__ = [
     "SC_FRACTION",

@@ -39,7 +39,7 @@ import numpy as np
 from sim.camera import Camera
 from sim.errors import BackendUnavailable, InputError
 from sim.interrupts import watch_sigint
-from sim.validation import check_mesh, check_positive_int, check_seed
+from sim.checks import check_mesh, check_positive_int, check_seed
 
 if TYPE_CHECKING:  # pragma: no cover
     import trimesh

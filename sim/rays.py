@@ -26,7 +26,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from sim.errors import BackendUnavailable, InputError
-from sim.validation import as_points, check_mesh
+from sim.checks import as_points, check_mesh
 
 __all__ = [
     "RAY_OFFSET_ULPS",

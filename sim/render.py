@@ -39,7 +39,7 @@ from sim.irradiance import irradiance, lamp_irradiance
 from sim.material import DEFAULT_MATERIAL, Material, get_material
 from sim.path import path_radiance
 from sim.rays import engine_for
-from sim.validation import check_mesh, check_positive_int, check_seed, validate_method
+from sim.checks import check_mesh, check_positive_int, check_seed, validate_method
 
 if TYPE_CHECKING:  # pragma: no cover
     import trimesh

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from carve.files import STAGING_PREFIX, OutputSet, atomic_write_json, atomic_write_text
+from sim.files import STAGING_PREFIX, OutputSet, atomic_write_json, atomic_write_text
 from carve.pockets import Pocket, pocketed_plate
 from protocols.cli import main
 from protocols.commands.carve import OUTPUTS

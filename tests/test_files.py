@@ -6,7 +6,7 @@ import stat
 import numpy as np
 import pytest
 
-from carve.files import atomic_write_bytes, atomic_write_json, check_not_input, png_bytes
+from sim.files import atomic_write_bytes, atomic_write_json, check_not_input, png_bytes
 from sim.errors import InputError
 
 

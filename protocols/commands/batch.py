@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from carve.files import check_not_input
+    from sim.files import check_not_input
 
     payloads = read_payloads(args.payloads)
     for name in BATCH_FILES:  # the payload list is never overwritten

@@ -34,7 +34,7 @@ from calib.photo import TRANSFERS, load_photo, measure_plate
 from calib.plate import plate_mesh, read_plate
 from calib.profile import CONVERGED, Printer, calibration_profile, read_profile, write_profile
 from calib.report import plot_fit, report_html, write_report
-from carve.files import atomic_write_bytes, check_not_input
+from sim.files import atomic_write_bytes, check_not_input
 from protocols.commands.options import MAX_SEED, add_option, bounces_type, positive_mm, seed_type
 from sim.errors import InputError
 from sim.material import PLA_WHITE_ALBEDO

@@ -193,7 +193,7 @@ def prepare(args: argparse.Namespace, *, inputs=()) -> CarveJob:
     from carve.qr import encode
     from carve.targets import CONDITIONED_TARGETS, DEFAULT_TARGET, READ_TARGET
     from sim.errors import InputError
-    from sim.validation import check_positive_int
+    from sim.checks import check_positive_int
 
     check_module_size(args.module_size, "--module-size")
     samples = check_positive_int(args.samples, "--samples")
@@ -246,7 +246,7 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
     from carve.carving import carve, predicted_image
     from carve.decoders import decode_all
     from carve.export import export_mesh
-    from carve.files import atomic_write_bytes, atomic_write_json
+    from sim.files import atomic_write_bytes, atomic_write_json
     from carve.mesh import mesh_repairs
     from carve.placement import placement_for, write_placement
     from sim.color import to_uint8_srgb
@@ -383,7 +383,7 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
 
 
 def run(args: argparse.Namespace) -> int:
-    from carve.files import OutputSet
+    from sim.files import OutputSet
     from carve.mesh import load_mesh, mesh_repairs
     from protocols.progress import StageBar
 

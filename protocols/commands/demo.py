@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from carve.export import export_mesh
-    from carve.files import OutputSet
+    from sim.files import OutputSet
     from carve.mesh import load_mesh
     from protocols.commands import carve as carve_command
     from protocols.progress import StageBar

@@ -26,7 +26,7 @@ from calib.plate import (
     write_plate,
 )
 from calib.sheet import DEFAULT_LAYER_HEIGHT_MM, PrintSettings, write_sheet
-from carve.files import OutputSet
+from sim.files import OutputSet
 from protocols.commands.options import add_json, positive_mm
 from sim.errors import InputError
 from sim.versions import stamp

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from carve.files import atomic_write_bytes, check_not_input, png_bytes
+from sim.files import atomic_write_bytes, check_not_input, png_bytes
 from carve.mesh import load_mesh, mesh_repairs
 from protocols.commands.options import (
     add_json,

@@ -22,7 +22,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from carve.files import atomic_write_bytes, check_not_input, png_bytes
+from sim.files import atomic_write_bytes, check_not_input, png_bytes
 from protocols.validate import (
     DEFAULT_GRAY,
     DEFAULT_RETRIES,

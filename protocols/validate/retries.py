@@ -14,7 +14,7 @@ import numpy as np
 from carve.decoders import as_decoder_image
 from protocols.validate.results import Preprocessed
 from sim.errors import InputError
-from sim.validation import validate_method
+from sim.checks import validate_method
 from sim.warp import homography_from_points
 
 __all__ = [

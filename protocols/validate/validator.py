@@ -42,7 +42,7 @@ from protocols.validate.retries import DEFAULT_RETRIES, RETRY_METHODS, reduce_fo
 from sim.color import from_uint8_srgb, luminance
 from sim.errors import InputError, PayloadError
 from sim.measures import module_means_from_image, symbol_pixels
-from sim.validation import validate_method
+from sim.checks import validate_method
 from sim.warp import apply_homography
 
 __all__ = ["validate", "grade_module_samples"]

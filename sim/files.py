@@ -1,6 +1,7 @@
-"""Writing outputs safely: atomically (temp file + rename), never over an input file, and
-the files of one run as a set (:class:`OutputSet`): a reader never sees a new file beside an
-old one."""
+"""Writing outputs safely, for every package (the physics itself reads and writes no
+files): atomically (temp file + rename), never over an input file, and the files of one run
+as a set (:class:`OutputSet`): a reader never sees a new file beside an old one. Also the
+one reader of a text file a user names (:func:`read_user_text`)."""
 
 from __future__ import annotations
 
