@@ -38,12 +38,12 @@ import numpy as np
 from calib.plate import FLOOR_INNER_FRACTION, MARK_OUTER_MM, Plate
 from sim.color import luminance, srgb_decode
 from sim.errors import InputError, PhotoError
+from sim.files import IMAGE_SUFFIXES
 from sim.checks import validate_method
 from sim.warp import apply_homography, homography_from_points, sample_bilinear
 
 __all__ = [
     "RAW_SUFFIXES",
-    "IMAGE_SUFFIXES",
     "TRANSFERS",
     "PHOTO_SOURCES",
     "MARK_THRESHOLD",
@@ -74,8 +74,6 @@ __all__ = [
 
 #: File suffixes read as camera RAW through rawpy.
 RAW_SUFFIXES = frozenset({".dng", ".cr2", ".cr3", ".nef", ".nrw", ".arw", ".orf", ".rw2", ".raf", ".pef", ".srw"})
-#: File suffixes read as ordinary images.
-IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".tif", ".tiff"})
 #: Transfer of an ordinary image: "auto" (integers sRGB, floats linear), "srgb", "linear".
 TRANSFERS = ("auto", "srgb", "linear")
 #: What :attr:`Photo.source` can be.
@@ -293,7 +291,7 @@ def load_photo(path: str | Path, *, transfer: str = "auto") -> Photo:
     Parameters
     ----------
     path : path
-        Camera RAW (:data:`RAW_SUFFIXES`) or JPEG/PNG/TIFF (:data:`IMAGE_SUFFIXES`).
+        Camera RAW (:data:`RAW_SUFFIXES`) or an ordinary image (:data:`sim.files.IMAGE_SUFFIXES`).
     transfer : {"auto", "srgb", "linear"}
         For JPEG/PNG/TIFF: "auto" decodes sRGB for 8- and 16-bit files and takes float
         files as linear; "linear" takes the values as they are (a linear 16-bit TIFF).

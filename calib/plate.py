@@ -43,9 +43,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from carve.export import export_mesh
-from sim.files import atomic_write_json
 from carve.pockets import Pocket, pocketed_plate
 from sim.errors import InputError
+from sim.files import atomic_write_json
 from sim.versions import stamp
 
 if TYPE_CHECKING:  # pragma: no cover

@@ -50,7 +50,7 @@ from sim.material import Material
 from sim.rays import engine_for
 
 __all__ = [
-    "DEFAULT_N_RAYS",
+    "AO_N_RAYS",
     "REUSE_UNCARVED",
     "uncarved_irradiance",
     "BOUNCE_N_RAYS",
@@ -91,7 +91,7 @@ __all__ = [
 
 #: Ray directions per sample point in the loop (one fixed stratified set), for a material
 #: without inter-reflection (ambient occlusion).
-DEFAULT_N_RAYS = 64
+AO_N_RAYS = 64
 #: :func:`optimize_depths` traces the samples of uncarved modules in its first iteration
 #: only (:func:`uncarved_irradiance`), for ambient occlusion: on the bench's bunny
 #: (pla-white-measured, paper, flattest region) the depths come out identical and the loop
@@ -160,9 +160,9 @@ def uncarved_irradiance(irradiance, carved) -> np.ndarray:
 
 
 def default_rays(material: Material) -> int:
-    """Ray directions a sample for ``material``'s model: :data:`DEFAULT_N_RAYS` for ambient
+    """Ray directions a sample for ``material``'s model: :data:`AO_N_RAYS` for ambient
     occlusion, :data:`BOUNCE_N_RAYS` with inter-reflection."""
-    return DEFAULT_N_RAYS if material.bounces == 0 else BOUNCE_N_RAYS
+    return AO_N_RAYS if material.bounces == 0 else BOUNCE_N_RAYS
 
 
 def snap_to_layers(depths, layer_height: float | None) -> np.ndarray:
@@ -425,7 +425,7 @@ def simulate_irradiance(
     material: Material,
     directions,
     *,
-    n_rays: int = DEFAULT_N_RAYS,
+    n_rays: int = AO_N_RAYS,
     seed: int = DEFAULT_SEED,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Irradiance at the symbol's samples under the sky and under each lamp (unit irradiance).
@@ -454,7 +454,7 @@ def simulate_gray(
     surface: SurfaceSamples,
     material: Material,
     *,
-    n_rays: int = DEFAULT_N_RAYS,
+    n_rays: int = AO_N_RAYS,
     seed: int = DEFAULT_SEED,
     known_irradiance: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -521,7 +521,7 @@ def evaluate_depths(
     target: str | Target = DEFAULT_TARGET,
     *,
     corner_depths: np.ndarray | None = None,
-    n_rays: int = DEFAULT_N_RAYS,
+    n_rays: int = AO_N_RAYS,
     seed: int = DEFAULT_SEED,
     camera_blur_modules: float = CAMERA_BLUR_MODULES,
     illumination: Illumination | None = None,
@@ -688,7 +688,7 @@ def optimize_depths(
     layer_height: float | None = None,
     min_depth: float = MIN_DEPTH_MM,
     max_iterations: int = DEFAULT_MAX_ITERATIONS,
-    n_rays: int = DEFAULT_N_RAYS,
+    n_rays: int = AO_N_RAYS,
     seed: int = DEFAULT_SEED,
     initial=None,
     corner_depths: np.ndarray | None = None,
@@ -901,7 +901,7 @@ def uniform_depths(
     material: Material,
     target: str | Target = DEFAULT_TARGET,
     layer_height: float | None = None,
-    n_rays: int = DEFAULT_N_RAYS,
+    n_rays: int = AO_N_RAYS,
     seed: int = DEFAULT_SEED,
     corner_depths: np.ndarray | None = None,
 ) -> DepthResult:
@@ -958,7 +958,7 @@ def shallowest_uniform_depths(
     target: str | Target = DEFAULT_TARGET,
     layer_height: float | None = None,
     tolerance: float = DEPTH_TOLERANCE_MM,
-    n_rays: int = DEFAULT_N_RAYS,
+    n_rays: int = AO_N_RAYS,
     seed: int = DEFAULT_SEED,
     corner_depths: np.ndarray | None = None,
     progress: Callable[[DepthIteration], None] | None = None,

@@ -84,10 +84,11 @@ try:
 except ModuleNotFoundError:  # Python 3.10: tomli is the same parser
     import tomli as tomllib
 
-from sim.files import atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input
 from protocols.runner import check_dask_scheduler, run_tasks
-from sim.errors import InputError
 from sim.checks import as_vector, check_positive_int, validate_method
+from sim.conditions import MAX_TILT_DEG
+from sim.errors import InputError
+from sim.files import IMAGE_SUFFIXES, atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input
 from sim.versions import stamp
 
 __all__ = [
@@ -135,8 +136,6 @@ RENDER_FACTORS: dict[str, float] = {
 PLATE_FACTORS: dict[str, float] = {"module_mm": 1.2, "depth_mm": 3.0}
 #: Every factor name a protocol may list.
 FACTORS = tuple(RENDER_FACTORS) + tuple(PLATE_FACTORS)
-#: Largest camera tilt a study may ask, degrees.
-MAX_TILT_DEG = 60.0
 #: Ways of combining factor levels into cells.
 DESIGNS = ("grid", "one-at-a-time")
 SOURCE_KINDS = ("render", "photos")
@@ -474,7 +473,7 @@ def _read_manifest(manifest: Path, folder: Path, expected: str | None) -> list[d
         raise InputError(f"manifest {manifest} is not a CSV file ({exc})") from None
     _check_manifest_header(manifest, header)
     if not rows:
-        images = [p for p in folder.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".tif", ".tiff")]
+        images = [p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES]
         what = "the folder holds no images either" if not images else f"the folder holds {len(images)} images"
         raise InputError(f"manifest {manifest} lists no photos ({what}); add a row per photo: file,expected,...")
     if "file" not in rows[0]:

@@ -26,6 +26,7 @@ __all__ = [
     "strict_json",
     "OutputSet",
     "STAGING_PREFIX",
+    "IMAGE_SUFFIXES",
 ]
 
 def read_user_text(path: str | Path, what: str, error: type[Exception] = InputError) -> str:
@@ -44,6 +45,10 @@ def read_user_text(path: str | Path, what: str, error: type[Exception] = InputEr
     except (OSError, UnicodeDecodeError) as exc:
         raise error(f"cannot read {what} {path}: {exc}") from None
 
+
+#: File suffixes of ordinary (not camera RAW) images, read through OpenCV or Pillow: the
+#: validator's inputs, a study's photos, the calibration's JPEG/PNG/TIFF photos.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
 #: Name prefix of the hidden folder an :class:`OutputSet` stages its files in.
 STAGING_PREFIX = ".shadowqr-staging-"

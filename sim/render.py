@@ -51,7 +51,7 @@ __all__ = [
     "RENDER_ENGINES",
     "DEFAULT_ENGINE",
     "DEFAULT_SUPERSAMPLE",
-    "DEFAULT_N_RAYS",
+    "RENDER_N_RAYS",
     "DEFAULT_SPP",
     "BOUNCES_FROM_MATERIAL",
     "NOISE_STREAM",
@@ -66,7 +66,7 @@ DEFAULT_ENGINE = "ao"
 #: Camera samples per pixel along each axis (ao engine).
 DEFAULT_SUPERSAMPLE = 2
 #: Hemisphere rays per camera sample (ao engine).
-DEFAULT_N_RAYS = 64
+RENDER_N_RAYS = 64
 #: Samples per pixel (path engine).
 DEFAULT_SPP = 64
 #: Value of ``bounces`` meaning "the material's own irradiance model".
@@ -285,7 +285,7 @@ def render(
     ambient: float = 1.0,
     light: DirectionalLight | None = None,
     supersample: int = DEFAULT_SUPERSAMPLE,
-    n_rays: int = DEFAULT_N_RAYS,
+    n_rays: int = RENDER_N_RAYS,
     bounces=BOUNCES_FROM_MATERIAL,
     noise_sigma: float = 0.0,
     blur_sigma_px: float = 0.0,

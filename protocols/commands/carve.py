@@ -41,6 +41,7 @@ from protocols.commands.options import (
     vector3,
 )
 from protocols.report import RENDER_SPP, build_report, confirm_on_path, final_render, tilt_check
+from sim.conditions import MAX_TILT_DEG  # largest --tilt-check: beyond it the surface is seen too obliquely
 
 __all__ = [
     "add_arguments",
@@ -57,8 +58,6 @@ __all__ = [
     "conditions_input",
 ]
 
-#: Largest --tilt-check (degrees): beyond it the surface is seen too obliquely to judge.
-MAX_TILT_DEG = 60.0
 #: The files of one carve, written as a set; the marker (report.json) last (views.png: the
 #: room target's contact sheet of its path-rendered views).
 OUTPUTS = ("carved.stl", "carved.3mf", "placement.json", "simulated.png", "render.png", "views.png", "report.json")

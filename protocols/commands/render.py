@@ -34,7 +34,7 @@ from sim.errors import InputError
 from sim.render import (
     BOUNCES_FROM_MATERIAL,
     DEFAULT_ENGINE,
-    DEFAULT_N_RAYS,
+    RENDER_N_RAYS,
     DEFAULT_SPP,
     DEFAULT_SUPERSAMPLE,
     RENDER_ENGINES,
@@ -125,8 +125,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="linear gray in [0, 1] where the mesh is missed (default 0: black)")
     sensor.add_argument("--supersample", type=int, default=DEFAULT_SUPERSAMPLE, metavar="N",
                         help=f"camera samples per pixel per axis, ao engine (default {DEFAULT_SUPERSAMPLE})")
-    sensor.add_argument("--rays", type=int, default=DEFAULT_N_RAYS, metavar="N",
-                        help=f"hemisphere rays per sample, ao engine (default {DEFAULT_N_RAYS})")
+    sensor.add_argument("--rays", type=int, default=RENDER_N_RAYS, metavar="N",
+                        help=f"hemisphere rays per sample, ao engine (default {RENDER_N_RAYS})")
     sensor.add_argument("--spp", type=int, default=DEFAULT_SPP, metavar="N",
                         help=f"samples per pixel, path engine (default {DEFAULT_SPP})")
     add_seed(sensor)

@@ -22,7 +22,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from sim.files import atomic_write_bytes, check_not_input, png_bytes
+from sim.files import IMAGE_SUFFIXES, atomic_write_bytes, check_not_input, png_bytes
 from protocols.validate import (
     DEFAULT_GRAY,
     DEFAULT_RETRIES,
@@ -45,8 +45,6 @@ __all__ = ["add_arguments", "run", "ANNOTATION_SUFFIX", "IMAGE_SUFFIXES", "TEXT_
 
 #: Suffix of the annotated PNG written for each image under --annotate DIR.
 ANNOTATION_SUFFIX = ".annotated.png"
-#: Suffixes of the images taken from a folder given as IMAGE.
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 #: Characters of a decoded text shown on an image's line (the JSON holds it whole).
 TEXT_PREVIEW_CHARS = 60
 
