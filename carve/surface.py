@@ -208,6 +208,47 @@ def project_grid(
         camera, is steeper than ``max_stretch``, or is thinner than ``min_depth + min_wall``;
         the message says what to change.
     """
+    _check_projection(mesh, placement, modules, min_wall, min_depth, max_stretch, max_jump_modules)
+    n, q = int(modules), placement.quiet_zone
+    d = placement.d
+    engine = engine_for(mesh)
+    grid = _cast_grid(engine, mesh, placement, n)
+    problems = [
+        _off_mesh(grid.hit, placement, n),
+        _point_hidden(grid.centre_depth, placement.module_size),
+        _seen_from_behind(grid.hit, grid.normals, d, q, n),
+        _depth_jump(grid.depth, placement, n, max_jump_modules),
+    ]
+    sym = (slice(q, q + n), slice(q, q + n))
+    points, normals, hit = grid.points[sym], grid.normals[sym], grid.hit[sym]
+    stretch = _module_stretch(hit, normals, d)
+    problems.append(_too_steep(stretch, max_stretch))
+    thickness = _thickness(engine, points, normals, hit, d)
+    max_depth = np.clip(thickness - min_wall, 0.0, None)
+    if hit.all():
+        problems += [_never_leaves(thickness), _too_thin(thickness, max_depth, n, min_wall, min_depth)]
+    problems = [p for p in problems if p is not None]
+    result = SurfaceSamples(
+        placement=placement,
+        modules=n,
+        points=_readonly(points),
+        normals=_readonly(normals),
+        triangles=_readonly(grid.triangles[sym]),
+        hit=_readonly(hit),
+        depth=_readonly(grid.depth[sym]),
+        thickness=_readonly(thickness),
+        max_depth=_readonly(max_depth),
+        stretch=_readonly(stretch),
+        min_wall=float(min_wall),
+        problems=tuple(problems),
+    )
+    if check and problems:
+        raise PlacementError("cannot place the code here: " + "; ".join(problems))
+    return result
+
+
+def _check_projection(mesh, placement, modules, min_wall, min_depth, max_stretch, max_jump_modules) -> None:
+    """The arguments of :func:`project_grid`, checked where they enter."""
     check_mesh(mesh)
     if not isinstance(placement, Placement):
         raise PlacementError(f"expected a Placement, got {type(placement).__name__}")
@@ -218,11 +259,24 @@ def project_grid(
             raise PlacementError(f"{name} must be a number >= {low}, got {value!r}")
     if not (np.isfinite(max_jump_modules) and max_jump_modules > 0):
         raise PlacementError(f"max_jump_modules must be > 0, got {max_jump_modules!r}")
-    n, q, s = int(modules), placement.quiet_zone, placement.samples
-    m_size, total = placement.module_size, int(modules) + 2 * placement.quiet_zone
-    d = placement.d
-    engine = engine_for(mesh)
 
+
+@dataclass(frozen=True)
+class _GridHits:
+    """First hits of the grid's rays along ``d``, quiet zone included: arrays of shape
+    (total, total, s, s) (points and normals with a last axis of 3)."""
+
+    hit: np.ndarray  # bool
+    points: np.ndarray  # float64 mm, nan where missed
+    normals: np.ndarray
+    triangles: np.ndarray
+    depth: np.ndarray  # mm along d behind the grid plane's start, nan where missed
+    centre_depth: float  # the same for the ray through the placement point (nan if it missed)
+
+
+def _cast_grid(engine, mesh: trimesh.Trimesh, placement: Placement, n: int) -> _GridHits:
+    """Cast the grid's rays, and one through the placement point, from a plane in front of the mesh."""
+    d = placement.d
     # grid plane in front of every vertex: rays start outside the mesh's extent along d
     lead = float(np.max((placement.center - np.asarray(mesh.vertices)) @ d))
     start = max(lead, 0.0) + GRID_CLEARANCE_MM
@@ -237,91 +291,113 @@ def project_grid(
     # recompute points in float64 from the distances (embree's directions are float32)
     dist = first.distance
     points_all = np.where(first.hit[:, None], origins + np.where(first.hit, dist, 0.0)[:, None] * d, np.nan)
-    centre_depth = float(dist[-1] - start) if first.hit[-1] else np.nan
-    points_all = points_all[:-1].reshape(grid_shape + (3,))
-    normals_all = first.normals[:-1].reshape(grid_shape + (3,))
-    tri_all = first.triangle[:-1].reshape(grid_shape)
-    depth_all = np.where(hit_all, dist[:-1].reshape(grid_shape) - start, np.nan)
+    return _GridHits(
+        hit=hit_all,
+        points=points_all[:-1].reshape(grid_shape + (3,)),
+        normals=first.normals[:-1].reshape(grid_shape + (3,)),
+        triangles=first.triangle[:-1].reshape(grid_shape),
+        depth=np.where(hit_all, dist[:-1].reshape(grid_shape) - start, np.nan),
+        centre_depth=float(dist[-1] - start) if first.hit[-1] else np.nan,
+    )
 
-    problems: list[str] = []
-    width = placement.symbol_width(n)
-    # 1. off the mesh
+
+def _off_mesh(hit_all: np.ndarray, placement: Placement, n: int) -> str | None:
+    """The problem of grid rays (quiet zone included) that miss the mesh, or None."""
     missed = ~hit_all
-    if missed.any():
-        per_module = missed.any(axis=(2, 3))
-        problems.append(
-            f"the code's region leaves the mesh: {int(missed.sum())} of {missed.size} sample rays "
-            f"({int(per_module.sum())} modules, quiet zone included) miss it at the "
-            f"{_sides(per_module)} of the code as the camera sees it; the region is {width:.1f} mm "
-            f"wide with its {q}-module quiet zone: move the point away from that edge of the surface, "
-            "or use smaller modules or a lower version"
-        )
-    # 2. the point itself hidden behind another part of the mesh
-    tolerance = POINT_TOLERANCE_MODULES * m_size
-    if np.isfinite(centre_depth) and centre_depth < -tolerance:
-        problems.append(
-            f"another part of the mesh lies {-centre_depth:.1f} mm in front of the point, between it "
-            "and the camera (self-occlusion): choose a view direction from which the point is "
-            "visible, or another point"
-        )
-    # 3. back faces seen first: inward winding, or a grid plane that starts inside the mesh
+    if not missed.any():
+        return None
+    per_module = missed.any(axis=(2, 3))
+    return (
+        f"the code's region leaves the mesh: {int(missed.sum())} of {missed.size} sample rays "
+        f"({int(per_module.sum())} modules, quiet zone included) miss it at the "
+        f"{_sides(per_module)} of the code as the camera sees it; the region is {placement.symbol_width(n):.1f} mm "
+        f"wide with its {placement.quiet_zone}-module quiet zone: move the point away from that edge of the surface, "
+        "or use smaller modules or a lower version"
+    )
+
+
+def _point_hidden(centre_depth: float, module_size: float) -> str | None:
+    """The problem of a placement point hidden behind another part of the mesh, or None."""
+    tolerance = POINT_TOLERANCE_MODULES * module_size
+    if not (np.isfinite(centre_depth) and centre_depth < -tolerance):
+        return None
+    return (
+        f"another part of the mesh lies {-centre_depth:.1f} mm in front of the point, between it "
+        "and the camera (self-occlusion): choose a view direction from which the point is "
+        "visible, or another point"
+    )
+
+
+def _seen_from_behind(hit_all: np.ndarray, normals_all: np.ndarray, d: np.ndarray, q: int, n: int) -> str | None:
+    """The problem of back faces seen first (inward winding, or a grid plane inside the mesh), or None."""
     cos_all = -np.einsum("...k,k->...", normals_all, d)
     away = hit_all & ~(cos_all > 0)
-    if away.any():
-        i, j = np.argwhere(away.any(axis=(2, 3)))[0]
-        problems.append(
-            f"{int(away.sum())} samples see the surface from behind (first at "
-            f"{_module_label(i, j, q, n)}): the mesh's normals point inward there, or it is "
-            "not closed; fix the winding (trimesh.repair.fix_normals) and close the mesh"
-        )
-    # 4. one continuous patch: no depth steps between neighbouring samples
+    if not away.any():
+        return None
+    i, j = np.argwhere(away.any(axis=(2, 3)))[0]
+    return (
+        f"{int(away.sum())} samples see the surface from behind (first at "
+        f"{_module_label(i, j, q, n)}): the mesh's normals point inward there, or it is "
+        "not closed; fix the winding (trimesh.repair.fix_normals) and close the mesh"
+    )
+
+
+def _depth_jump(depth_all: np.ndarray, placement: Placement, n: int, max_jump_modules: float) -> str | None:
+    """The problem of a region that is not one continuous patch (depth steps between
+    neighbouring samples), or None."""
+    q, s = placement.quiet_zone, placement.samples
+    total = n + 2 * q
     full_depth = depth_all.transpose(0, 2, 1, 3).reshape(total * s, total * s)
-    jump_limit = max_jump_modules * m_size
+    jump_limit = max_jump_modules * placement.module_size
     with np.errstate(invalid="ignore"):
         jump_r = np.abs(np.diff(full_depth, axis=1))
         jump_c = np.abs(np.diff(full_depth, axis=0))
     worst = max(np.nanmax(jump_r, initial=0.0), np.nanmax(jump_c, initial=0.0))
-    if worst > jump_limit:
-        big = np.zeros_like(full_depth, dtype=bool)
-        big[:, :-1] |= np.nan_to_num(jump_r) > jump_limit
-        big[:-1, :] |= np.nan_to_num(jump_c) > jump_limit
-        si, sj = np.argwhere(big)[0]
-        problems.append(
-            f"the region is not one continuous patch: the surface depth jumps by {worst:.1f} mm "
-            f"between neighbouring samples (limit {jump_limit:.1f} mm), first near "
-            f"{_module_label(si // s, sj // s, q, n)}; another part of the mesh is in front "
-            "(self-occlusion) or the region spans a step: move the code or change the view direction"
-        )
+    if not worst > jump_limit:
+        return None
+    big = np.zeros_like(full_depth, dtype=bool)
+    big[:, :-1] |= np.nan_to_num(jump_r) > jump_limit
+    big[:-1, :] |= np.nan_to_num(jump_c) > jump_limit
+    si, sj = np.argwhere(big)[0]
+    return (
+        f"the region is not one continuous patch: the surface depth jumps by {worst:.1f} mm "
+        f"between neighbouring samples (limit {jump_limit:.1f} mm), first near "
+        f"{_module_label(si // s, sj // s, q, n)}; another part of the mesh is in front "
+        "(self-occlusion) or the region spans a step: move the code or change the view direction"
+    )
 
-    sym = (slice(q, q + n), slice(q, q + n))
-    points = points_all[sym]
-    normals = normals_all[sym]
-    hit = hit_all[sym]
-    triangles = tri_all[sym]
-    depth = depth_all[sym]
 
-    # 5. stretch of the symbol's modules (from the samples that hit; nan for a module with none)
+def _module_stretch(hit: np.ndarray, normals: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(n, n) stretch 1/cos of each symbol module, from the samples that hit; nan for a module with none."""
     hit_count = hit.sum(axis=(2, 3))
     sum_n = np.where(hit[..., None], normals, 0.0).sum(axis=(2, 3))
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_n = sum_n / np.linalg.norm(sum_n, axis=-1, keepdims=True)
         cos_mod = -(mean_n @ d)
         stretch = np.where(cos_mod > 0, 1.0 / cos_mod, np.inf)
-    stretch = np.where(hit_count > 0, stretch, np.nan)
-    steep = np.nan_to_num(stretch, nan=0.0) > max_stretch
-    if steep.any():
-        worst_s = float(np.max(stretch[steep]))
-        angle = float(np.degrees(np.arccos(min(1.0, 1.0 / worst_s)))) if np.isfinite(worst_s) else 90.0
-        limit_deg = float(np.degrees(np.arccos(1.0 / max_stretch)))
-        problems.append(
-            f"the surface is too steep against the view direction: {int(steep.sum())} symbol modules "
-            f"stretch beyond {max_stretch:g}x (worst {worst_s:.2f}x, {angle:.0f} degrees from facing "
-            f"the camera; limit {limit_deg:.0f} degrees), at the {_sides(steep)}: look more squarely "
-            "at the surface (a direction closer to -normal), pick a flatter region, or use smaller "
-            "modules or a lower version"
-        )
+    return np.where(hit_count > 0, stretch, np.nan)
 
-    # 6. thickness along d: from each symbol hit on to where the ray leaves the solid
+
+def _too_steep(stretch: np.ndarray, max_stretch: float) -> str | None:
+    """The problem of symbol modules stretched beyond ``max_stretch``, or None."""
+    steep = np.nan_to_num(stretch, nan=0.0) > max_stretch
+    if not steep.any():
+        return None
+    worst_s = float(np.max(stretch[steep]))
+    angle = float(np.degrees(np.arccos(min(1.0, 1.0 / worst_s)))) if np.isfinite(worst_s) else 90.0
+    limit_deg = float(np.degrees(np.arccos(1.0 / max_stretch)))
+    return (
+        f"the surface is too steep against the view direction: {int(steep.sum())} symbol modules "
+        f"stretch beyond {max_stretch:g}x (worst {worst_s:.2f}x, {angle:.0f} degrees from facing "
+        f"the camera; limit {limit_deg:.0f} degrees), at the {_sides(steep)}: look more squarely "
+        "at the surface (a direction closer to -normal), pick a flatter region, or use smaller "
+        "modules or a lower version"
+    )
+
+
+def _thickness(engine, points: np.ndarray, normals: np.ndarray, hit: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Thickness along ``d`` (mm) from each symbol hit on to where the ray leaves the solid:
+    inf where it never leaves, nan where the sample missed."""
     thickness = np.full(hit.shape, np.nan)
     flat_hit = hit.reshape(-1)
     if flat_hit.any():
@@ -332,44 +408,34 @@ def project_grid(
         exit_hits = engine.first_hit(entry + step[:, None] * d, np.broadcast_to(d, entry.shape))
         through = np.where(exit_hits.hit, exit_hits.distance + step, np.inf)
         thickness.reshape(-1)[flat_hit] = through
-    max_depth = np.clip(thickness - min_wall, 0.0, None)
-    if flat_hit.all():
-        open_rays = ~np.isfinite(thickness)
-        if open_rays.any():
-            problems.append(
-                f"{int(open_rays.sum())} sample rays enter the mesh and never leave it: the mesh is "
-                "not closed; repair it (merge vertices, fill holes) before carving"
-            )
-        thin = max_depth < min_depth
-        if thin.any():
-            thin_mod = thin.any(axis=(2, 3))
-            t_min = float(np.min(thickness))
-            problems.append(
-                f"too thin here: the material behind the surface is only {t_min:.2f} mm thick along "
-                f"the view direction; less the {min_wall:g} mm wall that leaves "
-                f"{max(t_min - min_wall, 0.0):.2f} mm for pockets (at least {min_depth:g} mm needed), "
-                f"at {int(thin_mod.sum())} of {n * n} symbol modules ({_sides(thin_mod)}): "
-                "pick a thicker region, a view direction across more material, or a thinner wall"
-            )
+    return thickness
 
-    result = SurfaceSamples(
-        placement=placement,
-        modules=n,
-        points=_readonly(points),
-        normals=_readonly(normals),
-        triangles=_readonly(triangles),
-        hit=_readonly(hit),
-        depth=_readonly(depth),
-        thickness=_readonly(thickness),
-        max_depth=_readonly(max_depth),
-        stretch=_readonly(stretch),
-        min_wall=float(min_wall),
-        problems=tuple(problems),
+
+def _never_leaves(thickness: np.ndarray) -> str | None:
+    """The problem of rays that enter the mesh and never leave it (an open mesh), or None."""
+    open_rays = ~np.isfinite(thickness)
+    if not open_rays.any():
+        return None
+    return (
+        f"{int(open_rays.sum())} sample rays enter the mesh and never leave it: the mesh is "
+        "not closed; repair it (merge vertices, fill holes) before carving"
     )
-    if check and problems:
-        raise PlacementError("cannot place the code here: " + "; ".join(problems))
-    return result
 
+
+def _too_thin(thickness: np.ndarray, max_depth: np.ndarray, n: int, min_wall: float, min_depth: float) -> str | None:
+    """The problem of symbol samples with less than ``min_depth`` room for pockets, or None."""
+    thin = max_depth < min_depth
+    if not thin.any():
+        return None
+    thin_mod = thin.any(axis=(2, 3))
+    t_min = float(np.min(thickness))
+    return (
+        f"too thin here: the material behind the surface is only {t_min:.2f} mm thick along "
+        f"the view direction; less the {min_wall:g} mm wall that leaves "
+        f"{max(t_min - min_wall, 0.0):.2f} mm for pockets (at least {min_depth:g} mm needed), "
+        f"at {int(thin_mod.sum())} of {n * n} symbol modules ({_sides(thin_mod)}): "
+        "pick a thicker region, a view direction across more material, or a thinner wall"
+    )
 
 @dataclass(frozen=True)
 class PlaneDeviation:
