@@ -43,6 +43,7 @@ __all__ = [
     "PLACEMENT_SCHEMA_VERSION",
     "Placement",
     "check_module_size",
+    "check_grid",
     "placement_for",
     "default_up",
     "closest_surface_point",
@@ -112,6 +113,17 @@ def check_module_size(size, name: str = "module_size") -> float:
     return float(size)
 
 
+def check_grid(quiet_zone, samples) -> tuple[int, int]:
+    """``quiet_zone`` (an integer >= 0) and ``samples`` (>= 1) as ints, or PlacementError naming them.
+
+    The one check of a grid's quiet zone and samples a module, wherever they enter.
+    """
+    for name, value, low in (("quiet_zone", quiet_zone, 0), ("samples", samples, 1)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise PlacementError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(quiet_zone), int(samples)
+
+
 def default_up(direction) -> np.ndarray:
     """The default up vector for a view along ``direction``: world +Z, or +Y near the Z axis.
 
@@ -176,9 +188,7 @@ class Placement:
         else:
             v = up
         size = check_module_size(self.module_size)
-        for name, value, low in (("quiet_zone", self.quiet_zone, 0), ("samples", self.samples, 1)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-                raise PlacementError(f"{name} must be an integer >= {low}, got {value!r}")
+        check_grid(self.quiet_zone, self.samples)
         object.__setattr__(self, "point", point)
         object.__setattr__(self, "direction", tuple(float(x) for x in d))
         object.__setattr__(self, "up", tuple(float(x) for x in v))

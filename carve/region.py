@@ -39,6 +39,7 @@ from carve.placement import (
     NORMAL_RADIUS_MODULES,
     UP_SWITCH_COS,
     Placement,
+    check_grid,
     check_module_size,
     placement_for,
 )
@@ -592,6 +593,47 @@ def find_region(
     t0 = time.perf_counter()
     # a mesh wound inward hides every candidate behind its own faces: name that, not the hiding
     check_closed(mesh)
+    n, n_candidates, seed, rounds, module_size = _check_search(
+        modules, n_candidates, seed, refine_rounds, module_size, max_jump_modules, preferred_depth,
+        quiet_zone, samples)
+    fixed = None if direction is None else as_direction(direction, "direction", PlacementError)
+    up_vec = None if up is None else as_direction(up, "up", PlacementError)
+    points, dirs = _candidates(mesh, n_candidates, seed, fixed, max_stretch, module_size)
+    hull = np.asarray(mesh.convex_hull.vertices, dtype=np.float64) if len(mesh.vertices) > 64 \
+        else np.asarray(mesh.vertices, dtype=np.float64)
+    # the depth-jump limit is per sample step: scaled by the pitch ratio, a smooth slope the
+    # final check at `samples` accepts passes the coarser screen too
+    kw = {"modules": n, "module_size": float(module_size), "quiet_zone": int(quiet_zone),
+          "screen_samples": SCREEN_SAMPLES, "max_stretch": max_stretch * SCREEN_STRETCH_SLACK,
+          "jump_limit": max_jump_modules * module_size * samples / SCREEN_SAMPLES,
+          "min_wall": min_wall, "min_depth": min_depth}
+    search = _Search(engine_for(mesh), hull, up_vec, kw, preferred_depth, rounds if fixed is None else 0)
+    screened, points, dirs, tried, reasons = _screen_and_repair(search, points, dirs)
+    if not screened.ok.any():
+        raise _nothing_carvable(n, module_size, quiet_zone, tried, reasons, fixed is not None)
+    pool = _Pool.of_screened(mesh, screened, points, dirs, tried)
+    _refine_best(mesh, search, pool, screened.plane_dir[screened.ok], preferred_depth, max_peak)
+    _polish(mesh, search, pool, (n + 2 * quiet_zone) * module_size, preferred_depth, max_peak)
+    found = _verified(mesh, pool, pool.ranked(preferred_depth, max_peak), n, up_vec, module_size, quiet_zone,
+                      samples, dict(min_wall=min_wall, min_depth=min_depth, max_stretch=max_stretch,
+                                    max_jump_modules=max_jump_modules))
+    if not found:
+        raise _nothing_carvable(n, module_size, quiet_zone, pool.tried, reasons, fixed is not None,
+                                screened_ok=pool.carvable)
+    found_d = np.array([f[0].d for f in found])
+    open_found = _openness(mesh, np.array([f[0].point for f in found]), found_d)  # the snapped points
+    pick = _rank(np.array([f[2].peak_mm for f in found]), np.array([f[2].rms_mm for f in found]),
+                 np.array([f[1].max_depth_min for f in found]), found_d, preferred_depth, open_found, max_peak)[0]
+    placement, surface, deviation = found[pick]
+    return Region(placement=placement, surface=surface, deviation=deviation, candidates=pool.tried,
+                  carvable=pool.carvable, fixed_direction=fixed is not None, openness=float(open_found[pick]),
+                  seconds=time.perf_counter() - t0)
+
+
+def _check_search(modules, n_candidates, seed, refine_rounds, module_size, max_jump_modules, preferred_depth,
+                  quiet_zone, samples) -> tuple[int, int, int, int, float]:
+    """The arguments of :func:`find_region`, checked where they enter: (modules, n_candidates,
+    seed, refine_rounds, module_size)."""
     if isinstance(modules, bool) or not isinstance(modules, (int, np.integer)) or modules < 1:
         raise PlacementError(f"modules must be an integer >= 1 (21 for QR Version 1), got {modules!r}")
     n_candidates = check_positive_int(n_candidates, "n_candidates")
@@ -604,14 +646,14 @@ def find_region(
         raise PlacementError(f"max_jump_modules must be > 0, got {max_jump_modules!r}")
     if not (np.isfinite(preferred_depth) and preferred_depth >= 0):
         raise PlacementError(f"preferred_depth must be a number >= 0 mm, got {preferred_depth!r}")
-    # Placement checks quiet_zone and samples and names them
-    Placement(point=(0, 0, 0), direction=(0, 0, -1), up=(0, 1, 0), module_size=module_size,
-              quiet_zone=quiet_zone, samples=samples)
-    fixed = None if direction is None else as_direction(direction, "direction", PlacementError)
-    up_vec = None if up is None else as_direction(up, "up", PlacementError)
-    n = int(modules)
+    check_grid(quiet_zone, samples)
+    return int(modules), n_candidates, seed, rounds, module_size
 
-    # candidates: evenly spread surface points; with a fixed d, those on faces facing it
+
+def _candidates(mesh: trimesh.Trimesh, n_candidates: int, seed: int, fixed, max_stretch: float,
+                module_size: float) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate points (k, 3) spread evenly over the surface and their view directions (k, 3):
+    with a ``fixed`` direction, those on faces facing it; else minus their patch's mean normal."""
     count = n_candidates
     if fixed is not None:
         facing = -(np.asarray(mesh.face_normals) @ fixed) >= 1.0 / max_stretch
@@ -628,98 +670,110 @@ def find_region(
         sampler_log.setLevel(level)
     points = np.asarray(points, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
-    if fixed is not None:
-        keep = np.flatnonzero(-(np.asarray(mesh.face_normals)[faces] @ fixed) >= 1.0 / max_stretch)
-        if len(keep) > n_candidates:  # a seeded subset, in the sampler's order
-            keep = np.sort(np.random.default_rng(seed).choice(keep, n_candidates, replace=False))
-        points, faces = points[keep], faces[keep]
-        dirs = np.broadcast_to(fixed, points.shape).copy()
-    else:
-        dirs = -_patch_normals(mesh, points, faces, NORMAL_RADIUS_MODULES * module_size)
+    if fixed is None:
+        return points, -_patch_normals(mesh, points, faces, NORMAL_RADIUS_MODULES * module_size)
+    keep = np.flatnonzero(-(np.asarray(mesh.face_normals)[faces] @ fixed) >= 1.0 / max_stretch)
+    if len(keep) > n_candidates:  # a seeded subset, in the sampler's order
+        keep = np.sort(np.random.default_rng(seed).choice(keep, n_candidates, replace=False))
+    points = points[keep]
+    return points, np.broadcast_to(fixed, points.shape).copy()
 
-    engine = engine_for(mesh)
-    hull = np.asarray(mesh.convex_hull.vertices, dtype=np.float64) if len(mesh.vertices) > 64 \
-        else np.asarray(mesh.vertices, dtype=np.float64)
-    # the depth-jump limit is per sample step: scaled by the pitch ratio, a smooth slope the
-    # final check at `samples` accepts passes the coarser screen too
-    kw = {"modules": n, "module_size": float(module_size), "quiet_zone": int(quiet_zone),
-          "screen_samples": SCREEN_SAMPLES, "max_stretch": max_stretch * SCREEN_STRETCH_SLACK,
-          "jump_limit": max_jump_modules * module_size * samples / SCREEN_SAMPLES,
-          "min_wall": min_wall, "min_depth": min_depth}
-    search = _Search(engine, hull, up_vec, kw, preferred_depth, rounds if fixed is None else 0)
+
+def _screen_and_repair(search: "_Search", points: np.ndarray, dirs: np.ndarray):
+    """Screen the candidates, then once more those refused that only just left their patch,
+    moved away from its edge: (screened, points, dirs, candidates tried, refusal reasons)."""
     screened = search.screen(points, dirs)
     tried, reasons = len(points), list(screened.reason)
-    ok = screened.ok
-    # repair: refused candidates that only just left their patch, moved once away from its edge
     move = np.flatnonzero(np.any(screened.shift != 0, axis=1))
-    fixed_up = screened
     if len(move):
         new_p, new_d = search.shifted(points[move], dirs[move], screened.shift[move])
         again = search.screen(new_p, new_d)
         tried += len(new_p)
         reasons += list(again.reason)
-        fixed_up = _Screened(*(np.concatenate([getattr(screened, f), getattr(again, f)])
+        screened = _Screened(*(np.concatenate([getattr(screened, f), getattr(again, f)])
                                for f in _Screened.__dataclass_fields__))
         points, dirs = np.vstack([points, new_p]), np.vstack([dirs, new_d])
-        ok = fixed_up.ok
-    carvable = int(ok.sum())
-    if carvable == 0:
-        raise _nothing_carvable(n, module_size, quiet_zone, tried, reasons, fixed is not None)
-    points, dirs = points[ok], dirs[ok]
-    peak, rms, md = fixed_up.peak[ok], fixed_up.rms[ok], fixed_up.max_depth_min[ok]
-    # openness is cast once a candidate and again only where its view direction changes
-    opened = _openness(mesh, points, dirs)
-    order = _rank(peak, rms, md, dirs, preferred_depth, opened, max_peak)
-    top = order[:REFINE_TOP]
-    d_top, scores = search.refine(points[top], dirs[top], fixed_up.plane_dir[ok][top],
-                                  (peak[top], rms[top], md[top]))
-    turned = top[np.any(d_top != dirs[top], axis=1)]
-    dirs[top] = d_top
-    peak[top], rms[top], md[top] = scores
-    opened[turned] = _openness(mesh, points[turned], dirs[turned])
-    # polish: the best few, moved a little across their view, re-screened and refined
-    width = (n + 2 * quiet_zone) * module_size
+    return screened, points, dirs, tried, reasons
+
+
+@dataclass(eq=False)
+class _Pool:
+    """The candidates that passed the screen, with their scores (one row each), as the search
+    refines and grows them; ``tried`` and ``carvable`` count every candidate screened."""
+
+    points: np.ndarray  # (k, 3) mm
+    dirs: np.ndarray  # (k, 3) view directions
+    peak: np.ndarray  # (k,) mm
+    rms: np.ndarray  # (k,) mm
+    max_depth_min: np.ndarray  # (k,) mm
+    opened: np.ndarray  # (k,) openness at the point along its d
+    tried: int
+    carvable: int
+
+    @classmethod
+    def of_screened(cls, mesh, screened: _Screened, points: np.ndarray, dirs: np.ndarray, tried: int) -> "_Pool":
+        ok = screened.ok
+        points, dirs = points[ok], dirs[ok]
+        # openness is cast once a candidate and again only where its view direction changes
+        return cls(points=points, dirs=dirs, peak=screened.peak[ok], rms=screened.rms[ok],
+                   max_depth_min=screened.max_depth_min[ok], opened=_openness(mesh, points, dirs),
+                   tried=tried, carvable=int(ok.sum()))
+
+    def ranked(self, preferred_depth: float, max_peak: float | None) -> np.ndarray:
+        """Indices from best to worst (:func:`_rank`)."""
+        return _rank(self.peak, self.rms, self.max_depth_min, self.dirs, preferred_depth, self.opened, max_peak)
+
+
+def _refine_best(mesh, search: "_Search", pool: _Pool, plane_dir: np.ndarray, preferred_depth: float,
+                 max_peak: float | None) -> None:
+    """Turn the view direction of the :data:`REFINE_TOP` best towards their best-fit plane's
+    normal (``plane_dir``, one row a pool member), in place."""
+    top = pool.ranked(preferred_depth, max_peak)[:REFINE_TOP]
+    d_top, scores = search.refine(pool.points[top], pool.dirs[top], plane_dir[top],
+                                  (pool.peak[top], pool.rms[top], pool.max_depth_min[top]))
+    turned = top[np.any(d_top != pool.dirs[top], axis=1)]
+    pool.dirs[top] = d_top
+    pool.peak[top], pool.rms[top], pool.max_depth_min[top] = scores
+    pool.opened[turned] = _openness(mesh, pool.points[turned], pool.dirs[turned])
+
+
+def _polish(mesh, search: "_Search", pool: _Pool, width: float, preferred_depth: float,
+            max_peak: float | None) -> None:
+    """The best few, spread apart, moved by each of :data:`POLISH_STEPS` of the code's
+    ``width`` (mm) across their view, screened and refined: those that pass join the pool."""
     for step in POLISH_STEPS:
-        order = _rank(peak, rms, md, dirs, preferred_depth, opened, max_peak)
-        seeds = _spread(points, order, POLISH_TOP, POLISH_SPREAD * width)
-        new_p, new_d = search.moved(points[seeds], dirs[seeds], step * width)
+        order = pool.ranked(preferred_depth, max_peak)
+        seeds = _spread(pool.points, order, POLISH_TOP, POLISH_SPREAD * width)
+        new_p, new_d = search.moved(pool.points[seeds], pool.dirs[seeds], step * width)
         if not len(new_p):
             continue
         first = search.screen(new_p, new_d)
         ok = first.ok
         d_new, sc = search.refine(new_p[ok], new_d[ok], first.plane_dir[ok],
                                   (first.peak[ok], first.rms[ok], first.max_depth_min[ok]))
-        tried += len(new_p)
-        carvable += int(ok.sum())
-        points = np.vstack([points, new_p[ok]])
-        dirs = np.vstack([dirs, d_new])
-        peak, rms, md = (np.concatenate([a, b]) for a, b in zip((peak, rms, md), sc))
-        opened = np.concatenate([opened, _openness(mesh, new_p[ok], d_new)])
-    order = _rank(peak, rms, md, dirs, preferred_depth, opened, max_peak)
+        pool.tried += len(new_p)
+        pool.carvable += int(ok.sum())
+        pool.points = np.vstack([pool.points, new_p[ok]])
+        pool.dirs = np.vstack([pool.dirs, d_new])
+        pool.peak, pool.rms, pool.max_depth_min = (
+            np.concatenate([a, b]) for a, b in zip((pool.peak, pool.rms, pool.max_depth_min), sc))
+        pool.opened = np.concatenate([pool.opened, _openness(mesh, new_p[ok], d_new)])
 
-    # verify at the requested samples: the best of the first VERIFY_TOP accepted, else the next
+
+def _verified(mesh, pool: _Pool, order: np.ndarray, n: int, up, module_size: float, quiet_zone: int,
+              samples: int, checks: dict) -> list[tuple[Placement, SurfaceSamples, PlaneDeviation]]:
+    """The candidates in ``order`` that :func:`~carve.surface.project_grid` accepts at ``samples``
+    (with ``checks``): those among the first :data:`VERIFY_TOP`, else the first one after them."""
     found: list[tuple[Placement, SurfaceSamples, PlaneDeviation]] = []
     for rank, c in enumerate(order):
         if found and rank >= VERIFY_TOP:
             break
-        placement = placement_for(mesh, points[c], direction=dirs[c], up=_up_for(up_vec, dirs[c]),
+        placement = placement_for(mesh, pool.points[c], direction=pool.dirs[c], up=_up_for(up, pool.dirs[c]),
                                   module_size=module_size, quiet_zone=quiet_zone, samples=samples)
-        surface = project_grid(mesh, placement, n, min_wall=min_wall, min_depth=min_depth,
-                               max_stretch=max_stretch, max_jump_modules=max_jump_modules, check=False)
+        surface = project_grid(mesh, placement, n, check=False, **checks)
         if surface.ok:
             found.append((placement, surface, plane_deviation(surface)))
-    if not found:
-        raise _nothing_carvable(n, module_size, quiet_zone, tried, reasons, fixed is not None,
-                                screened_ok=carvable)
-    found_d = np.array([f[0].d for f in found])
-    open_found = _openness(mesh, np.array([f[0].point for f in found]), found_d)  # the snapped points
-    pick = _rank(np.array([f[2].peak_mm for f in found]), np.array([f[2].rms_mm for f in found]),
-                 np.array([f[1].max_depth_min for f in found]), found_d, preferred_depth, open_found, max_peak)[0]
-    placement, surface, deviation = found[pick]
-    return Region(placement=placement, surface=surface, deviation=deviation, candidates=tried,
-                  carvable=carvable, fixed_direction=fixed is not None, openness=float(open_found[pick]),
-                  seconds=time.perf_counter() - t0)
-
+    return found
 
 def _up_for(up, d: np.ndarray):
     """The given up vector, or None (the default) where it lies too close to ``d``."""
