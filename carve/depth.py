@@ -26,7 +26,8 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 import trimesh
@@ -47,6 +48,7 @@ from sim.conditions import Lighting, exposed_irradiance, lamp_direction
 from sim.errors import InputError, PlacementError
 from sim.irradiance import irradiance, lamp_irradiance
 from sim.material import Material
+from sim.measures import module_means_from_samples
 from sim.rays import engine_for
 
 __all__ = [
@@ -657,8 +659,6 @@ def _model_step(
     step is the depth where ``k F`` reaches the irradiance of the aimed gray. nan where no
     step can be had.
     """
-    from sim.measures import module_means_from_samples
-
     with np.errstate(invalid="ignore", divide="ignore"):
         E = module_means_from_samples(np.asarray(state.irradiance))
         depth = np.where(black, state.depths, np.nan)
@@ -742,129 +742,57 @@ def optimize_depths(
     black = np.asarray(matrix, dtype=bool)
     func = np.asarray(function_mask, dtype=bool)
     n = surface.modules
-    if black.shape != (n, n) or func.shape != (n, n):
-        raise InputError(f"matrix and function_mask must be ({n}, {n}) for this surface, got {black.shape}, {func.shape}")
-    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
-        raise InputError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
-    if not (np.isfinite(min_depth) and min_depth >= 0):
-        raise InputError(f"min_depth must be a number of mm >= 0, got {min_depth!r}")
+    _check_loop(black, func, n, max_iterations, min_depth)
     if corner_depths is None:
         corner_depths = grid_corner_depths(mesh, surface.placement, n)
-    layer = None if layer_height is None else _check_layer(layer_height)
-    max_d = module_max_depths(surface, layer)
-    lowest = float(snap_to_layers(max(min_depth, layer or 0.0, 1e-3), layer))
-    tol = max(DEPTH_TOLERANCE_MM, layer or 0.0)
-    if np.any(black & (max_d < lowest)):
-        bad = np.argwhere(black & (max_d < lowest))[0]
-        raise PlacementError(
-            f"too thin here: module (row {bad[0]}, column {bad[1]}) allows only {max_d[tuple(bad)]:.2f} mm "
-            f"of pocket (at least {lowest:g} mm needed): pick a thicker region or a thinner wall"
-        )
-
+    limits = _DepthLimits.of(surface, black, layer_height, min_depth)
+    module_size = surface.placement.module_size
     if initial is None:
-        depth = _initial_depths(material, t, func, surface.placement.module_size)
+        depth = _initial_depths(material, t, func, module_size)
     else:
         depth = np.asarray(initial, dtype=np.float64)
         if depth.shape != (n, n):
             raise InputError(f"initial depths must be ({n}, {n}), got {depth.shape}")
-    depth = np.where(black, np.clip(snap_to_layers(depth, layer), lowest, max_d), 0.0)
+    depth = limits.snap(depth, black)
 
-    lo = np.zeros((n, n))
-    g_lo = np.full((n, n), np.nan)
-    hi = np.full((n, n), np.inf)
-    g_hi = np.full((n, n), np.nan)
-    prev_d = np.full((n, n), np.nan)
-    prev_g = np.full((n, n), np.nan)
-    extra = np.zeros((n, n))  # goals tightened by this much while SC falls short
+    br = _Brackets.empty(n)
     n_dark = max(1, int(math.ceil(SC_DARK_SHARE * n * n)))
     best: DepthState | None = None
     fallback: DepthState | None = None
     history: list[DepthIteration] = []
     converged = False
-
     known = None
     reuse = (REUSE_UNCARVED if reuse_uncarved is None else bool(reuse_uncarved)) and material.bounces == 0
-
-    def eval_state(d):
-        return evaluate_depths(
-            mesh, surface, d, black, func, material, t, corner_depths=corner_depths, n_rays=n_rays, seed=seed,
+    for index in range(max_iterations):
+        state = evaluate_depths(
+            mesh, surface, depth, black, func, material, t, corner_depths=corner_depths, n_rays=n_rays, seed=seed,
             illumination=illumination, goal_offset=goal_offset, known_irradiance=known,
         )
-
-    for index in range(max_iterations):
-        state = eval_state(depth)
         if known is None and reuse and illumination is None:
             known = uncarved_irradiance(state.irradiance, black)
         it = _iteration(index, state, black)
         history.append(it)
         if progress is not None:
             progress(it)
-        check = state.check
-        if check.meets and (best is None or state.depths.sum() < best.depths.sum() - 1e-9):
-            best = state
-        if fallback is None or it.n_failing < _iteration(0, fallback, black).n_failing or (
-            it.n_failing == _iteration(0, fallback, black).n_failing and check.sc > fallback.check.sc
-        ):
-            fallback = state
-        means = check.module_means
+        best, fallback = _keep_best(best, fallback, state, it, black)
+        check, means = state.check, state.check.module_means
         design = _design_goal(check, black)
         if not check.sc_ok:
-            # SC falls short: once the darkest black modules (those that make the dark tenth
-            # of SC) meet their goals, tighten those goals by the shortfall
-            dark = np.zeros((n, n), dtype=bool)
-            idx = np.flatnonzero(black)
-            dark.flat[idx[np.argsort(means.flat[idx], kind="stable")[:n_dark]]] = True
-            if np.all(means[dark] <= (design - extra)[dark]):
-                extra = np.where(dark, extra + (t.min_sc - check.sc) + GOAL_MARGIN, extra)
-                hi = np.where(dark, np.inf, hi)
-                g_hi = np.where(dark, np.nan, g_hi)
-        goal = design - extra
+            br.tighten_for_sc(check, design, black, n_dark, t.min_sc)
+        goal = design - br.extra
         passing = black & (means <= goal)
         failing = black & ~passing
-        # brackets: deepest failing, shallowest passing depth; reset when they contradict
-        upd = failing & (depth > lo)
-        lo = np.where(upd, depth, lo)
-        g_lo = np.where(upd, means, g_lo)
-        bad_hi = failing & (hi <= depth)
-        hi = np.where(bad_hi, np.inf, hi)
-        upd = passing & (depth < hi)
-        hi = np.where(upd, depth, hi)
-        g_hi = np.where(upd, means, g_hi)
-        bad_lo = passing & (lo >= depth)
-        lo = np.where(bad_lo, 0.0, lo)
-
+        br.update(depth, means, passing, failing)
         aim = goal - GOAL_MARGIN
-        with np.errstate(invalid="ignore", divide="ignore"):
-            slope = (means - prev_g) / (depth - prev_d)
-            secant = depth + (aim - means) / slope
-            usable = np.isfinite(secant) & (slope < 0)
-            bracket = np.isfinite(hi) & (lo > 0)
-            frac = np.clip((g_lo - aim) / (g_lo - g_hi), 0.15, 0.85)
-            frac = np.where(np.isfinite(frac), frac, 0.5)
-        model = _model_step(state, aim, black, material, t, surface.placement.module_size)
-        new = depth.copy()
-        # failing without a passing depth yet: deeper
-        grow = failing & ~bracket
-        up = np.where(usable, secant, np.where(np.isfinite(model), model, depth * GROWTH))
-        new = np.where(grow, np.clip(up, depth * 1.1, depth * MAX_STEP_UP), new)
-        # passing without a failing depth yet: shallower
-        shrink = passing & ~bracket
-        down = np.where(usable, secant, np.where(np.isfinite(model), model, depth * SHRINK))
-        new = np.where(shrink, np.clip(down, depth * MAX_STEP_DOWN, depth * 0.92), new)
-        # bracketed: secant inside the bracket, or done
-        closed = bracket & (hi - lo <= tol + 1e-9)
-        inside = lo + frac * (hi - lo)
-        new = np.where(bracket & ~closed, inside, new)
-        new = np.where(closed, hi, new)
-        if index >= max_iterations - REPAIR_ITERATIONS - 1:
-            # the last iterations only deepen what fails, so that the loop ends on a met target
-            new = np.where(passing, depth, np.maximum(new, depth * REPAIR_GROWTH))
-        new = np.where(black, np.clip(snap_to_layers(new, layer), lowest, max_d), 0.0)
+        model = _model_step(state, aim, black, material, t, module_size)
+        repair = index >= max_iterations - REPAIR_ITERATIONS - 1
+        new, bracket, closed = _next_depths(br, depth, means, aim, model, passing, failing, limits.tol, repair)
+        new = limits.snap(new, black)
         # snapped onto the passing end of a bracket: done
-        new = np.where(bracket & (new >= hi), hi, new)
-        prev_d, prev_g = depth, means
-        settled = passing & (closed | (depth <= lowest + 1e-9))
-        stuck = failing & (depth >= max_d - 1e-9)
+        new = np.where(bracket & (new >= br.hi), br.hi, new)
+        br.prev_d, br.prev_g = depth, means
+        settled = passing & (closed | (depth <= limits.lowest + 1e-9))
+        stuck = failing & (depth >= limits.max_d - 1e-9)
         if np.allclose(new, depth, atol=1e-9, rtol=0.0) or (check.meets and np.all((settled | stuck)[black])):
             converged = True
             break
@@ -873,16 +801,148 @@ def optimize_depths(
     chosen = best if best is not None else fallback
     # failing at the maximal depth: only a larger module, more ECC or thicker material helps
     chosen_fail = black & ~chosen.check.module_ok
-    at_max = chosen_fail & (chosen.depths >= max_d - 1e-9)
+    at_max = chosen_fail & (chosen.depths >= limits.max_d - 1e-9)
     return DepthResult(
         state=chosen,
-        max_depths=_frozen(max_d),
+        max_depths=_frozen(limits.max_d),
         at_max=_frozen(at_max),
         iterations=tuple(history),
         converged=converged,
         method="optimized",
     )
 
+
+def _check_loop(black: np.ndarray, func: np.ndarray, n: int, max_iterations, min_depth) -> None:
+    """The arguments of :func:`optimize_depths`, checked where they enter."""
+    if black.shape != (n, n) or func.shape != (n, n):
+        raise InputError(f"matrix and function_mask must be ({n}, {n}) for this surface, got {black.shape}, {func.shape}")
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
+        raise InputError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
+    if not (np.isfinite(min_depth) and min_depth >= 0):
+        raise InputError(f"min_depth must be a number of mm >= 0, got {min_depth!r}")
+
+
+@dataclass(frozen=True)
+class _DepthLimits:
+    """The depths the loop may carve: per module at most ``max_d`` (n, n), at least ``lowest``,
+    on whole layers of ``layer`` mm (None: any depth); brackets narrower than ``tol`` are closed."""
+
+    max_d: np.ndarray
+    lowest: float
+    layer: float | None
+    tol: float
+
+    @classmethod
+    def of(cls, surface: SurfaceSamples, black: np.ndarray, layer_height, min_depth: float) -> "_DepthLimits":
+        """The limits of ``surface``; PlacementError where a black module has no room for the shallowest pocket."""
+        layer = None if layer_height is None else _check_layer(layer_height)
+        max_d = module_max_depths(surface, layer)
+        lowest = float(snap_to_layers(max(min_depth, layer or 0.0, 1e-3), layer))
+        if np.any(black & (max_d < lowest)):
+            bad = np.argwhere(black & (max_d < lowest))[0]
+            raise PlacementError(
+                f"too thin here: module (row {bad[0]}, column {bad[1]}) allows only {max_d[tuple(bad)]:.2f} mm "
+                f"of pocket (at least {lowest:g} mm needed): pick a thicker region or a thinner wall"
+            )
+        return cls(max_d=max_d, lowest=lowest, layer=layer, tol=max(DEPTH_TOLERANCE_MM, layer or 0.0))
+
+    def snap(self, depths: np.ndarray, black: np.ndarray) -> np.ndarray:
+        """``depths`` on whole layers within the limits for black modules, 0 for white ones."""
+        return np.where(black, np.clip(snap_to_layers(depths, self.layer), self.lowest, self.max_d), 0.0)
+
+
+@dataclass(eq=False)
+class _Brackets:
+    """What the loop knows per module, (n, n) arrays: the deepest failing depth ``lo`` and the
+    shallowest passing ``hi`` with their means ``g_lo``, ``g_hi``; the previous depth and mean
+    (for the secant); ``extra``, how much the goals are tightened while SC falls short."""
+
+    lo: np.ndarray
+    g_lo: np.ndarray
+    hi: np.ndarray
+    g_hi: np.ndarray
+    prev_d: np.ndarray
+    prev_g: np.ndarray
+    extra: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int) -> "_Brackets":
+        return cls(lo=np.zeros((n, n)), g_lo=np.full((n, n), np.nan), hi=np.full((n, n), np.inf),
+                   g_hi=np.full((n, n), np.nan), prev_d=np.full((n, n), np.nan), prev_g=np.full((n, n), np.nan),
+                   extra=np.zeros((n, n)))
+
+    def tighten_for_sc(self, check: TargetCheck, design: np.ndarray, black: np.ndarray, n_dark: int,
+                       min_sc: float) -> None:
+        """SC falls short: once the darkest black modules (those that make the dark tenth of
+        SC) meet their goals, tighten those goals by the shortfall and reopen their brackets."""
+        means = check.module_means
+        dark = np.zeros(black.shape, dtype=bool)
+        idx = np.flatnonzero(black)
+        dark.flat[idx[np.argsort(means.flat[idx], kind="stable")[:n_dark]]] = True
+        if np.all(means[dark] <= (design - self.extra)[dark]):
+            self.extra = np.where(dark, self.extra + (min_sc - check.sc) + GOAL_MARGIN, self.extra)
+            self.hi = np.where(dark, np.inf, self.hi)
+            self.g_hi = np.where(dark, np.nan, self.g_hi)
+
+    def update(self, depth: np.ndarray, means: np.ndarray, passing: np.ndarray, failing: np.ndarray) -> None:
+        """Deepest failing, shallowest passing depth; reset an end the new verdict contradicts."""
+        upd = failing & (depth > self.lo)
+        self.lo = np.where(upd, depth, self.lo)
+        self.g_lo = np.where(upd, means, self.g_lo)
+        bad_hi = failing & (self.hi <= depth)
+        self.hi = np.where(bad_hi, np.inf, self.hi)
+        upd = passing & (depth < self.hi)
+        self.hi = np.where(upd, depth, self.hi)
+        self.g_hi = np.where(upd, means, self.g_hi)
+        bad_lo = passing & (self.lo >= depth)
+        self.lo = np.where(bad_lo, 0.0, self.lo)
+
+
+def _keep_best(best: DepthState | None, fallback: DepthState | None, state: DepthState, it: DepthIteration,
+               black: np.ndarray) -> tuple[DepthState | None, DepthState]:
+    """(cheapest state that met the target, state with the fewest failing modules), ``state`` counted."""
+    check = state.check
+    if check.meets and (best is None or state.depths.sum() < best.depths.sum() - 1e-9):
+        best = state
+    if fallback is None or it.n_failing < _iteration(0, fallback, black).n_failing or (
+        it.n_failing == _iteration(0, fallback, black).n_failing and check.sc > fallback.check.sc
+    ):
+        fallback = state
+    return best, fallback
+
+
+def _next_depths(br: _Brackets, depth: np.ndarray, means: np.ndarray, aim: np.ndarray, model: np.ndarray,
+                 passing: np.ndarray, failing: np.ndarray, tol: float, repair: bool):
+    """The next depths before snapping, and the (n, n) masks of bracketed and closed modules.
+
+    Unbracketed modules step by the secant through the last two means, else the model step,
+    else a fixed growth or shrink; bracketed ones by regula falsi inside the bracket. In the
+    ``repair`` iterations only failing modules move, deeper, so that the loop ends on a met target.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope = (means - br.prev_g) / (depth - br.prev_d)
+        secant = depth + (aim - means) / slope
+        usable = np.isfinite(secant) & (slope < 0)
+        bracket = np.isfinite(br.hi) & (br.lo > 0)
+        frac = np.clip((br.g_lo - aim) / (br.g_lo - br.g_hi), 0.15, 0.85)
+        frac = np.where(np.isfinite(frac), frac, 0.5)
+    new = depth.copy()
+    # failing without a passing depth yet: deeper
+    grow = failing & ~bracket
+    up = np.where(usable, secant, np.where(np.isfinite(model), model, depth * GROWTH))
+    new = np.where(grow, np.clip(up, depth * 1.1, depth * MAX_STEP_UP), new)
+    # passing without a failing depth yet: shallower
+    shrink = passing & ~bracket
+    down = np.where(usable, secant, np.where(np.isfinite(model), model, depth * SHRINK))
+    new = np.where(shrink, np.clip(down, depth * MAX_STEP_DOWN, depth * 0.92), new)
+    # bracketed: secant inside the bracket, or done
+    closed = bracket & (br.hi - br.lo <= tol + 1e-9)
+    inside = br.lo + frac * (br.hi - br.lo)
+    new = np.where(bracket & ~closed, inside, new)
+    new = np.where(closed, br.hi, new)
+    if repair:
+        new = np.where(passing, depth, np.maximum(new, depth * REPAIR_GROWTH))
+    return new, bracket, closed
 
 def _check_material(material: Material) -> Material:
     """``material``, checked to be a :class:`sim.material.Material`."""
@@ -1006,70 +1066,10 @@ def shallowest_uniform_depths(
     if corner_depths is None:
         corner_depths = grid_corner_depths(mesh, surface.placement, surface.modules)
 
-    def trial(depth: float, model: Material) -> DepthResult:
-        return uniform_depths(
-            mesh, surface, black, function_mask, depth, material=model, target=tgt, layer_height=layer,
-            n_rays=n_rays, seed=seed, corner_depths=corner_depths,
-        )
-
-    def search(model: Material, start: float, on_trial=None) -> tuple[DepthResult | None, DepthResult, bool]:
-        """(shallowest pass or None, last trial, bracket closed) on ``model`` from ``start``."""
-        tried: dict[float, DepthResult] = {}
-
-        def at(depth: float) -> DepthResult:
-            depth = float(np.clip(snap_to_layers(depth, layer), lowest, deepest))
-            if depth not in tried:
-                tried[depth] = trial(depth, model)
-                if on_trial is not None:
-                    on_trial(tried[depth])
-            return tried[depth]
-
-        first = at(start)
-        lo = hi = None  # (depth, margin) failing / passing
-        if first.meets_target:
-            hi = (float(first.depths[black].max()), worst_margin(first.check))
-            d = hi[0]
-            while d > lowest + 1e-9:
-                d = max(d * SHRINK, lowest)
-                r = at(d)
-                if not r.meets_target:
-                    lo = (d, worst_margin(r.check))
-                    break
-                hi = (d, worst_margin(r.check))
-            if lo is None:
-                return at(hi[0]), first, True  # passes down to the lowest depth allowed
-        else:
-            lo = (start, worst_margin(first.check))
-            d = start
-            while d < deepest - 1e-9:
-                d = min(d * GROWTH, deepest)
-                r = at(d)
-                if r.meets_target:
-                    hi = (d, worst_margin(r.check))
-                    break
-                lo = (d, worst_margin(r.check))
-            if hi is None:
-                return None, at(deepest), False
-        side = 0  # Illinois: which end was kept last (-1 lo, +1 hi)
-        (lo_d, f_lo), (hi_d, f_hi) = lo, hi
-        while hi_d - lo_d > width + 1e-9:
-            span = hi_d - lo_d
-            x = hi_d - f_hi * span / (f_hi - f_lo) if f_hi != f_lo else lo_d + 0.5 * span
-            # inside the bracket, at least a quarter of the tolerance from its ends, on a layer
-            x = float(np.clip(x, lo_d + 0.25 * width, hi_d - 0.25 * width))
-            x = float(np.clip(snap_to_layers(x, layer), lowest, deepest))
-            if x >= hi_d - 1e-9 or x <= lo_d + 1e-9:  # snapped onto an end: one layer apart
-                break
-            r = at(x)
-            if r.meets_target:
-                hi_d, f_hi = x, worst_margin(r.check)
-                f_lo = f_lo * 0.5 if side == 1 else f_lo
-                side = 1
-            else:
-                lo_d, f_lo = x, worst_margin(r.check)
-                f_hi = f_hi * 0.5 if side == -1 else f_hi
-                side = -1
-        return at(hi_d), at(hi_d), True
+    def trials_on(model: Material, on_trial=None) -> _UniformTrials:
+        run = partial(uniform_depths, mesh, surface, black, function_mask, material=model, target=tgt,
+                      layer_height=layer, n_rays=n_rays, seed=seed, corner_depths=corner_depths)
+        return _UniformTrials(run, layer, lowest, deepest, on_trial)
 
     history: list[DepthIteration] = []
 
@@ -1083,10 +1083,10 @@ def shallowest_uniform_depths(
     guess = _initial_depths(mat, tgt, np.asarray(function_mask, dtype=bool), surface.placement.module_size)
     start = float(np.clip(guess[black].max(), lowest, deepest))
     if mat.bounces != 0:
-        estimate, _last, _closed = search(replace(mat, bounces=0), start)
+        estimate, _last, _closed = _shallowest_passing(trials_on(replace(mat, bounces=0)), start, black, width)
         if estimate is not None:
             start = float(estimate.depths[black].max())
-    best, last, closed = search(mat, start, record)
+    best, last, closed = _shallowest_passing(trials_on(mat, record), start, black, width)
     chosen = best if best is not None else last
     return DepthResult(
         state=chosen.state,
@@ -1097,3 +1097,101 @@ def shallowest_uniform_depths(
         method="uniform",
         clipped=chosen.clipped,
     )
+
+
+@dataclass(eq=False)
+class _UniformTrials:
+    """Uniform-depth trials on one material model (``run(depth)``), each depth on whole layers
+    within [``lowest``, ``deepest``] and run once; ``on_trial`` sees every new trial."""
+
+    run: Callable[[float], DepthResult]
+    layer: float | None
+    lowest: float
+    deepest: float
+    on_trial: Callable[[DepthResult], None] | None = None
+    tried: dict = field(default_factory=dict)
+
+    def snap(self, depth: float) -> float:
+        return float(np.clip(snap_to_layers(depth, self.layer), self.lowest, self.deepest))
+
+    def at(self, depth: float) -> DepthResult:
+        depth = self.snap(depth)
+        if depth not in self.tried:
+            self.tried[depth] = self.run(depth)
+            if self.on_trial is not None:
+                self.on_trial(self.tried[depth])
+        return self.tried[depth]
+
+
+def _shallowest_passing(trials: _UniformTrials, start: float, black: np.ndarray,
+                        width: float) -> tuple[DepthResult | None, DepthResult, bool]:
+    """(shallowest passing trial or None, last trial, bracket closed), searched from ``start``:
+    steps until the verdict changes, then regula falsi inside the bracket."""
+    first = trials.at(start)
+    if first.meets_target:
+        lo, hi = _bracket_below(trials, first, black)
+        if lo is None:
+            return trials.at(hi[0]), first, True  # passes down to the lowest depth allowed
+    else:
+        lo, hi = _bracket_above(trials, first, start)
+        if hi is None:
+            return None, trials.at(trials.deepest), False
+    hi_d = _illinois(trials, lo, hi, width)
+    return trials.at(hi_d), trials.at(hi_d), True
+
+
+def _bracket_below(trials: _UniformTrials, first: DepthResult, black: np.ndarray):
+    """From a passing ``first``, steps of :data:`SHRINK` down until a trial fails:
+    ((depth, margin) failing or None, (depth, margin) passing)."""
+    lo = None
+    hi = (float(first.depths[black].max()), worst_margin(first.check))
+    d = hi[0]
+    while d > trials.lowest + 1e-9:
+        d = max(d * SHRINK, trials.lowest)
+        r = trials.at(d)
+        if not r.meets_target:
+            lo = (d, worst_margin(r.check))
+            break
+        hi = (d, worst_margin(r.check))
+    return lo, hi
+
+
+def _bracket_above(trials: _UniformTrials, first: DepthResult, start: float):
+    """From a failing ``first`` at ``start``, steps of :data:`GROWTH` up until a trial passes:
+    ((depth, margin) failing, (depth, margin) passing or None)."""
+    hi = None
+    lo = (start, worst_margin(first.check))
+    d = start
+    while d < trials.deepest - 1e-9:
+        d = min(d * GROWTH, trials.deepest)
+        r = trials.at(d)
+        if r.meets_target:
+            hi = (d, worst_margin(r.check))
+            break
+        lo = (d, worst_margin(r.check))
+    return lo, hi
+
+
+def _illinois(trials: _UniformTrials, lo: tuple[float, float], hi: tuple[float, float], width: float) -> float:
+    """Regula falsi with the Illinois correction on the margins of the bracket (``lo`` failing,
+    ``hi`` passing) until it is narrower than ``width``: the passing end's depth."""
+    side = 0  # Illinois: which end was kept last (-1 lo, +1 hi)
+    (lo_d, f_lo), (hi_d, f_hi) = lo, hi
+    while hi_d - lo_d > width + 1e-9:
+        span = hi_d - lo_d
+        x = hi_d - f_hi * span / (f_hi - f_lo) if f_hi != f_lo else lo_d + 0.5 * span
+        # inside the bracket, at least a quarter of the tolerance from its ends, on a layer
+        x = float(np.clip(x, lo_d + 0.25 * width, hi_d - 0.25 * width))
+        x = trials.snap(x)
+        if x >= hi_d - 1e-9 or x <= lo_d + 1e-9:  # snapped onto an end: one layer apart
+            break
+        r = trials.at(x)
+        if r.meets_target:
+            hi_d, f_hi = x, worst_margin(r.check)
+            f_lo = f_lo * 0.5 if side == 1 else f_lo
+            side = 1
+        else:
+            lo_d, f_lo = x, worst_margin(r.check)
+            f_hi = f_hi * 0.5 if side == -1 else f_hi
+            side = -1
+    return hi_d

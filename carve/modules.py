@@ -44,10 +44,14 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from carve.qr import N_MASKS, QRSymbol, with_codewords
+from carve.pockets import module_pocket_plate
+from carve.qr import N_MASKS, QRSymbol, mask_pattern, with_codewords
 from carve.rs import ec_bit_basis
-from sim.errors import InputError
 from sim.checks import check_nonnegative_int, check_positive_int, check_seed, validate_method
+from sim.errors import InputError
+from sim.irradiance import ambient_occlusion
+from sim.material import get_material
+from sim.measures import module_means_from_samples
 
 __all__ = [
     "DEFAULT_LAM",
@@ -259,8 +263,6 @@ class AOModel:
 
     def plate(self, matrix: np.ndarray):
         """The carved plate (watertight trimesh, mm) for ``matrix``; x right, y up, top z = thickness."""
-        from carve.pockets import module_pocket_plate
-
         b = np.asarray(matrix, dtype=bool)
         return module_pocket_plate(
             b * self.depth, self.module, quiet_zone=self.border, thickness=self.depth + self.floor
@@ -288,9 +290,6 @@ class AOModel:
 
     def __call__(self, matrix: np.ndarray) -> np.ndarray:
         """(h, w) float: per-module mean AO (or gray if ``material``), 1 on open white."""
-        from sim import ambient_occlusion
-        from sim.measures import module_means_from_samples
-
         b = np.asarray(matrix, dtype=bool)
         h, w = b.shape
         pts = self.sample_points(b)
@@ -300,8 +299,6 @@ class AOModel:
         ao = ambient_occlusion(self.plate(b), flat, normals, n_rays=self.n_rays, seed=self.seed)
         values = ao.reshape(h, w, self.samples, self.samples)
         if self.material is not None:
-            from sim.material import get_material
-
             values = get_material(self.material).gray(values)
         return module_means_from_samples(values)
 
@@ -561,8 +558,6 @@ def _optimize_padding(
     """
     from scipy.ndimage import correlate
 
-    from carve.qr import mask_pattern
-
     if not plan.free:
         return symbol
     maskpat = mask_pattern(symbol.mask, symbol.size)
@@ -621,146 +616,177 @@ def _flip_greedy(symbol, model, lam, budget, rng, search="module"):
     pays its L(Q) cost, the next ones in it are free, which one-module moves cannot
     see. Returns (matrix, flipped, e_before, e_after, errors).
     """
-    b = np.array(symbol.matrix, dtype=bool)
-    h, w = b.shape
-    cmap = symbol.codeword_map
-    n_blocks = len(symbol.blocks)
-    max_errors = np.array([blk.max_errors for blk in symbol.blocks])
-    offsets = np.cumsum([0] + [blk.n_total for blk in symbol.blocks])
-    cw_id = np.where(cmap[..., 0] >= 0, offsets[np.maximum(cmap[..., 0], 0)] + cmap[..., 1], -1)
-    cw_block = np.repeat(np.arange(n_blocks), [blk.n_total for blk in symbol.blocks])
-    erroneous = np.zeros(offsets[-1], dtype=bool)
-    errors = np.zeros(n_blocks, dtype=np.int64)
-    current = _model_values(model, b)
-    reference = current.copy()
-    s_sum = float(np.sum(current[b] / reference[b]))
-    n_black = int(b.sum())
-    e_before = module_energy(b, current, reference, errors, max_errors, lam=lam)
-    radius = getattr(model, "radius", None)
-    radius = max(h, w) if radius is None else int(radius)
+    flips = _GreedyFlips(symbol, model, lam, budget, rng, search)
+    while flips.n_black > 1:
+        best_e, move = flips.best_module_move()
+        if len(flips.cids):
+            best_e, move = flips.best_codeword_move(best_e, move)
+        if move is None or not best_e < flips.energy - ENERGY_TOLERANCE:
+            break
+        flips.apply(move)
+    # recompute from scratch: the running sums are exact for windowed models only
+    b = flips.b
+    final = _model_values(model, b)
+    e_after = module_energy(b, final, flips.reference, flips.errors, flips.max_errors, lam=lam)
+    return b, np.array(flips.flipped, dtype=np.int64).reshape(-1, 2), flips.e_before, e_after, flips.errors
 
-    cand = np.argwhere(b & (cw_id >= 0))
-    cand = cand[rng.permutation(len(cand))]
-    alive = np.ones(len(cand), dtype=bool)
-    delta = np.zeros(len(cand))
-    cand_index = -np.ones((h, w), dtype=np.int64)
-    cand_index[cand[:, 0], cand[:, 1]] = np.arange(len(cand))
-    cand_cw = cw_id[cand[:, 0], cand[:, 1]]
-    cand_block = cmap[cand[:, 0], cand[:, 1], 0]
 
-    def local_delta(mods: np.ndarray):
+def _block_term(e, me):
+    """A block's term of L(Q): (erroneous / max errors) squared, 0 for a block that allows none."""
+    return np.where(me > 0, (e / np.maximum(me, 1)) ** 2, 0.0)
+
+
+class _GreedyFlips:
+    """The state of :func:`_flip_greedy`: the matrix ``b`` as flipped so far, the model's
+    intensities ``current`` against the ``reference`` before any flip, the running sum of
+    their ratios over black modules, the erroneous codewords and errors per block, and the
+    candidate moves with the change each would make (``delta``; codeword runs ``g_delta``)."""
+
+    def __init__(self, symbol, model, lam: float, budget: np.ndarray, rng, search: str):
+        self.model, self.lam, self.budget, self.search = model, lam, budget, search
+        b = np.array(symbol.matrix, dtype=bool)
+        self.b = b
+        self.h, self.w = h, w = b.shape
+        cmap = symbol.codeword_map
+        self.cmap = cmap
+        self.n_blocks = len(symbol.blocks)
+        self.max_errors = np.array([blk.max_errors for blk in symbol.blocks])
+        offsets = np.cumsum([0] + [blk.n_total for blk in symbol.blocks])
+        self.cw_id = cw_id = np.where(cmap[..., 0] >= 0, offsets[np.maximum(cmap[..., 0], 0)] + cmap[..., 1], -1)
+        cw_block = np.repeat(np.arange(self.n_blocks), [blk.n_total for blk in symbol.blocks])
+        self.erroneous = np.zeros(offsets[-1], dtype=bool)
+        self.errors = np.zeros(self.n_blocks, dtype=np.int64)
+        self.current = _model_values(model, b)
+        self.reference = self.current.copy()
+        self.s_sum = float(np.sum(self.current[b] / self.reference[b]))
+        self.n_black = int(b.sum())
+        self.e_before = module_energy(b, self.current, self.reference, self.errors, self.max_errors, lam=lam)
+        radius = getattr(model, "radius", None)
+        self.radius = max(h, w) if radius is None else int(radius)
+
+        cand = np.argwhere(b & (cw_id >= 0))
+        self.cand = cand = cand[rng.permutation(len(cand))]
+        self.alive = np.ones(len(cand), dtype=bool)
+        self.delta = np.zeros(len(cand))
+        self.cand_index = -np.ones((h, w), dtype=np.int64)
+        self.cand_index[cand[:, 0], cand[:, 1]] = np.arange(len(cand))
+        self.cand_cw = cw_id[cand[:, 0], cand[:, 1]]
+        self.cand_block = cmap[cand[:, 0], cand[:, 1], 0]
+        for t in range(len(cand)):
+            self.delta[t] = self.local_delta(cand[t : t + 1])[0]
+
+        # codeword moves: row g of g_delta holds the change of the ratio sum for flipping the
+        # best 1..8 modules of codeword cids[g] (inf where none); g_mods the modules
+        self.members: dict[int, np.ndarray] = {}
+        if search == "codeword":
+            for cid in np.unique(self.cand_cw):
+                self.members[int(cid)] = np.flatnonzero(self.cand_cw == cid)
+        self.cids = cids = np.array(sorted(self.members), dtype=np.int64)
+        self.row_of = {int(c): g for g, c in enumerate(cids)}
+        self.g_delta = np.full((len(cids), 8), np.inf)
+        self.g_mods: dict[int, list[np.ndarray]] = {}
+        for cid in self.members:
+            self.update_group(cid)
+        self.g_block = cw_block[cids] if len(cids) else np.zeros(0, dtype=np.int64)
+        self.flipped: list[tuple[int, int]] = []
+        self.loss_now = _loss(self.errors, self.max_errors)
+        self.energy = self.e_before
+
+    def local_delta(self, mods: np.ndarray):
         """Flip ``mods`` ((k, 2) rows, cols): change of the sum of ratios, new inner intensities."""
+        b, radius, h, w = self.b, self.radius, self.h, self.w
         rs, cs = mods[:, 0], mods[:, 1]
         r0, r1 = max(rs.min() - 2 * radius, 0), min(rs.max() + 2 * radius + 1, h)
         c0, c1 = max(cs.min() - 2 * radius, 0), min(cs.max() + 2 * radius + 1, w)
         win = b[r0:r1, c0:c1].copy()
         win[rs - r0, cs - c0] = False
-        vals = _model_values(model, win)
+        vals = _model_values(self.model, win)
         i0, i1 = max(rs.min() - radius, 0), min(rs.max() + radius + 1, h)
         j0, j1 = max(cs.min() - radius, 0), min(cs.max() + radius + 1, w)
         new = vals[i0 - r0 : i1 - r0, j0 - c0 : j1 - c0]
         blk_new = win[i0 - r0 : i1 - r0, j0 - c0 : j1 - c0]
         blk_old = b[i0:i1, j0:j1]
-        ref = reference[i0:i1, j0:j1]
-        old = current[i0:i1, j0:j1]
+        ref = self.reference[i0:i1, j0:j1]
+        old = self.current[i0:i1, j0:j1]
         d = float(np.sum(new[blk_new] / ref[blk_new]) - np.sum(old[blk_old] / ref[blk_old]))
         return d, (i0, i1, j0, j1, new)
 
-    for t in range(len(cand)):
-        delta[t] = local_delta(cand[t : t + 1])[0]
-
-    # codeword moves: row g of g_delta holds the change of the ratio sum for flipping the
-    # best 1..8 modules of codeword cids[g] (inf where none); g_mods the modules
-    members: dict[int, np.ndarray] = {}
-    if search == "codeword":
-        for cid in np.unique(cand_cw):
-            members[int(cid)] = np.flatnonzero(cand_cw == cid)
-    cids = np.array(sorted(members), dtype=np.int64)
-    row_of = {int(c): g for g, c in enumerate(cids)}
-    g_delta = np.full((len(cids), 8), np.inf)
-    g_mods: dict[int, list[np.ndarray]] = {}
-
-    def update_group(cid: int) -> None:
-        ts = [t for t in members[cid] if alive[t]]
+    def update_group(self, cid: int) -> None:
+        """The best runs of 1..8 flips inside codeword ``cid``, built greedily."""
+        ts = [t for t in self.members[cid] if self.alive[t]]
         chosen: list[int] = []
         row = np.full(8, np.inf)
         prefixes = []
         while ts:
-            trial = [local_delta(cand[chosen + [t]])[0] for t in ts]
+            trial = [self.local_delta(self.cand[chosen + [t]])[0] for t in ts]
             k = int(np.argmin(trial))
             chosen.append(ts.pop(k))
             row[len(chosen) - 1] = trial[k]
-            prefixes.append(cand[chosen].copy())
-        g_delta[row_of[cid]] = row
-        g_mods[cid] = prefixes
+            prefixes.append(self.cand[chosen].copy())
+        self.g_delta[self.row_of[cid]] = row
+        self.g_mods[cid] = prefixes
 
-    for cid in members:
-        update_group(cid)
-    g_block = cw_block[cids] if len(cids) else np.zeros(0, dtype=np.int64)
-    g_n = np.arange(1, 9)[None, :]
-
-    def block_term(e, me):
-        return np.where(me > 0, (e / np.maximum(me, 1)) ** 2, 0.0)
-
-    flipped: list[tuple[int, int]] = []
-    loss_now = _loss(errors, max_errors)
-    energy = e_before
-    while n_black > 1:
-        new_err = ~erroneous[cand_cw]
-        ok = alive & ~(new_err & (errors[cand_block] >= budget[cand_block]))
-        if search == "codeword":
+    def best_module_move(self):
+        """(energy after, (1, 2) module) of the best one-module flip; (inf, None) if none."""
+        blocks, errors, lam = self.cand_block, self.errors, self.lam
+        new_err = ~self.erroneous[self.cand_cw]
+        ok = self.alive & ~(new_err & (errors[blocks] >= self.budget[blocks]))
+        if self.search == "codeword":
             ok &= ~new_err  # a codeword's first flip is a codeword move
-        loss_c = loss_now + (block_term(errors[cand_block] + new_err, max_errors[cand_block])
-                             - block_term(errors[cand_block], max_errors[cand_block])) / n_blocks
-        e_c = (1 - lam) * (s_sum + delta) / (n_black - 1) + lam * loss_c
+        loss_c = self.loss_now + (_block_term(errors[blocks] + new_err, self.max_errors[blocks])
+                                  - _block_term(errors[blocks], self.max_errors[blocks])) / self.n_blocks
+        e_c = (1 - lam) * (self.s_sum + self.delta) / (self.n_black - 1) + lam * loss_c
         e_c[~ok] = np.inf
         best = int(np.argmin(e_c)) if len(e_c) else -1
         best_e = e_c[best] if best >= 0 else np.inf
-        move = None if best < 0 else cand[best : best + 1]
-        if len(cids):
-            room = (errors[g_block] < budget[g_block])[:, None] & (g_n < n_black)
-            loss_g = loss_now + (block_term(errors[g_block] + 1, max_errors[g_block])
-                                 - block_term(errors[g_block], max_errors[g_block])) / n_blocks
-            e_g = (1 - lam) * (s_sum + g_delta) / np.maximum(n_black - g_n, 1) + lam * loss_g[:, None]
-            e_g[~room | ~np.isfinite(g_delta)] = np.inf
-            flat = int(np.argmin(e_g))
-            if e_g.flat[flat] < best_e:
-                g, j = divmod(flat, 8)
-                best_e, move = e_g[g, j], g_mods[int(cids[g])][j]
-        if move is None or not best_e < energy - ENERGY_TOLERANCE:
-            break
-        d, (i0, i1, j0, j1, new) = local_delta(move)
-        b[move[:, 0], move[:, 1]] = False
-        current[i0:i1, j0:j1] = new
-        s_sum += d
-        n_black -= len(move)
+        return best_e, (None if best < 0 else self.cand[best : best + 1])
+
+    def best_codeword_move(self, best_e, move):
+        """The best codeword run where it beats ``best_e``, else (``best_e``, ``move``)."""
+        g_block, errors, lam = self.g_block, self.errors, self.lam
+        g_n = np.arange(1, 9)[None, :]
+        room = (errors[g_block] < self.budget[g_block])[:, None] & (g_n < self.n_black)
+        loss_g = self.loss_now + (_block_term(errors[g_block] + 1, self.max_errors[g_block])
+                                  - _block_term(errors[g_block], self.max_errors[g_block])) / self.n_blocks
+        e_g = (1 - lam) * (self.s_sum + self.g_delta) / np.maximum(self.n_black - g_n, 1) + lam * loss_g[:, None]
+        e_g[~room | ~np.isfinite(self.g_delta)] = np.inf
+        flat = int(np.argmin(e_g))
+        if e_g.flat[flat] < best_e:
+            g, j = divmod(flat, 8)
+            return e_g[g, j], self.g_mods[int(self.cids[g])][j]
+        return best_e, move
+
+    def apply(self, move: np.ndarray) -> None:
+        """Flip ``move`` ((k, 2) modules) white; rescore the moves whose neighbourhood it changed."""
+        d, (i0, i1, j0, j1, new) = self.local_delta(move)
+        self.b[move[:, 0], move[:, 1]] = False
+        self.current[i0:i1, j0:j1] = new
+        self.s_sum += d
+        self.n_black -= len(move)
         for r, c in move:
-            cid = int(cw_id[r, c])
-            if not erroneous[cid]:
-                erroneous[cid] = True
-                errors[cmap[r, c, 0]] += 1
-                if cid in row_of:
-                    g_delta[row_of[cid]] = np.inf
-            alive[cand_index[r, c]] = False
-            flipped.append((int(r), int(c)))
-        loss_now = _loss(errors, max_errors)
-        energy = (1 - lam) * s_sum / n_black + lam * loss_now
+            cid = int(self.cw_id[r, c])
+            if not self.erroneous[cid]:
+                self.erroneous[cid] = True
+                self.errors[self.cmap[r, c, 0]] += 1
+                if cid in self.row_of:
+                    self.g_delta[self.row_of[cid]] = np.inf
+            self.alive[self.cand_index[r, c]] = False
+            self.flipped.append((int(r), int(c)))
+        self.loss_now = _loss(self.errors, self.max_errors)
+        self.energy = (1 - self.lam) * self.s_sum / self.n_black + self.lam * self.loss_now
         # moves within 2 radius of a flip see a changed neighbourhood
-        rr0, rr1 = max(move[:, 0].min() - 2 * radius, 0), min(move[:, 0].max() + 2 * radius + 1, h)
-        cc0, cc1 = max(move[:, 1].min() - 2 * radius, 0), min(move[:, 1].max() + 2 * radius + 1, w)
-        near = cand_index[rr0:rr1, cc0:cc1]
+        radius = self.radius
+        rr0, rr1 = max(move[:, 0].min() - 2 * radius, 0), min(move[:, 0].max() + 2 * radius + 1, self.h)
+        cc0, cc1 = max(move[:, 1].min() - 2 * radius, 0), min(move[:, 1].max() + 2 * radius + 1, self.w)
+        near = self.cand_index[rr0:rr1, cc0:cc1]
         near = near[near >= 0]
         for t in near:
-            if alive[t]:
-                delta[t] = local_delta(cand[t : t + 1])[0]
-        if search == "codeword":
-            for cid in {int(cand_cw[t]) for t in near}:
-                if not erroneous[cid]:
-                    update_group(cid)
-    # recompute from scratch: the running sums are exact for windowed models only
-    final = _model_values(model, b)
-    e_after = module_energy(b, final, reference, errors, max_errors, lam=lam)
-    return b, np.array(flipped, dtype=np.int64).reshape(-1, 2), e_before, e_after, errors
+            if self.alive[t]:
+                self.delta[t] = self.local_delta(self.cand[t : t + 1])[0]
+        if self.search == "codeword":
+            for cid in {int(self.cand_cw[t]) for t in near}:
+                if not self.erroneous[cid]:
+                    self.update_group(cid)
 
 
 def optimize(
