@@ -31,6 +31,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -549,28 +550,11 @@ def measure_plate(
     InputError
         ``white_reference`` outside (0, 1].
     """
-    import cv2
-    from scipy import ndimage
-
     if white_reference is not None and not (0 < white_reference <= 1):
         raise InputError(f"white_reference must lie in (0, 1] (a reflectance), got {white_reference!r}")
     loc = locate_plate(photo, plate) if location is None else location
     s = float(min(MAX_RECT_PX_PER_MM, loc.px_per_mm))
-    cols, rows = int(round(plate.width_mm * s)), int(round(plate.height_mm * s))
-    # rectified pixel (col u, row v) centre -> plate (x, y) mm -> photo pixel
-    to_plate = np.array([[1 / s, 0, 0.5 / s], [0, -1 / s, plate.height_mm - 0.5 / s], [0, 0, 1]])
-    m = loc.homography @ to_plate
-    lum = photo.luminance
-    if loc.px_per_mm > 1.5 * s:  # downsampling: low-pass first so the warp does not alias
-        lum = ndimage.gaussian_filter(lum, 0.5 * loc.px_per_mm / s)
-    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    rect = cv2.warpPerspective(lum.astype(np.float32), m, (cols, rows), flags=flags,
-                               borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan).astype(np.float64)
-    sat = cv2.warpPerspective(photo.saturated.astype(np.uint8), m, (cols, rows),
-                              flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP) > 0
-    if np.isnan(rect).mean() > 0.01:
-        raise PhotoError("part of the plate lies outside the photo; keep the whole plate in the frame")
-    rect = np.nan_to_num(rect, nan=0.0)
+    rect, sat = _rectified(photo, plate, loc, s)
     margin = _margin_mask(plate, s, rect.shape)
     clipped = float(sat[margin].mean()) if margin.any() else 0.0
     if clipped > CLIP_FRACTION:
@@ -589,54 +573,17 @@ def measure_plate(
     if white_reference is not None:
         corrected *= white_reference / white
         white = float(white_reference)
-
     scale = 1.0 if white_reference is None else white_reference / raw_white
-    inverse = np.linalg.inv(loc.homography)
-    photo_lum = photo.luminance
+    region = partial(_feature_values, photo.luminance, plate, loc, field_at, level, scale)
 
-    def region(center, size):
-        """Corrected gray of the photo's own pixels (not resampled) over a feature's inner part."""
-        half = np.array(size) * FLOOR_INNER_FRACTION / 2
-        corners = np.array([[center[0] + sx * half[0], center[1] + sy * half[1]] for sx in (-1, 1) for sy in (-1, 1)])
-        px = apply_homography(loc.homography, corners)
-        c0, r0 = np.maximum(np.floor(px.min(axis=0)).astype(int), 0)
-        c1, r1 = np.minimum(np.ceil(px.max(axis=0)).astype(int), [photo_lum.shape[1] - 1, photo_lum.shape[0] - 1])
-        if c1 < c0 or r1 < r0:
-            return np.zeros(0)
-        cc, rr = np.meshgrid(np.arange(c0, c1 + 1), np.arange(r0, r1 + 1))
-        xy = apply_homography(inverse, np.column_stack([cc.ravel(), rr.ravel()]).astype(np.float64))
-        within = (np.abs(xy[:, 0] - center[0]) <= half[0]) & (np.abs(xy[:, 1] - center[1]) <= half[1])
-        xy = xy[within]
-        u = xy[:, 0] / plate.width_mm - 0.5
-        v = (plate.height_mm - xy[:, 1]) / plate.height_mm - 0.5
-        values = photo_lum[rr.ravel()[within], cc.ravel()[within]]
-        return values * level / np.maximum(field_at(u, v), 1e-9) * scale
-
-    n = len(plate.pockets)
-    gray, spread, count = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=int)
-    for p in plate.pockets:
-        vals = region(p.center_mm, (p.size_mm, p.size_mm))
-        count[p.index] = len(vals)
-        side_px = p.size_mm * FLOOR_INNER_FRACTION * loc.px_per_mm
-        if len(vals) >= MIN_FLOOR_PIXELS and side_px >= MIN_FLOOR_SIDE_PX:
-            gray[p.index], spread[p.index] = _robust_mean(vals)
+    gray, spread, count = _floor_grays(plate, region, loc.px_per_mm)
     warnings = []
-    if np.isfinite(gray).sum() < MIN_POCKETS:
-        raise PhotoError(
-            f"the plate is too small in the photo: only {int(np.isfinite(gray).sum())} pockets have a floor "
-            f"of {MIN_FLOOR_SIDE_PX:g} x {MIN_FLOOR_SIDE_PX:g} pixels or more (at least {MIN_POCKETS} needed); "
-            "move closer"
-        )
     if np.isnan(gray).any():
         small = sorted({p.size_mm for p in plate.pockets if np.isnan(gray[p.index])})
         warnings.append(f"{int(np.isnan(gray).sum())} pockets (sizes {', '.join(f'{v:g}' for v in small)} mm) "
                         f"have floors under {MIN_FLOOR_SIDE_PX:g} px a side at {loc.px_per_mm:.1f} px per mm "
                         "and are left out")
-    bar = float(np.median(region(plate.orientation.center_mm, plate.orientation.size_mm)))
-    threshold = 0.5 * (white + bar)
-    bits = [float(np.median(region(c.center_mm, c.size_mm))) for c in plate.id_cells]
-    clear = all(abs(b - threshold) >= ID_CLEAR * (white - bar) for b in bits)
-    id_read = sum(1 << i for i, b in enumerate(bits) if b < threshold) if clear else None
+    id_read = _read_id(plate, region, white)
     if id_read is None:
         warnings.append("the carved plate id could not be read clearly; not checked")
     elif check_id and id_read != plate.id_number:
@@ -651,3 +598,77 @@ def measure_plate(
         clipped_fraction=clipped, id_read=id_read, location=loc, rect_px_per_mm=s, rectified=corrected,
         source=photo.source, path=photo.path, sha256=photo.sha256, warnings=tuple(warnings),
     )
+
+
+def _rectified(photo: Photo, plate: Plate, loc: PlateLocation, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The plate frame at ``s`` px per mm (row 0 at its top edge): (luminance, saturated mask);
+    PhotoError where part of the plate lies outside the photo."""
+    import cv2
+    from scipy import ndimage
+
+    cols, rows = int(round(plate.width_mm * s)), int(round(plate.height_mm * s))
+    # rectified pixel (col u, row v) centre -> plate (x, y) mm -> photo pixel
+    to_plate = np.array([[1 / s, 0, 0.5 / s], [0, -1 / s, plate.height_mm - 0.5 / s], [0, 0, 1]])
+    m = loc.homography @ to_plate
+    lum = photo.luminance
+    if loc.px_per_mm > 1.5 * s:  # downsampling: low-pass first so the warp does not alias
+        lum = ndimage.gaussian_filter(lum, 0.5 * loc.px_per_mm / s)
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    rect = cv2.warpPerspective(lum.astype(np.float32), m, (cols, rows), flags=flags,
+                               borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan).astype(np.float64)
+    sat = cv2.warpPerspective(photo.saturated.astype(np.uint8), m, (cols, rows),
+                              flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP) > 0
+    if np.isnan(rect).mean() > 0.01:
+        raise PhotoError("part of the plate lies outside the photo; keep the whole plate in the frame")
+    return np.nan_to_num(rect, nan=0.0), sat
+
+
+def _feature_values(photo_lum: np.ndarray, plate: Plate, loc: PlateLocation, field_at, level: float,
+                    scale: float, center, size) -> np.ndarray:
+    """Corrected gray of the photo's own pixels (not resampled) over a feature's inner part:
+    a rectangle of ``size`` (mm) at ``center`` (mm), shrunk by :data:`FLOOR_INNER_FRACTION`."""
+    half = np.array(size) * FLOOR_INNER_FRACTION / 2
+    corners = np.array([[center[0] + sx * half[0], center[1] + sy * half[1]] for sx in (-1, 1) for sy in (-1, 1)])
+    px = apply_homography(loc.homography, corners)
+    c0, r0 = np.maximum(np.floor(px.min(axis=0)).astype(int), 0)
+    c1, r1 = np.minimum(np.ceil(px.max(axis=0)).astype(int), [photo_lum.shape[1] - 1, photo_lum.shape[0] - 1])
+    if c1 < c0 or r1 < r0:
+        return np.zeros(0)
+    cc, rr = np.meshgrid(np.arange(c0, c1 + 1), np.arange(r0, r1 + 1))
+    xy = apply_homography(np.linalg.inv(loc.homography), np.column_stack([cc.ravel(), rr.ravel()]).astype(np.float64))
+    within = (np.abs(xy[:, 0] - center[0]) <= half[0]) & (np.abs(xy[:, 1] - center[1]) <= half[1])
+    xy = xy[within]
+    u = xy[:, 0] / plate.width_mm - 0.5
+    v = (plate.height_mm - xy[:, 1]) / plate.height_mm - 0.5
+    values = photo_lum[rr.ravel()[within], cc.ravel()[within]]
+    return values * level / np.maximum(field_at(u, v), 1e-9) * scale
+
+
+def _floor_grays(plate: Plate, region, px_per_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(gray, spread, pixels) of every pocket floor, nan where it is too small in the photo;
+    PhotoError when fewer than :data:`MIN_POCKETS` floors can be measured."""
+    n = len(plate.pockets)
+    gray, spread, count = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, dtype=int)
+    for p in plate.pockets:
+        vals = region(p.center_mm, (p.size_mm, p.size_mm))
+        count[p.index] = len(vals)
+        side_px = p.size_mm * FLOOR_INNER_FRACTION * px_per_mm
+        if len(vals) >= MIN_FLOOR_PIXELS and side_px >= MIN_FLOOR_SIDE_PX:
+            gray[p.index], spread[p.index] = _robust_mean(vals)
+    if np.isfinite(gray).sum() < MIN_POCKETS:
+        raise PhotoError(
+            f"the plate is too small in the photo: only {int(np.isfinite(gray).sum())} pockets have a floor "
+            f"of {MIN_FLOOR_SIDE_PX:g} x {MIN_FLOOR_SIDE_PX:g} pixels or more (at least {MIN_POCKETS} needed); "
+            "move closer"
+        )
+    return gray, spread, count
+
+
+def _read_id(plate: Plate, region, white: float) -> int | None:
+    """The plate id carved in the photographed plate, or None where a cell does not read clearly
+    (thresholded halfway between the white margin and the orientation bar)."""
+    bar = float(np.median(region(plate.orientation.center_mm, plate.orientation.size_mm)))
+    threshold = 0.5 * (white + bar)
+    bits = [float(np.median(region(c.center_mm, c.size_mm))) for c in plate.id_cells]
+    clear = all(abs(b - threshold) >= ID_CLEAR * (white - bar) for b in bits)
+    return sum(1 << i for i, b in enumerate(bits) if b < threshold) if clear else None
