@@ -7,8 +7,6 @@ known exactly. Path renders are in tests/test_calib_roundtrip.py.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
@@ -22,9 +20,9 @@ from calib.photo import (
 from calib.plate import DEFAULT_DEPTHS, make_plate
 from sim.errors import PhotoError
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
-DNG = SHARED / "photos" / "raw" / "Blackmagic.dng"
-COLORCHECKER = SHARED / "photos" / "colorchecker-plantcv"
+#: Shared photos (``shared.photos(...)``): a camera RAW and plantcv's ColorChecker set.
+DNG = ("raw", "Blackmagic.dng")
+COLORCHECKER = "colorchecker-plantcv"
 
 #: Drawing resolution of the plate frame (px per mm) and the photo's own scale.
 DRAW_PX_PER_MM = 16
@@ -186,10 +184,8 @@ def test_no_plate(plate):
 
 
 @pytest.mark.parametrize("name", ["boofcv-data-example-qrcode/image01.jpg", "colorchecker-plantcv/source1_img.png"])
-def test_real_photo_without_the_plate(plate, name):
-    path = SHARED / "photos" / name
-    if not path.is_file():
-        pytest.skip(f"../shared/photos/{name} is absent")
+def test_real_photo_without_the_plate(shared, plate, name):
+    path = shared.photos(name)
     with pytest.raises(PhotoError, match="plate not found"):
         measure_plate(load_photo(path), plate)
 
@@ -235,15 +231,15 @@ def test_bad_files(tmp_path):
         load_photo(txt)
 
 
-@pytest.mark.skipif(not DNG.is_file(), reason="../shared/photos/raw/Blackmagic.dng is absent")
-def test_raw_path_is_linear():
+def test_raw_path_is_linear(shared):
     import rawpy
 
-    photo = load_photo(DNG)
+    dng = shared.photos(*DNG)
+    photo = load_photo(dng)
     assert photo.source == "raw-linear" and photo.luminance.shape == (2176, 4128)
     assert photo.info["black_level"] == [512] * 4 and photo.info["white_level"] == 65535
     assert 0.0 <= photo.luminance.min() and photo.luminance.max() <= 1.0
-    with rawpy.imread(str(DNG)) as raw:
+    with rawpy.imread(str(dng)) as raw:
         mosaic = raw.raw_image_visible.astype(np.float64) - 512.0
 
     def blocks(a, b=32):
@@ -260,12 +256,11 @@ def test_raw_path_is_linear():
     assert photo.saturated.mean() < RAW_MAX_SATURATED
 
 
-@pytest.mark.skipif(not COLORCHECKER.is_dir(), reason="../shared/photos/colorchecker-plantcv is absent")
 @pytest.mark.parametrize("name", ["source1_img.png", "target_img.png"])
-def test_colorchecker_neutrals_in_order_and_roughly_linear(name):
-    photo = load_photo(COLORCHECKER / name)
+def test_colorchecker_neutrals_in_order_and_roughly_linear(shared, name):
+    photo = load_photo(shared.photos(COLORCHECKER, name))
     assert photo.source == "srgb-decoded"
-    mask = cv2.imread(str(COLORCHECKER / "colorcard_mask.png"), cv2.IMREAD_UNCHANGED)
+    mask = cv2.imread(str(shared.photos(COLORCHECKER, "colorcard_mask.png")), cv2.IMREAD_UNCHANGED)
     y = np.array([np.median(photo.luminance[mask == label]) for label in NEUTRAL_LABELS])
     assert np.all(np.diff(y) < 0)  # lightest to darkest, as the reference
     assert np.corrcoef(y, NEUTRAL_Y)[0, 1] > NEUTRAL_MIN_CORRELATION

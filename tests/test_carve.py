@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +25,6 @@ from carve.decoders import decode_all
 from protocols.report import final_render
 from sim.errors import MeshError, PayloadError, PlacementError
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 PAYLOAD = "shadowqr"
 #: Small and quick: Version 1, 3 x 3 samples a module, 32 ray directions, 32 spp renders.
 FAST = dict(version=1, n_rays=32)
@@ -204,10 +202,8 @@ def test_tilt_check_out_of_range_is_one_line(plate_file, tmp_path, capsys, bad):
     assert exit_info.value.code == 2 and "tilt" in err and len(err.strip().splitlines()) == 1
 
 
-def test_open_mesh_is_refused(tmp_path, capsys):
-    bunny = SHARED / "meshes" / "stanford-bunny.obj"
-    if not bunny.is_file():
-        pytest.skip(f"{bunny} is absent")
+def test_open_mesh_is_refused(shared, tmp_path, capsys):
+    bunny = shared.mesh("stanford-bunny.obj")
     mesh = load_mesh(bunny)
     if mesh.is_watertight:
         pytest.skip("this copy of the bunny is closed")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,8 +20,6 @@ from carve.decoders import (
 )
 from sim.errors import BackendUnavailable, InputError
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
-PHOTOS = SHARED / "photos"
 
 EXPECTED_NAMES = ("zxing-cpp", "zbar", "opencv", "opencv-aruco", "wechat")
 ROBUST_DECODERS = ("zxing-cpp", "zbar")
@@ -55,13 +52,11 @@ def render_code(payload: str, version: int, error: str = "m", scale: int = SMALL
     return np.pad(image, QUIET_ZONE * scale, constant_values=255)
 
 
-def _photo_set(folder: str) -> list[tuple[str, np.ndarray, str]]:
+def _photo_set(shared, folder: str) -> list[tuple[str, np.ndarray, str]]:
     """(file name, (H, W, 3) uint8 RGB, expected text) for each photo of a shared set."""
     from PIL import Image
 
-    directory = PHOTOS / folder
-    if not directory.is_dir():
-        pytest.skip(f"shared photos {directory} absent (needs the shared/ folder beside the repo)")
+    directory = shared.photos(folder)
     out = []
     for png in sorted(directory.glob("*.png"), key=lambda p: int(p.stem)):
         with Image.open(png) as im:
@@ -152,10 +147,10 @@ def test_rgb_and_gray_give_the_same_result(decoder):
     np.testing.assert_array_equal(from_gray.points, from_rgb.points)
 
 
-def test_colour_photo_and_its_gray_agree():
+def test_colour_photo_and_its_gray_agree(shared):
     import cv2
 
-    for name, rgb, expected in _photo_set("zxing-qrcode-1")[:5]:
+    for name, rgb, expected in _photo_set(shared, "zxing-qrcode-1")[:5]:
         gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
         assert decode(rgb).text == decode(gray).text == expected, name
 
@@ -334,17 +329,17 @@ def test_one_adapter_from_several_threads():
 # ---------------------------------------------------------------- real photos
 
 
-def test_zxing_reads_zxing_qrcode1_to_its_own_mark():
-    photos = _photo_set("zxing-qrcode-1")
+def test_zxing_reads_zxing_qrcode1_to_its_own_mark(shared):
+    photos = _photo_set(shared, "zxing-qrcode-1")
     correct = [name for name, rgb, expected in photos if decode(rgb, "zxing-cpp").text == expected]
     assert len(photos) == 20
     assert len(correct) >= ZXING_QRCODE1_MIN_CORRECT, sorted(set(n for n, _, _ in photos) - set(correct))
 
 
 @pytest.mark.parametrize("folder", ["zxing-qrcode-1", "zxing-qrcode-3"])
-def test_every_decoder_handles_real_photos(folder):
+def test_every_decoder_handles_real_photos(shared, folder):
     """Rates are reported by bench/bench_decoders.py; here every call must give a clean result."""
-    for name, rgb, _expected in _photo_set(folder):
+    for name, rgb, _expected in _photo_set(shared, folder):
         for decoder, result in decode_all(rgb).items():
             assert result.error is None, (name, decoder, result.error)
             assert (result.points is None) == (result.text is None), (name, decoder)

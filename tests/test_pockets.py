@@ -1,7 +1,5 @@
 """Pockets by boolean: checked by properties (watertight, volume removed, bounds)."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import trimesh
@@ -20,7 +18,6 @@ from sim.errors import InputError, MeshError
 VOLUME_RTOL = 1e-9
 #: STL stores float32 vertices
 STL_VOLUME_RTOL = 1e-5
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 
 
 def test_pocketed_plate_removes_exact_volume():
@@ -99,10 +96,8 @@ def test_load_mesh_errors(tmp_path):
         load_mesh(garbage)
 
 
-def test_load_mesh_scales_to_mm():
-    path = SHARED / "meshes" / "bunny.off"
-    if not path.exists():
-        pytest.skip("../shared/meshes is absent")
+def test_load_mesh_scales_to_mm(shared):
+    path = shared.mesh("bunny.off")
     mesh = load_mesh(path, scale=385.0)
     assert mesh.is_watertight
     assert 50 < mesh.extents.max() < 70

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,7 +21,6 @@ from protocols.cli import main
 from sim.errors import PlacementError
 from sim.rays import engine_for
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 #: Version 1 (21 modules) at 0.8 mm modules: a 23.2 mm region with its quiet zone.
 MODULES = 21
 MODULE_MM = 0.8
@@ -140,10 +138,8 @@ def test_bad_arguments_are_refused(plate_with_ball, bad):
 
 
 @pytest.fixture(scope="module")
-def bunny() -> trimesh.Trimesh:
-    path = SHARED / "meshes" / "bunny.off"
-    if not path.is_file():
-        pytest.skip(f"{path} is absent")
+def bunny(shared) -> trimesh.Trimesh:
+    path = shared.mesh("bunny.off")
     from carve.mesh import load_mesh
 
     mesh = load_mesh(path)

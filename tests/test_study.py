@@ -27,7 +27,6 @@ from protocols.study import (
 )
 from sim.errors import InputError
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 STUDIES = Path(__file__).resolve().parents[1] / "protocols" / "studies"
 DECODERS = ["zxing-cpp", "zbar", "opencv"]
 #: A V1 code at 6 px a module, ao engine with few rays: about 0.3 s a render here.
@@ -213,12 +212,10 @@ def test_shipped_fig11_protocol_loads():
 
 
 # ----------------------------------------------------------------------------- photos
-def _photo_folder(tmp_path, n=2):
+def _photo_folder(shared, tmp_path, n=2):
     import shutil
 
-    src = SHARED / "photos" / "zxing-qrcode-3"
-    if not src.is_dir():
-        pytest.skip(f"shared photo set {src} is absent")
+    src = shared.photos("zxing-qrcode-3")
     folder = tmp_path / "photos"
     folder.mkdir()
     lines = ["file,expected,angle"]
@@ -240,8 +237,8 @@ def test_a_photo_listed_twice_is_two_trials(tmp_path):
     assert len({s.trial_id for s in trial_specs(protocol)}) == 2, "resume matches on trial ids: they must be unique"
 
 
-def test_photo_study_never_writes_over_its_manifest(tmp_path):
-    folder = _photo_folder(tmp_path, n=1)
+def test_photo_study_never_writes_over_its_manifest(shared, tmp_path):
+    folder = _photo_folder(shared, tmp_path, n=1)
     (folder / "manifest.csv").rename(folder / "summary.csv")
     before = (folder / "summary.csv").read_bytes()
     protocol = parse_protocol({"study": {"decoders": ["zbar"]},
@@ -251,8 +248,8 @@ def test_photo_study_never_writes_over_its_manifest(tmp_path):
     assert (folder / "summary.csv").read_bytes() == before
 
 
-def test_photo_study_from_a_manifest(tmp_path):
-    folder = _photo_folder(tmp_path)
+def test_photo_study_from_a_manifest(shared, tmp_path):
+    folder = _photo_folder(shared, tmp_path)
     protocol = parse_protocol({"study": {"decoders": ["zxing-cpp", "zbar"]},
                                "source": {"kind": "photos", "folder": str(folder), "manifest": "manifest.csv"}},
                               base=folder)
@@ -434,10 +431,10 @@ def test_trials_csv_without_its_protocol_record_is_not_resumed(tmp_path):
         run_study(protocol, out, workers=1, progress=False)
 
 
-def _manifest_study(tmp_path, header, rows, encoding="utf-8"):
+def _manifest_study(shared, tmp_path, header, rows, encoding="utf-8"):
     """A photo study over the shared photos 01.png and 10.png: its protocol file."""
-    folder = _photo_folder(tmp_path)
-    texts = {n: (SHARED / "photos" / "zxing-qrcode-3" / n).with_suffix(".txt").read_text(encoding="utf-8")
+    folder = _photo_folder(shared, tmp_path)
+    texts = {n: (shared.photos("zxing-qrcode-3") / n).with_suffix(".txt").read_text(encoding="utf-8")
              for n in ("01.png", "10.png")}
     lines = [header] + [row.format(**{f"t{n[:2]}": texts[n].replace('"', '""') for n in texts}) for row in rows]
     (folder / "m.csv").write_bytes(("\n".join(lines) + "\n").encode(encoding))
@@ -446,42 +443,42 @@ def _manifest_study(tmp_path, header, rows, encoding="utf-8"):
     return toml
 
 
-def test_cli_photo_manifest_with_a_byte_order_mark_is_read(tmp_path, capsys):
+def test_cli_photo_manifest_with_a_byte_order_mark_is_read(shared, tmp_path, capsys):
     # before: Excel's CSV UTF-8 (a BOM) was refused, "needs a 'file' column, got ['\ufefffile', ...]"
-    toml = _manifest_study(tmp_path, "file,expected,angle", ['01.png,"{t01}",0', '10.png,"{t10}",30'],
+    toml = _manifest_study(shared, tmp_path, "file,expected,angle", ['01.png,"{t01}",0', '10.png,"{t10}",30'],
                            encoding="utf-8-sig")
     code, err = _cli(["study", str(toml), "--out", str(tmp_path / "out"), "--workers", "1", "--no-progress"], capsys)
     assert code == 0, err
     assert load_protocol(toml).factors == {"angle": ("0", "30")}
 
 
-def test_cli_photo_manifest_that_is_not_utf8(tmp_path, capsys):
+def test_cli_photo_manifest_that_is_not_utf8(shared, tmp_path, capsys):
     # before: a UnicodeDecodeError traceback
-    toml = _manifest_study(tmp_path, "file,expected,place", ['01.png,"{t01}",café', '10.png,"{t10}",x'],
+    toml = _manifest_study(shared, tmp_path, "file,expected,place", ['01.png,"{t01}",café', '10.png,"{t10}",x'],
                            encoding="latin-1")
     code, err = _cli(["study", str(toml), "--out", str(tmp_path / "out")], capsys)
     assert code == 2 and "is not UTF-8 text" in err and err.count("\n") == 1, err
 
 
 @pytest.mark.parametrize("column", ["decoder", "read", "correct", "all", "Seed", "error"])
-def test_manifest_columns_named_like_the_studys_own_are_refused(tmp_path, column):
+def test_manifest_columns_named_like_the_studys_own_are_refused(shared, tmp_path, column):
     # before: a 'correct' column wrote two 'correct' columns into trials.csv, and the
     # summary counted the manifest's values
-    toml = _manifest_study(tmp_path, f"file,expected,{column}", ['01.png,"{t01}",no', '10.png,"{t10}",yes'])
+    toml = _manifest_study(shared, tmp_path, f"file,expected,{column}", ['01.png,"{t01}",no', '10.png,"{t10}",yes'])
     with pytest.raises(InputError, match=f"condition column\\(s\\) '{column}'.*rename"):
         load_protocol(toml)
 
 
 @pytest.mark.parametrize("header, words", [("file,expected,a,a", "more than once"), ("file,expected,", "without a name")])
-def test_manifest_columns_must_be_named_once(tmp_path, header, words):
-    toml = _manifest_study(tmp_path, header, ['01.png,"{t01}",1,2', '10.png,"{t10}",1,2'])
+def test_manifest_columns_must_be_named_once(shared, tmp_path, header, words):
+    toml = _manifest_study(shared, tmp_path, header, ['01.png,"{t01}",1,2', '10.png,"{t10}",1,2'])
     with pytest.raises(InputError, match=words):
         load_protocol(toml)
 
 
-def test_cli_out_in_the_photo_folder_never_replaces_a_photo(tmp_path, capsys):
+def test_cli_out_in_the_photo_folder_never_replaces_a_photo(shared, tmp_path, capsys):
     # before: a photo at plots/angle.png was overwritten by the angle plot (exit 0)
-    toml = _manifest_study(tmp_path, "file,expected,angle", ['plots/angle.png,"{t01}",0', '10.png,"{t10}",30'])
+    toml = _manifest_study(shared, tmp_path, "file,expected,angle", ['plots/angle.png,"{t01}",0', '10.png,"{t10}",30'])
     folder = toml.parent
     (folder / "plots").mkdir()
     (folder / "01.png").rename(folder / "plots" / "angle.png")
@@ -644,7 +641,7 @@ def test_plot_sets_the_decoders_side_by_side():
 
 @pytest.mark.parametrize("rows, words", [(['01.png,"{t01}"', '10.png,"{t10}",1'], "fewer fields"),
                                          (['01.png,"{t01}",1,2', '10.png,"{t10}",1'], "more fields")])
-def test_manifest_rows_must_match_the_header(tmp_path, rows, words):
-    toml = _manifest_study(tmp_path, "file,expected,angle", rows)
+def test_manifest_rows_must_match_the_header(shared, tmp_path, rows, words):
+    toml = _manifest_study(shared, tmp_path, "file,expected,angle", rows)
     with pytest.raises(InputError, match=words):
         load_protocol(toml)

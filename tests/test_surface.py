@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import trimesh
@@ -14,8 +12,6 @@ from carve.pockets import pocketed_plate
 from carve.surface import MAX_STRETCH, MIN_USEFUL_DEPTH_MM, MIN_WALL_MM, project_grid
 from sim.errors import PlacementError
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
-MESHES = SHARED / "meshes"
 
 V1 = 21  # modules a side, QR Version 1
 V4 = 33
@@ -178,16 +174,9 @@ def test_bad_module_count(plate, modules):
 # --- real meshes (../shared) ------------------------------------------------------------
 
 
-def _shared(name: str) -> Path:
-    path = MESHES / name
-    if not path.is_file():
-        pytest.skip(f"shared mesh {path} not available")
-    return path
-
-
 @pytest.fixture(scope="module")
-def bunny60():
-    return load_mesh(_shared("bunny.off"), scale=385.0)  # 60 mm long
+def bunny60(shared):
+    return load_mesh(shared.mesh("bunny.off"), scale=385.0)  # 60 mm long
 
 
 def test_bunny_back_v1_is_refused_clearly(bunny60):
@@ -209,8 +198,8 @@ def test_bunny_behind_its_ear_is_self_occluded(bunny60):
         project_grid(bunny60, hidden, V1)
 
 
-def test_bunny_150mm_takes_a_v4_on_its_flank():
-    bunny = load_mesh(_shared("bunny.off"), scale=962.0)  # 150 mm long, as in the paper
+def test_bunny_150mm_takes_a_v4_on_its_flank(shared):
+    bunny = load_mesh(shared.mesh("bunny.off"), scale=962.0)  # 150 mm long, as in the paper
     p = placement_for(bunny, (7.5, 55.5, 51.0))
     s = project_grid(bunny, p, V4)
     assert s.ok and s.hit.all()
@@ -239,8 +228,8 @@ def _line_crossings(mesh, origin, direction) -> np.ndarray:
     return np.sort(t[inside])
 
 
-def test_vase_wall_bounds_the_depth():
-    path = _shared("smooth_vase.obj")
+def test_vase_wall_bounds_the_depth(shared):
+    path = shared.mesh("smooth_vase.obj")
     vase = trimesh.load(path, force="mesh")
     # its OBJ splits vertices at UV seams: merge by position only to close it
     vase.merge_vertices(merge_tex=True, merge_norm=True)

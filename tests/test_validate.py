@@ -30,8 +30,6 @@ from protocols.validate import (
 from sim.color import from_uint8_srgb, srgb_encode, to_uint8_srgb
 from sim.errors import InputError
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
-PHOTOS = SHARED / "photos"
 
 PAYLOAD = "SHADOWQR 42"
 #: Pixels per module of the synthetic codes: every decoder reads these clean.
@@ -294,10 +292,8 @@ def test_bad_input_raises_input_error(kwargs, words):
 
 
 # ----------------------------------------------------------------------------- real photos
-def _photo_set(name: str):
-    folder = PHOTOS / name
-    if not folder.is_dir():
-        pytest.skip(f"shared photo set {folder} is absent")
+def _photo_set(shared, name: str):
+    folder = shared.photos(name)
     from PIL import Image
 
     out = []
@@ -309,8 +305,8 @@ def _photo_set(name: str):
 
 
 @pytest.mark.parametrize("photo", ["1.png", "13.png", "16.png"])
-def test_real_photos_are_located_and_their_codewords_corrected(photo):
-    path, rgb, truth = next(p for p in _photo_set("zxing-qrcode-1") if p[0].name == photo)
+def test_real_photos_are_located_and_their_codewords_corrected(shared, photo):
+    path, rgb, truth = next(p for p in _photo_set(shared, "zxing-qrcode-1") if p[0].name == photo)
     v = validate(rgb, expected=truth)
     assert v and v.version is not None and v.pattern_correlation > 0.9
     assert all(e >= 0 for e in v.block_errors), "every block of a photo that decodes must correct"
@@ -323,10 +319,10 @@ MAX_WRONG_ON_PHOTOS = 5
 
 
 @pytest.mark.parametrize("photo", ["1.png", "13.png", "16.png"])
-def test_real_photos_are_sampled_where_their_modules_are(photo):
+def test_real_photos_are_sampled_where_their_modules_are(shared, photo):
     # 16.png: a business card bent in the hand, a V10 code; a single homography drifts off
     # by a module in the lower left, the local grid follows it
-    path, rgb, truth = next(p for p in _photo_set("zxing-qrcode-1") if p[0].name == photo)
+    path, rgb, truth = next(p for p in _photo_set(shared, "zxing-qrcode-1") if p[0].name == photo)
     v = validate(rgb, expected=truth)
     assert v and v.n_wrong_modules <= MAX_WRONG_ON_PHOTOS
     assert v.grid is not None and v.grades.grid_nonuniformity is not None
@@ -339,10 +335,10 @@ DOWNSCALE = 0.3
 N_DOWNSCALED_PHOTOS = 12
 
 
-def test_validator_reads_more_downscaled_photos_than_the_best_decoder_alone():
+def test_validator_reads_more_downscaled_photos_than_the_best_decoder_alone(shared):
     import cv2
 
-    photos = _photo_set("zxing-qrcode-3")[:N_DOWNSCALED_PHOTOS]
+    photos = _photo_set(shared, "zxing-qrcode-3")[:N_DOWNSCALED_PHOTOS]
     alone: dict[str, int] = {}
     validator = 0
     for _, rgb, truth in photos:
