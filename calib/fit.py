@@ -28,11 +28,12 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from calib.plate import FLOOR_INNER_FRACTION, plate_mesh
+from sim.checks import check_positive_int, check_seed, validate_method
 from sim.color import srgb_encode
 from sim.errors import InputError
 from sim.irradiance import irradiance as sim_irradiance
 from sim.material import ResponseCurve, response_curve
-from sim.checks import check_positive_int, check_seed, validate_method
 
 __all__ = [
     "FIT_METHODS",
@@ -595,8 +596,6 @@ def pocket_irradiance(
         ``samples`` not an integer >= 1, ``seed`` not an integer >= 0, or what
         :func:`sim.irradiance` refuses (albedo, bounces, n_rays).
     """
-    from calib.plate import FLOOR_INNER_FRACTION, plate_mesh
-
     samples = check_positive_int(samples, "samples")
     seed = check_seed(seed)
     if mesh is None:

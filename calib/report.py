@@ -25,8 +25,9 @@ from calib.photo import Photo, PlateMeasurement
 from calib.plate import FLOOR_INNER_FRACTION, Plate
 from calib.profile import Profile
 from calib.sheet import PAGE_STYLE, png_data_uri
-from sim.files import atomic_write_text
+from sim.color import srgb_encode
 from sim.errors import InputError
+from sim.files import atomic_write_text
 
 __all__ = [
     "BAND_SIGMAS",
@@ -173,8 +174,6 @@ def _to_photo(homography: np.ndarray, pts: np.ndarray) -> np.ndarray:
 def _draw_photo(ax, photo: Photo, measurement: PlateMeasurement, plate: Plate, heldout: set[int]) -> None:
     """One photo (sRGB, cropped to the plate as found) with the plate and pockets drawn on it."""
     import cv2
-
-    from sim.color import srgb_encode
 
     hom = measurement.location.homography
     outline = _to_photo(hom, np.array([[0, 0], [plate.width_mm, 0], [plate.width_mm, plate.height_mm],

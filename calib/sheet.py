@@ -51,8 +51,11 @@ from calib.plate import (
     Plate,
     plate_mesh,
 )
-from sim.files import atomic_write_bytes, atomic_write_text
+from sim.camera import Camera
+from sim.color import srgb_encode
 from sim.errors import InputError
+from sim.files import atomic_write_bytes, atomic_write_text
+from sim.render import render
 
 __all__ = [
     "PROTOCOL_PX_PER_MM",
@@ -246,9 +249,6 @@ def calibrate_command(plate: Plate, settings: PrintSettings, photos: int = PROTO
 
 def _render_top(plate: Plate) -> np.ndarray:
     """(H, W) linear gray: the plate seen from above, ambient occlusion of a matte white."""
-    from sim.camera import Camera
-    from sim.render import render
-
     cx, cy, top = plate.width_mm / 2, plate.height_mm / 2, plate.thickness_mm
     size = (int(round(plate.width_mm * PICTURE_PX_PER_MM)), int(round(plate.height_mm * PICTURE_PX_PER_MM)))
     # a third of a pixel off the mm grid: no pixel centre sits exactly on a pocket wall
@@ -270,8 +270,6 @@ def plate_picture(plate: Plate) -> bytes:
 
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
-
-    from sim.color import srgb_encode
 
     image = srgb_encode(np.clip(_render_top(plate), 0.0, 1.0))
     w, h = plate.width_mm, plate.height_mm

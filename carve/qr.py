@@ -21,8 +21,8 @@ from functools import lru_cache
 import numpy as np
 
 from carve.rs import ec_codewords
+from sim.checks import check_positive_int, validate_method
 from sim.errors import InputError, PayloadError
-from sim.checks import validate_method
 
 __all__ = [
     "ECC_LEVELS",
@@ -619,8 +619,6 @@ def to_image(matrix, *, module_px: int = IMAGE_MODULE_PX, quiet_zone: int = IMAG
     (module_px * (h + 2 q), module_px * (w + 2 q)) uint8
         Grayscale, 0 = dark, 255 = light (binary, so sRGB and linear agree).
     """
-    from sim.checks import check_positive_int
-
     module_px = check_positive_int(module_px, "module_px")
     if isinstance(quiet_zone, bool) or not isinstance(quiet_zone, (int, np.integer)) or quiet_zone < 0:
         raise InputError(f"quiet_zone must be an integer >= 0, got {quiet_zone!r}")

@@ -55,9 +55,10 @@ from carve.surface import (
     plane_deviation,
     project_grid,
 )
-from sim.errors import PlacementError
-from sim.rays import engine_for
 from sim.checks import as_direction, check_positive_int, check_seed
+from sim.errors import PlacementError
+from sim.irradiance import ambient_occlusion
+from sim.rays import engine_for
 
 __all__ = [
     "DEFAULT_CANDIDATES",
@@ -405,8 +406,6 @@ def _spread(points: np.ndarray, order: np.ndarray, count: int, gap: float) -> np
 
 def _openness(mesh: trimesh.Trimesh, points: np.ndarray, dirs: np.ndarray) -> np.ndarray:
     """(k,) ambient occlusion of the uncarved surface at each candidate's point, seen along its d."""
-    from sim.irradiance import ambient_occlusion
-
     if not len(points):
         return np.zeros(0)
     hits = engine_for(mesh).first_hit(points - GRID_CLEARANCE_MM * dirs, dirs)

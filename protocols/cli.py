@@ -12,8 +12,10 @@ import importlib
 import re
 import sys
 
+from protocols.commands.options import join_negative_values
 from sim.errors import ShadowQRError
 from sim.interrupts import Interrupted, handle_signals
+from sim.versions import tool_version
 
 __all__ = ["main", "COMMANDS"]
 
@@ -49,8 +51,6 @@ def plain_text(doc: str) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from sim.versions import tool_version
-
     parser = _Parser(prog="shadowqr", description="QR codes carved as self-shadowing pockets.")
     parser.add_argument("--version", action="version", version=f"shadowqr {tool_version()}",
                         help="print the shadowqr version and exit")
@@ -67,8 +67,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code."""
-    from protocols.commands.options import join_negative_values
-
     parser = build_parser()
     process = argv is None  # the process's own command line (not a call from Python)
     argv = join_negative_values(sys.argv[1:] if process else argv, parser)

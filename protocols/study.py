@@ -84,12 +84,20 @@ try:
 except ModuleNotFoundError:  # Python 3.10: tomli is the same parser
     import tomli as tomllib
 
+from carve.decoders import DECODERS, available_decoders, decode_all
+from carve.mesh import load_mesh
+from carve.pockets import module_pocket_plate
+from carve.qr import encode
 from protocols.runner import check_dask_scheduler, run_tasks
+from protocols.validate import check_image_file, load_image, validate
+from sim.camera import Camera
 from sim.checks import as_vector, check_positive_int, validate_method
 from sim.conditions import MAX_TILT_DEG
 from sim.errors import InputError
 from sim.files import IMAGE_SUFFIXES, atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input
-from sim.versions import stamp
+from sim.material import MATERIALS
+from sim.render import RENDER_ENGINES, DirectionalLight, render
+from sim.versions import machine, software_versions, stamp, utc_now
 
 __all__ = [
     "FACTORS",
@@ -316,8 +324,6 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
         Unknown tables, keys or factors, bad levels, missing mesh, folder or manifest,
         images too large (:data:`MAX_IMAGE_PX`) or too many trials (:data:`MAX_TRIALS`).
     """
-    from carve.decoders import DECODERS, available_decoders
-
     _check_keys(data, ("study", "source", "factors"), "top level")
     study = dict(data.get("study", {}))
     _check_keys(study, ("name", "trials", "seed", "decoders", "validator", "design"), "study")
@@ -349,9 +355,6 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
         _check_keys(source, allowed, "source")
         if ("mesh" in source) == ("plate" in source):
             raise InputError("[source] of kind 'render' needs exactly one of mesh = \"FILE\" and a [source.plate] table")
-        from sim.material import MATERIALS
-        from sim.render import RENDER_ENGINES
-
         src = {**DEFAULT_RENDER, **{k: v for k, v in source.items() if k in DEFAULT_RENDER}}
         validate_method(src["engine"], RENDER_ENGINES, "render engine")
         validate_method(src["material"], MATERIALS, "material")
@@ -367,8 +370,6 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
             qz = plate["quiet_zone"]
             if isinstance(qz, bool) or not isinstance(qz, int) or qz < 0:
                 raise InputError(f"source.plate.quiet_zone must be an integer >= 0 (modules), got {qz!r}")
-            from carve.qr import encode
-
             sym = encode(plate["payload"], version=plate["version"], ecc=plate["ecc"])  # PayloadError if too long
             plate["version"] = sym.version
             plate["size"] = sym.size
@@ -484,8 +485,6 @@ def _read_manifest(manifest: Path, folder: Path, expected: str | None) -> list[d
     if missing:
         shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
         raise InputError(f"manifest {manifest} names {len(missing)} missing file(s) in {folder}: {shown}")
-    from protocols.validate import check_image_file
-
     for r in rows:
         if None in r or None in r.values():
             raise InputError(f"manifest {manifest}: the row of {r.get('file')!r} has {'more' if None in r else 'fewer'} "
@@ -595,9 +594,6 @@ def trial_specs(protocol: Protocol) -> list[TrialSpec]:
 @lru_cache(maxsize=8)
 def _plate_mesh(payload: str, version: int, ecc: str, quiet_zone: int, module_mm: float, depth_mm: float):
     """A flat plate with the symbol's dark modules carved ``depth_mm`` deep (cached per process)."""
-    from carve.pockets import module_pocket_plate
-    from carve.qr import encode
-
     sym = encode(payload, version=version, ecc=ecc)
     depths = np.where(sym.matrix, depth_mm, 0.0)
     mesh = module_pocket_plate(depths, module_mm, quiet_zone=quiet_zone)
@@ -608,8 +604,6 @@ def _plate_mesh(payload: str, version: int, ecc: str, quiet_zone: int, module_mm
 
 @lru_cache(maxsize=4)
 def _mesh_file(path: str):
-    from carve.mesh import load_mesh
-
     return load_mesh(path)
 
 
@@ -642,9 +636,6 @@ def render_trial_image(spec: TrialSpec) -> tuple[np.ndarray, str]:
     image : (H, W) uint8, sRGB-encoded
     expected : str
     """
-    from sim.camera import Camera
-    from sim.render import DirectionalLight, render
-
     src, lv = spec.source, {**RENDER_FACTORS, **spec.levels}
     if "plate" in src:
         p = {**src["plate"], **{k: spec.levels[k] for k in PLATE_FACTORS if k in spec.levels}}
@@ -684,9 +675,6 @@ def run_trial(spec: TrialSpec) -> list[dict]:
         ``error`` the decoder's exception when it raised on the image (for the
         validator, those of its attempts when it read nothing), empty for a plain miss.
     """
-    from carve.decoders import decode_all
-    from protocols.validate import load_image, validate
-
     if spec.source["kind"] == "photos":
         image = load_image(Path(spec.source["folder"]) / spec.source["file"])
         expected = spec.source["expected"]
@@ -919,8 +907,6 @@ def _decoder_versions(decoders: Iterable[str]) -> dict[str, str | None]:
 
 def _made_with(protocol: Protocol) -> dict:
     """Software, decoders and machine of this run (what study.json and the report record)."""
-    from sim.versions import machine, software_versions
-
     return {"software": software_versions(), "decoders": _decoder_versions(protocol.decoders), "machine": machine()}
 
 
@@ -1161,8 +1147,6 @@ def run_study(
         ``out`` is a file, an output would replace an input, or ``out`` holds the trials of
         another protocol (or a trials.csv this tool did not write).
     """
-    from sim.versions import utc_now
-
     start, started_utc = time.perf_counter(), utc_now()
     out = Path(out)
     if out.exists() and not out.is_dir():

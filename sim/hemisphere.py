@@ -13,6 +13,7 @@ from functools import lru_cache
 import numpy as np
 
 from sim.checks import as_unit_vectors, check_positive_int, check_seed
+from sim.errors import InputError
 
 __all__ = ["cosine_directions", "sphere_directions", "tangent_frames", "to_world", "R2_GENERATOR"]
 
@@ -104,8 +105,6 @@ def sphere_directions(n_rays: int, seed: int = 0, stream: int = 1) -> np.ndarray
     (n_rays, 3) float64, unit vectors
     """
     if isinstance(stream, bool) or not isinstance(stream, (int, np.integer)) or stream < 1:
-        from sim.errors import InputError
-
         raise InputError(f"stream must be an integer >= 1, got {stream!r}")
     return _sphere_directions(check_positive_int(n_rays, "n_rays"), check_seed(seed), int(stream))
 

@@ -26,6 +26,7 @@ import numpy as np
 
 from carve.qr import MAX_VERSION, MIN_VERSION, function_pattern_mask
 from protocols.validate.codewords import format_reference
+from sim.measures import module_means_from_image
 from sim.warp import apply_homography, homography_from_points, sample_bilinear
 
 __all__ = [
@@ -418,8 +419,6 @@ def fit_module_grid(
     -------
     ModuleGrid
     """
-    from sim.measures import module_means_from_image
-
     n = 4 * version + 17
     k, q = RECTIFIED_MODULE_PX, GRID_PATCH_MODULES // 2 + 1
     half = GRID_PATCH_MODULES // 2

@@ -40,9 +40,9 @@ from protocols.validate.grading import (
 from protocols.validate.results import DEFAULT_GRAY, GRAY_SPACES, Attempt, Validation
 from protocols.validate.retries import DEFAULT_RETRIES, RETRY_METHODS, reduce_for_retries, to_gray8
 from sim.color import from_uint8_srgb, luminance
-from sim.errors import InputError, PayloadError
-from sim.measures import module_means_from_image, symbol_pixels
 from sim.checks import validate_method
+from sim.errors import InputError, PayloadError
+from sim.measures import module_means_from_image, module_means_from_samples, symbol_pixels
 from sim.warp import apply_homography
 
 __all__ = ["validate", "grade_module_samples"]
@@ -301,8 +301,6 @@ def grade_module_samples(samples: np.ndarray, symbol, text: str | bytes | None =
     -------
     SymbolGrades
     """
-    from sim.measures import module_means_from_samples
-
     values = np.asarray(samples, dtype=np.float64)
     means = module_means_from_samples(values)
     read = classify_modules(means)
