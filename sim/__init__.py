@@ -1,9 +1,11 @@
-"""sim: the physics of shadowqr. Knows nothing of QR codes or files.
+"""sim: the physics of shadowqr. Knows nothing of QR codes, and its physics reads and writes no files.
 
 Rays over embree (:mod:`sim.rays`), ambient occlusion and bounced irradiance
 (:mod:`sim.irradiance`), materials and response curves (:mod:`sim.material`), sRGB
 (:mod:`sim.color`), cameras and renders (:mod:`sim.camera`, :mod:`sim.render`,
-:mod:`sim.path`), symbol measures (:mod:`sim.measures`). Errors: :mod:`sim.errors`.
+:mod:`sim.path`), symbol measures (:mod:`sim.measures`). What every package shares, at the
+lowest layer: errors (:mod:`sim.errors`), argument checks (:mod:`sim.checks`), safe file
+writing and the reader of a user's text file (:mod:`sim.files`), interrupts and versions.
 """
 
 from sim.camera import Camera
