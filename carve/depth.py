@@ -775,25 +775,12 @@ def optimize_depths(
         if progress is not None:
             progress(it)
         best, fallback = _keep_best(best, fallback, state, it, black)
-        check, means = state.check, state.check.module_means
-        design = _design_goal(check, black)
-        if not check.sc_ok:
-            br.tighten_for_sc(check, design, black, n_dark, t.min_sc)
-        goal = design - br.extra
-        passing = black & (means <= goal)
-        failing = black & ~passing
-        br.update(depth, means, passing, failing)
-        aim = goal - GOAL_MARGIN
-        model = _model_step(state, aim, black, material, t, module_size)
         repair = index >= max_iterations - REPAIR_ITERATIONS - 1
-        new, bracket, closed = _next_depths(br, depth, means, aim, model, passing, failing, limits.tol, repair)
-        new = limits.snap(new, black)
-        # snapped onto the passing end of a bracket: done
-        new = np.where(bracket & (new >= br.hi), br.hi, new)
-        br.prev_d, br.prev_g = depth, means
+        new, passing, failing, closed = _step(state, depth, br, black, material, t, module_size, limits, n_dark,
+                                              repair)
         settled = passing & (closed | (depth <= limits.lowest + 1e-9))
         stuck = failing & (depth >= limits.max_d - 1e-9)
-        if np.allclose(new, depth, atol=1e-9, rtol=0.0) or (check.meets and np.all((settled | stuck)[black])):
+        if np.allclose(new, depth, atol=1e-9, rtol=0.0) or (state.check.meets and np.all((settled | stuck)[black])):
             converged = True
             break
         depth = new
@@ -909,6 +896,29 @@ def _keep_best(best: DepthState | None, fallback: DepthState | None, state: Dept
     ):
         fallback = state
     return best, fallback
+
+
+def _step(state: DepthState, depth: np.ndarray, br: _Brackets, black: np.ndarray, material: Material,
+          t: Target, module_size: float, limits: _DepthLimits, n_dark: int, repair: bool):
+    """One step of the loop from ``state``, simulated at ``depth``: the verdict per module
+    against the design goal, the brackets updated, the next depths on whole layers.
+    Returns (new depths, passing, failing, closed), (n, n) arrays."""
+    check, means = state.check, state.check.module_means
+    design = _design_goal(check, black)
+    if not check.sc_ok:
+        br.tighten_for_sc(check, design, black, n_dark, t.min_sc)
+    goal = design - br.extra
+    passing = black & (means <= goal)
+    failing = black & ~passing
+    br.update(depth, means, passing, failing)
+    aim = goal - GOAL_MARGIN
+    model = _model_step(state, aim, black, material, t, module_size)
+    new, bracket, closed = _next_depths(br, depth, means, aim, model, passing, failing, limits.tol, repair)
+    new = limits.snap(new, black)
+    # snapped onto the passing end of a bracket: done
+    new = np.where(bracket & (new >= br.hi), br.hi, new)
+    br.prev_d, br.prev_g = depth, means
+    return new, passing, failing, closed
 
 
 def _next_depths(br: _Brackets, depth: np.ndarray, means: np.ndarray, aim: np.ndarray, model: np.ndarray,

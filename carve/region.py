@@ -297,17 +297,7 @@ def _screen(
     gx = np.append(x.reshape(-1), 0.0)  # the last ray goes through the point itself
     gy = np.append(y.reshape(-1), 0.0)
     u, v = _frames(dirs, up)
-    # the grid plane starts in front of every vertex (the hull's vertices bound the same max)
-    lead = np.einsum("ij,ij->i", points, dirs) - (hull @ dirs.T).min(axis=0)
-    start = np.maximum(lead, 0.0) + GRID_CLEARANCE_MM
-    origins = (points[:, None, :] + gx[None, :, None] * u[:, None, :] + gy[None, :, None] * v[:, None, :]
-               - start[:, None, None] * dirs[:, None, :])
-    r = origins.shape[1]
-    ray_d = np.broadcast_to(dirs[:, None, :], origins.shape).reshape(-1, 3)
-    first = engine.first_hit(origins.reshape(-1, 3), ray_d)
-    hit = first.hit.reshape(k, r)
-    depth = np.where(hit, first.distance.reshape(k, r) - start[:, None], np.nan)
-    normals = first.normals.reshape(k, r, 3)
+    hit, depth, normals = _cast_screen(engine, hull, points, dirs, u, v, gx, gy)
 
     reason = np.full(k, "", dtype=object)
 
@@ -318,18 +308,9 @@ def _screen(
     refuse(depth[:, -1] < -POINT_TOLERANCE_MODULES * m, _HIDDEN)
     cos = -np.einsum("krj,kj->kr", normals[:, :-1], dirs)
     refuse((hit[:, :-1] & ~(cos > 0)).any(axis=1), _BACK)
-    grid = depth[:, :-1].reshape(k, total, total, s, s).transpose(0, 1, 3, 2, 4).reshape(k, total * s, total * s)
-    with np.errstate(invalid="ignore"):
-        jump = np.maximum(np.nanmax(np.abs(np.diff(grid, axis=1)), axis=(1, 2), initial=0.0),
-                          np.nanmax(np.abs(np.diff(grid, axis=2)), axis=(1, 2), initial=0.0))
-    refuse(jump > jump_limit, _JUMP)
-
+    refuse(_screen_jump(depth, total, s) > jump_limit, _JUMP)
     sym = (slice(None), slice(q, q + n), slice(q, q + n))
-    n_sym = normals[:, :-1].reshape(k, total, total, s, s, 3)[sym].sum(axis=(3, 4))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos_mod = -np.einsum("kijc,kc->kij", n_sym, dirs) / np.linalg.norm(n_sym, axis=-1)
-        stretch = np.where(cos_mod > 0, 1.0 / cos_mod, np.inf)
-    refuse((np.nan_to_num(stretch, nan=np.inf) > max_stretch).any(axis=(1, 2)), _STEEP)
+    refuse(_screen_steep(normals, dirs, sym, total, s, max_stretch), _STEEP)
 
     # symbol samples of the candidates still in: their 3D points and the thickness behind them
     depth_sym = depth[:, :-1].reshape(k, total, total, s, s)[sym].reshape(k, -1)
@@ -337,24 +318,82 @@ def _screen(
     ys = y[q:q + n, q:q + n].reshape(-1)
     pts_sym = points[:, None, :] + xs[None, :, None] * u[:, None] + ys[None, :, None] * v[:, None] \
         + np.nan_to_num(depth_sym)[..., None] * dirs[:, None, :]
-    max_depth_min = np.zeros(k)
-    alive = np.flatnonzero(reason == "")
-    if len(alive):
-        entry = pts_sym[alive].reshape(-1, 3)
-        dd = np.repeat(dirs[alive], pts_sym.shape[1], axis=0)
-        nrm = normals[:, :-1].reshape(k, total, total, s, s, 3)[sym].reshape(k, -1, 3)[alive].reshape(-1, 3)
-        cos_e = np.clip(-np.einsum("ij,ij->i", nrm, dd), 0.05, 1.0)
-        step = engine.ray_offset(entry) / cos_e
-        out = engine.first_hit(entry + step[:, None] * dd, dd)
-        thick = np.where(out.hit, out.distance + step, np.inf).reshape(len(alive), -1)
-        closed = np.isfinite(thick).all(axis=1)
-        md = np.clip(thick - min_wall, 0.0, None).min(axis=1)
-        max_depth_min[alive] = np.where(closed, md, 0.0)
-        thin = np.zeros(k, dtype=bool)
-        thin[alive] = ~closed | (md < min_depth)
-        refuse(thin, _THIN)
+    nrm_sym = normals[:, :-1].reshape(k, total, total, s, s, 3)[sym].reshape(k, -1, 3)
+    max_depth_min, thin = _screen_thickness(engine, pts_sym, nrm_sym, dirs, np.flatnonzero(reason == ""),
+                                            min_wall, min_depth)
+    refuse(thin, _THIN)
 
     ok = reason == ""
+    peak, rms, axis = _screen_planes(depth_sym, pts_sym, xs, ys, dirs, ok)
+    shift = _repair_shift(hit, depth, cos, gx, gy, reason, total * m, max_stretch)
+    return _Screened(ok=ok, reason=reason, peak=peak, rms=rms, max_depth_min=max_depth_min, plane_dir=axis,
+                     shift=shift)
+
+
+def _cast_screen(engine, hull: np.ndarray, points: np.ndarray, dirs: np.ndarray, u: np.ndarray, v: np.ndarray,
+                 gx: np.ndarray, gy: np.ndarray):
+    """First hits of every candidate's grid rays (offsets ``gx``, ``gy`` mm along its ``u``,
+    ``v``) from a plane in front of the whole mesh: (hit (k, r), depth (k, r) mm behind the
+    point's plane, nan where missed, normals (k, r, 3))."""
+    # the grid plane starts in front of every vertex (the hull's vertices bound the same max)
+    lead = np.einsum("ij,ij->i", points, dirs) - (hull @ dirs.T).min(axis=0)
+    start = np.maximum(lead, 0.0) + GRID_CLEARANCE_MM
+    origins = (points[:, None, :] + gx[None, :, None] * u[:, None, :] + gy[None, :, None] * v[:, None, :]
+               - start[:, None, None] * dirs[:, None, :])
+    k, r = origins.shape[:2]
+    ray_d = np.broadcast_to(dirs[:, None, :], origins.shape).reshape(-1, 3)
+    first = engine.first_hit(origins.reshape(-1, 3), ray_d)
+    hit = first.hit.reshape(k, r)
+    depth = np.where(hit, first.distance.reshape(k, r) - start[:, None], np.nan)
+    return hit, depth, first.normals.reshape(k, r, 3)
+
+
+def _screen_jump(depth: np.ndarray, total: int, s: int) -> np.ndarray:
+    """(k,) largest depth step (mm) between neighbouring grid samples of each candidate."""
+    k = len(depth)
+    grid = depth[:, :-1].reshape(k, total, total, s, s).transpose(0, 1, 3, 2, 4).reshape(k, total * s, total * s)
+    with np.errstate(invalid="ignore"):
+        return np.maximum(np.nanmax(np.abs(np.diff(grid, axis=1)), axis=(1, 2), initial=0.0),
+                          np.nanmax(np.abs(np.diff(grid, axis=2)), axis=(1, 2), initial=0.0))
+
+
+def _screen_steep(normals: np.ndarray, dirs: np.ndarray, sym, total: int, s: int, max_stretch: float) -> np.ndarray:
+    """(k,) bool: a symbol module of the candidate stretches beyond ``max_stretch``."""
+    k = len(normals)
+    n_sym = normals[:, :-1].reshape(k, total, total, s, s, 3)[sym].sum(axis=(3, 4))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos_mod = -np.einsum("kijc,kc->kij", n_sym, dirs) / np.linalg.norm(n_sym, axis=-1)
+        stretch = np.where(cos_mod > 0, 1.0 / cos_mod, np.inf)
+    return (np.nan_to_num(stretch, nan=np.inf) > max_stretch).any(axis=(1, 2))
+
+
+def _screen_thickness(engine, pts_sym: np.ndarray, nrm_sym: np.ndarray, dirs: np.ndarray, alive: np.ndarray,
+                      min_wall: float, min_depth: float) -> tuple[np.ndarray, np.ndarray]:
+    """For the ``alive`` candidates, the thickness along d behind their symbol samples:
+    ((k,) thinnest allowed pocket depth, mm, (k,) bool too thin or open)."""
+    k = len(pts_sym)
+    max_depth_min = np.zeros(k)
+    thin = np.zeros(k, dtype=bool)
+    if not len(alive):
+        return max_depth_min, thin
+    entry = pts_sym[alive].reshape(-1, 3)
+    dd = np.repeat(dirs[alive], pts_sym.shape[1], axis=0)
+    nrm = nrm_sym[alive].reshape(-1, 3)
+    cos_e = np.clip(-np.einsum("ij,ij->i", nrm, dd), 0.05, 1.0)
+    step = engine.ray_offset(entry) / cos_e
+    out = engine.first_hit(entry + step[:, None] * dd, dd)
+    thick = np.where(out.hit, out.distance + step, np.inf).reshape(len(alive), -1)
+    closed = np.isfinite(thick).all(axis=1)
+    md = np.clip(thick - min_wall, 0.0, None).min(axis=1)
+    max_depth_min[alive] = np.where(closed, md, 0.0)
+    thin[alive] = ~closed | (md < min_depth)
+    return max_depth_min, thin
+
+
+def _screen_planes(depth_sym: np.ndarray, pts_sym: np.ndarray, xs: np.ndarray, ys: np.ndarray, dirs: np.ndarray,
+                   ok: np.ndarray):
+    """Each candidate's deviation from its best plane, (k,) peak and RMS (mm, inf where
+    refused), and the best-fit plane of its 3D points: (k, 3) its normal turned along d."""
     # least-squares plane of depth over (x, y): one pseudo-inverse serves every candidate
     a = np.column_stack([xs, ys, np.ones_like(xs)])
     resid = depth_sym - np.nan_to_num(depth_sym) @ np.linalg.pinv(a).T @ a.T
@@ -365,8 +404,13 @@ def _screen(
     _w, vecs = np.linalg.eigh(np.einsum("kni,knj->kij", centred, centred))
     axis = vecs[:, :, 0]
     axis = np.where((np.einsum("ij,ij->i", axis, dirs) < 0)[:, None], -axis, axis)
-    # where the grid left the patch (missed, or met a surface far from the point's): move away
-    width = total * m
+    return peak, rms, axis
+
+
+def _repair_shift(hit: np.ndarray, depth: np.ndarray, cos: np.ndarray, gx: np.ndarray, gy: np.ndarray,
+                  reason: np.ndarray, width: float, max_stretch: float) -> np.ndarray:
+    """(k, 2) mm in (u, v): where a refused grid left its patch (missed, or met a surface far
+    from the point's, or steep) on a small share of its samples, a move away from there; 0 else."""
     far = ~hit[:, :-1] | (np.abs(np.nan_to_num(depth[:, :-1], nan=np.inf) - depth[:, -1:]) > REPAIR_FAR * width) \
         | (np.nan_to_num(cos, nan=0.0) < 1.0 / max_stretch)
     frac = far.mean(axis=1)
@@ -376,10 +420,8 @@ def _screen(
     norm = np.hypot(cx, cy)
     size = np.minimum(frac * width, REPAIR_MAX * width)
     movable = (reason != "") & (frac > 0) & (frac < REPAIR_MAX) & (norm > 1e-9) & np.isin(reason, (_MISS, _JUMP, _STEEP))
-    shift = np.where(movable[:, None], -np.column_stack([cx, cy]) / np.where(norm > 1e-9, norm, 1.0)[:, None]
-                     * size[:, None], 0.0)
-    return _Screened(ok=ok, reason=reason, peak=peak, rms=rms, max_depth_min=max_depth_min, plane_dir=axis,
-                     shift=shift)
+    return np.where(movable[:, None], -np.column_stack([cx, cy]) / np.where(norm > 1e-9, norm, 1.0)[:, None]
+                    * size[:, None], 0.0)
 
 
 def _screen_all(engine, hull, points, dirs, up, **kw) -> _Screened:
