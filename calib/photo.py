@@ -353,13 +353,34 @@ def locate_plate(photo: Photo, plate: Plate) -> PlateLocation:
         No bright plate region, not four corner rings, no clear orientation bar, or too
         few pixels per mm; each message says what to change.
     """
-    import cv2
-    from scipy import ndimage
-
     full = photo.luminance
     if full.ndim != 2 or min(full.shape) < 16:
         raise PhotoError(f"the photo is too small to analyse ({full.shape[1]} x {full.shape[0]} px)")
-    # find the marks on a reduced copy of a large photo; the homography is scaled back
+    lum, to_full = _detection_copy(full)
+    region, scale = _bright_region(lum, plate)
+    smooth, rings = _corner_rings(lum, region, scale)
+    white = float(np.percentile(smooth[region], 90.0))
+    h, cand, contrast = _oriented(plate, smooth, rings, white)
+    h = to_full @ h
+    cand = apply_homography(to_full, cand)
+    corners_mm = _plate_corners_mm(plate)
+    px_per_mm = float(np.mean([
+        np.linalg.norm(cand[i] - cand[(i + 1) % 4]) / np.linalg.norm(corners_mm[i] - corners_mm[(i + 1) % 4])
+        for i in range(4)
+    ]))
+    if px_per_mm < MIN_PX_PER_MM:
+        raise PhotoError(
+            f"the plate is too small in the photo: {px_per_mm:.1f} px per mm, at least {MIN_PX_PER_MM:g} "
+            "needed; move closer or use a higher resolution"
+        )
+    return PlateLocation(h, cand, px_per_mm, float(contrast))
+
+
+def _detection_copy(full: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A reduced copy of a large photo to find the marks on (at most :data:`DETECT_MAX_SIDE`
+    px a side), and the (3, 3) homography from its pixels back to the photo's."""
+    import cv2
+
     factor = max(1.0, max(full.shape) / DETECT_MAX_SIDE)
     if factor > 1.0:
         size = (max(16, round(full.shape[1] / factor)), max(16, round(full.shape[0] / factor)))
@@ -367,7 +388,13 @@ def locate_plate(photo: Photo, plate: Plate) -> PlateLocation:
     else:
         lum = full
     fx, fy = full.shape[1] / lum.shape[1], full.shape[0] / lum.shape[0]
-    to_full = np.array([[fx, 0.0, (fx - 1) / 2], [0.0, fy, (fy - 1) / 2], [0.0, 0.0, 1.0]])
+    return lum, np.array([[fx, 0.0, (fx - 1) / 2], [0.0, fy, (fy - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+def _bright_region(lum: np.ndarray, plate: Plate) -> tuple[np.ndarray, float]:
+    """The plate as the largest bright region, holes filled, and its rough scale (px per mm)."""
+    from scipy import ndimage
+
     top = float(np.percentile(lum, 99.0))
     if not top > 0:
         raise PhotoError("the photo is black; check the exposure")
@@ -381,9 +408,15 @@ def locate_plate(photo: Photo, plate: Plate) -> PlateLocation:
     if area_px < 0.01 * lum.size:
         raise PhotoError("plate not found: the largest bright region covers under 1% of the photo; "
                          "fill most of the frame with the plate, on a darker background")
-    scale = math.sqrt(area_px / (plate.width_mm * plate.height_mm))  # px per mm, roughly
+    return region, math.sqrt(area_px / (plate.width_mm * plate.height_mm))
+
+
+def _corner_rings(lum: np.ndarray, region: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """The photo smoothed at the plate's scale, and the centres (4, 2) px of the four largest
+    ring-shaped dark marks inside the plate, in clockwise order as the image shows them."""
+    from scipy import ndimage
+
     smooth = ndimage.gaussian_filter(lum, max(0.5, 0.25 * scale))
-    white = float(np.percentile(smooth[region], 90.0))
     # the local white (light falls off across a plate): a max over more than a ring, smoothed
     reach = max(3, int(round(LOCAL_WHITE_MM * scale)))
     local = ndimage.maximum_filter(np.where(region, smooth, 0.0), size=reach)
@@ -410,12 +443,18 @@ def locate_plate(photo: Photo, plate: Plate) -> PlateLocation:
     centre = pts.mean(axis=0)
     # image rows point down: bottom-left, bottom-right, top-right, top-left is clockwise there
     order = np.argsort(-np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))
-    pts = pts[order]
+    return smooth, pts[order]
+
+
+def _oriented(plate: Plate, smooth: np.ndarray, rings: np.ndarray, white: float):
+    """Which ring is the plate's bottom-left corner: the rotation whose orientation bar reads
+    darkest. Returns (homography plate mm -> px, ring centres in the plate's corner order,
+    contrast of the bar against the next rotation's, relative to ``white``)."""
     corners_mm = _plate_corners_mm(plate)
     bar = _rect_points(plate.orientation.center_mm, plate.orientation.size_mm)
     scores = []
     for shift in range(4):
-        cand = np.roll(pts, -shift, axis=0)
+        cand = np.roll(rings, -shift, axis=0)
         h = homography_from_points(corners_mm, cand)
         # ring centres are pixel-index coordinates (centres at integers): + 0.5 to pixel edges
         scores.append((float(np.mean(sample_bilinear(smooth, apply_homography(h, bar) + 0.5))), shift, h, cand))
@@ -428,18 +467,7 @@ def locate_plate(photo: Photo, plate: Plate) -> PlateLocation:
             "seen from its top, not mirrored?"
         )
     _, _, h, cand = scores[0]
-    h = to_full @ h
-    cand = apply_homography(to_full, cand)
-    px_per_mm = float(np.mean([
-        np.linalg.norm(cand[i] - cand[(i + 1) % 4]) / np.linalg.norm(corners_mm[i] - corners_mm[(i + 1) % 4])
-        for i in range(4)
-    ]))
-    if px_per_mm < MIN_PX_PER_MM:
-        raise PhotoError(
-            f"the plate is too small in the photo: {px_per_mm:.1f} px per mm, at least {MIN_PX_PER_MM:g} "
-            "needed; move closer or use a higher resolution"
-        )
-    return PlateLocation(h, cand, px_per_mm, float(contrast))
+    return h, cand, contrast
 
 
 # ------------------------------------------------------------------------ measuring
