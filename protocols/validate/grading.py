@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any, Sequence
 
 import numpy as np
@@ -628,41 +629,14 @@ def grade_symbol(
     scale = 2.0 / sc if sc > 0 else 0.0
     sign = np.where(intended, -1.0, 1.0)
     cmap = codeword_map(version, ecc)
-    data_region = cmap[..., 0] >= 0
-    meaningful = function_pattern_mask(version) | data_region
-
-    def graded(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, str, str]:
-        mod = np.abs(means - t) * scale
-        margin = sign * (means - t) * scale
-        mod_codeword = np.where((means < t) == intended, mod, -1.0)  # a module in error grades F
-        return mod, margin, codeword_grade(mod_codeword, version, ecc, block_errors=block_errors), \
-            codeword_grade(margin, version, ecc, block_errors=block_errors)
-
+    meaningful = function_pattern_mask(version) | (cmap[..., 0] >= 0)
+    graded = partial(_graded, means, intended, sign, scale, version, ecc, block_errors)
     mod, margin, mod_grade, rm_grade = graded(thresholds[threshold])
-    other = "global" if threshold == "local" else "local"
-    _, _, mod_other, rm_other = graded(thresholds[other])
-    params: dict[str, str] = {}
-    if decoded is not None:
-        params["decode"] = "A" if decoded else "F"
-    params["symbol_contrast"] = grade_value(sc, SC_GRADES)
-    params["modulation"] = mod_grade
-    if reference is not None:
-        params["reflectance_margin"] = rm_grade
+    _, _, mod_other, rm_other = graded(thresholds["global" if threshold == "local" else "local"])
     fixed = fixed_pattern_damage(margin, version)
-    params["fixed_pattern_damage"] = letter_grade(min(numeric_grade(v) for v in fixed.values()))
-    if quiet_zone_means is not None and np.isfinite(quiet_zone_means).any():
-        qz = quiet_zone_grade(quiet_zone_means, gt, sc)
-        if quiet_zone_visible is not None and quiet_zone_visible < QUIET_ZONE_MODULES:
-            qz = "F" if quiet_zone_visible < 1 else letter_grade(min(numeric_grade(qz), quiet_zone_visible - 1))
-        params["quiet_zone"] = qz
-    if axial is not None:
-        params["axial_nonuniformity"] = grade_lower_is_better(axial, AXIAL_NONUNIFORMITY_GRADES)
-    if grid is not None:
-        params["grid_nonuniformity"] = grade_lower_is_better(grid, GRID_NONUNIFORMITY_GRADES)
-    uec = None
-    if block_errors is not None:
-        uec = unused_error_correction(block_errors, version, ecc)
-        params["unused_error_correction"] = grade_uec(uec)
+    uec = None if block_errors is None else unused_error_correction(block_errors, version, ecc)
+    params = _parameters(decoded, sc, mod_grade, rm_grade if reference is not None else None, fixed,
+                         _quiet_zone_letter(quiet_zone_means, quiet_zone_visible, gt, sc), axial, grid, uec)
     numeric = float(min(numeric_grade(v) for v in params.values()))
     limited = tuple(k for k, v in params.items() if numeric_grade(v) == numeric)
     wrong_global = int(np.count_nonzero(((means < gt) != intended) & meaningful))
@@ -676,14 +650,7 @@ def grade_symbol(
     reasons = [_reason(k, v, info) for k, v in params.items() if v != "A"]
     if reference is not None and threshold == "local" and numeric_grade(rm_other) < numeric_grade(rm_grade):
         wrong_local = int(np.count_nonzero((read != intended) & meaningful))
-        more = wrong_global - wrong_local
-        what = (f"{more} more modules read wrong than against the local threshold" if more > 0
-                else "modules lie closer to it")
-        reasons.append(
-            f"against one global threshold (GT {gt:.3f}, ISO/IEC 15415's reference decode) {what} and "
-            f"reflectance margin grades {rm_other}: a shadow's black depends on its pocket's blob (large blobs "
-            "and finder centres read lighter), which decoders absorb with a local threshold; deeper pockets in "
-            "large blobs would satisfy a global-threshold verifier too")
+        reasons.append(_global_threshold_reason(gt, wrong_global - wrong_local, rm_other))
     return SymbolGrades(
         parameters=params, numeric=numeric, grade=letter_grade(numeric), limited_by=limited, reasons=tuple(reasons),
         threshold=threshold, sc=sc, modulation=mod, min_modulation=float(mod[meaningful].min()),
@@ -696,3 +663,56 @@ def grade_symbol(
         cell_contrast=cc, cell_contrast_grade=grade_cell_contrast(cc),
         cell_modulation_grade=codeword_grade(cm, version, ecc, block_errors=block_errors),
     )
+
+
+def _graded(means: np.ndarray, intended: np.ndarray, sign: np.ndarray, scale: float, version: int, ecc: str,
+            block_errors, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, str, str]:
+    """Against thresholds ``t`` (n, n): (modulation, reflectance margin, their codeword grades)."""
+    mod = np.abs(means - t) * scale
+    margin = sign * (means - t) * scale
+    mod_codeword = np.where((means < t) == intended, mod, -1.0)  # a module in error grades F
+    return mod, margin, codeword_grade(mod_codeword, version, ecc, block_errors=block_errors), \
+        codeword_grade(margin, version, ecc, block_errors=block_errors)
+
+
+def _quiet_zone_letter(quiet_zone_means, quiet_zone_visible: int | None, gt: float, sc: float) -> str | None:
+    """The quiet zone's grade, capped by how much of it the image shows; None where it is not in the image."""
+    if quiet_zone_means is None or not np.isfinite(quiet_zone_means).any():
+        return None
+    qz = quiet_zone_grade(quiet_zone_means, gt, sc)
+    if quiet_zone_visible is not None and quiet_zone_visible < QUIET_ZONE_MODULES:
+        qz = "F" if quiet_zone_visible < 1 else letter_grade(min(numeric_grade(qz), quiet_zone_visible - 1))
+    return qz
+
+
+def _parameters(decoded: bool | None, sc: float, mod_grade: str, rm_grade: str | None, fixed: dict,
+                quiet_zone: str | None, axial: float | None, grid: float | None, uec: float | None) -> dict[str, str]:
+    """The graded parameters, in the order reports list them; those not measured are left out."""
+    params: dict[str, str] = {}
+    if decoded is not None:
+        params["decode"] = "A" if decoded else "F"
+    params["symbol_contrast"] = grade_value(sc, SC_GRADES)
+    params["modulation"] = mod_grade
+    if rm_grade is not None:
+        params["reflectance_margin"] = rm_grade
+    params["fixed_pattern_damage"] = letter_grade(min(numeric_grade(v) for v in fixed.values()))
+    if quiet_zone is not None:
+        params["quiet_zone"] = quiet_zone
+    if axial is not None:
+        params["axial_nonuniformity"] = grade_lower_is_better(axial, AXIAL_NONUNIFORMITY_GRADES)
+    if grid is not None:
+        params["grid_nonuniformity"] = grade_lower_is_better(grid, GRID_NONUNIFORMITY_GRADES)
+    if uec is not None:
+        params["unused_error_correction"] = grade_uec(uec)
+    return params
+
+
+def _global_threshold_reason(gt: float, more: int, rm_global: str) -> str:
+    """Why a verifier with one global threshold grades the reflectance margin lower (``rm_global``)."""
+    what = (f"{more} more modules read wrong than against the local threshold" if more > 0
+            else "modules lie closer to it")
+    return (
+        f"against one global threshold (GT {gt:.3f}, ISO/IEC 15415's reference decode) {what} and "
+        f"reflectance margin grades {rm_global}: a shadow's black depends on its pocket's blob (large blobs "
+        "and finder centres read lighter), which decoders absorb with a local threshold; deeper pockets in "
+        "large blobs would satisfy a global-threshold verifier too")
