@@ -72,7 +72,7 @@ import re
 import time
 import zlib
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
+from functools import lru_cache, partial
 from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -325,7 +325,25 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
         images too large (:data:`MAX_IMAGE_PX`) or too many trials (:data:`MAX_TRIALS`).
     """
     _check_keys(data, ("study", "source", "factors"), "top level")
-    study = dict(data.get("study", {}))
+    name, trials, seed, decoders, design, validator = _study_table(dict(data.get("study", {})), path)
+    source = dict(data.get("source", {}))
+    if "kind" not in source:
+        raise InputError('[source] needs kind = "render" or kind = "photos"')
+    kind = validate_method(source["kind"], SOURCE_KINDS, "source kind")
+    base = Path(base)
+    factors_in = dict(data.get("factors", {}))
+    if kind == "render":
+        src, factors = _render_source(source, base, factors_in)
+    else:
+        src, factors = _photo_source(source, base, factors_in)
+    protocol = Protocol(name=name, trials=trials, seed=int(seed), decoders=tuple(decoders), validator=validator,
+                        design=design, source=src, factors=factors, path=path, text=text)
+    _check_size(protocol)
+    return protocol
+
+
+def _study_table(study: dict, path: str | None):
+    """The ``[study]`` table checked: (name, trials, seed, decoders, design, validator)."""
     _check_keys(study, ("name", "trials", "seed", "decoders", "validator", "design"), "study")
     name = str(study.get("name", Path(path).stem if path else "study"))
     trials = check_positive_int(study.get("trials", 1), "study.trials")
@@ -343,74 +361,79 @@ def parse_protocol(data: Mapping, *, base: str | Path = ".", path: str | None = 
     validator = study.get("validator", False)
     if not isinstance(validator, bool):
         raise InputError(f"study.validator must be true or false, got {validator!r}")
+    return name, trials, seed, decoders, design, validator
 
-    source = dict(data.get("source", {}))
-    if "kind" not in source:
-        raise InputError('[source] needs kind = "render" or kind = "photos"')
-    kind = validate_method(source["kind"], SOURCE_KINDS, "source kind")
-    base = Path(base)
-    factors_in = dict(data.get("factors", {}))
-    if kind == "render":
-        allowed = ("kind", "mesh", "plate", "expected", "module_mm", "size_modules", "center", *DEFAULT_RENDER)
-        _check_keys(source, allowed, "source")
-        if ("mesh" in source) == ("plate" in source):
-            raise InputError("[source] of kind 'render' needs exactly one of mesh = \"FILE\" and a [source.plate] table")
-        src = {**DEFAULT_RENDER, **{k: v for k, v in source.items() if k in DEFAULT_RENDER}}
-        validate_method(src["engine"], RENDER_ENGINES, "render engine")
-        validate_method(src["material"], MATERIALS, "material")
-        for key in ("n_rays", "spp", "supersample"):
-            src[key] = check_positive_int(src[key], f"source.{key}")
-        src["kind"] = "render"
-        if "plate" in source:
-            plate = dict(source["plate"])
-            _check_keys(plate, (*DEFAULT_PLATE, *PLATE_FACTORS), "source.plate")
-            plate = {**DEFAULT_PLATE, **PLATE_FACTORS, **plate}
-            for key in PLATE_FACTORS:
-                plate[key] = _levels(f"source.plate.{key}", [plate[key]])[0]
-            qz = plate["quiet_zone"]
-            if isinstance(qz, bool) or not isinstance(qz, int) or qz < 0:
-                raise InputError(f"source.plate.quiet_zone must be an integer >= 0 (modules), got {qz!r}")
-            sym = encode(plate["payload"], version=plate["version"], ecc=plate["ecc"])  # PayloadError if too long
-            plate["version"] = sym.version
-            plate["size"] = sym.size
-            src["plate"] = plate
-            src["expected"] = str(plate["payload"])
-        else:
-            mesh = (base / source["mesh"]).resolve()
-            if not mesh.is_file():
-                raise InputError(f"source mesh {mesh} does not exist; give a path relative to the protocol file")
-            for key in ("expected", "module_mm", "size_modules"):
-                if key not in source:
-                    raise InputError(f"[source] with a mesh needs {key} (the code's text, module size mm, modules a side)")
-            center = source.get("center")
-            src.update(mesh=str(mesh), expected=str(source["expected"]),
-                       module_mm=_levels("source.module_mm", [source["module_mm"]])[0],
-                       size_modules=check_positive_int(source["size_modules"], "source.size_modules"),
-                       center=None if center is None else tuple(as_vector(center, "source.center").tolist()))
-        allowed_factors = FACTORS if "plate" in source else tuple(RENDER_FACTORS)
-        unknown = sorted(set(factors_in) - set(allowed_factors))
-        if unknown:
-            raise InputError(f"unknown factor(s) {', '.join(map(repr, unknown))}; a rendered study has: "
-                             f"{', '.join(allowed_factors)}")
-        factors = {k: _levels(k, v) for k, v in factors_in.items()}
+
+def _render_source(source: dict, base: Path, factors_in: dict) -> tuple[dict, dict]:
+    """A ``kind = "render"`` source (a generated plate or a mesh file) and its factors, checked."""
+    allowed = ("kind", "mesh", "plate", "expected", "module_mm", "size_modules", "center", *DEFAULT_RENDER)
+    _check_keys(source, allowed, "source")
+    if ("mesh" in source) == ("plate" in source):
+        raise InputError("[source] of kind 'render' needs exactly one of mesh = \"FILE\" and a [source.plate] table")
+    src = {**DEFAULT_RENDER, **{k: v for k, v in source.items() if k in DEFAULT_RENDER}}
+    validate_method(src["engine"], RENDER_ENGINES, "render engine")
+    validate_method(src["material"], MATERIALS, "material")
+    for key in ("n_rays", "spp", "supersample"):
+        src[key] = check_positive_int(src[key], f"source.{key}")
+    src["kind"] = "render"
+    if "plate" in source:
+        src["plate"] = plate = _plate_table(dict(source["plate"]))
+        src["expected"] = str(plate["payload"])
     else:
-        _check_keys(source, ("kind", "folder", "manifest", "expected"), "source")
-        folder = (base / str(source.get("folder", "."))).resolve()
-        if not folder.is_dir():
-            raise InputError(f"photo folder {folder} does not exist")
-        if "manifest" not in source:
-            raise InputError("[source] of kind 'photos' needs manifest = \"FILE.csv\" (columns file, expected, conditions)")
-        manifest = (base / str(source["manifest"])).resolve()
-        rows = _read_manifest(manifest, folder, source.get("expected"))
-        if factors_in:
-            raise InputError("a photo study takes its factors from the manifest's columns; remove [factors]")
-        columns = [c for c in rows[0] if c not in ("file", "expected")]
-        factors = {c: tuple(dict.fromkeys(r[c] for r in rows)) for c in columns}
-        src = {"kind": "photos", "folder": str(folder), "manifest": str(manifest), "rows": rows}
-    protocol = Protocol(name=name, trials=trials, seed=int(seed), decoders=tuple(decoders), validator=validator,
-                        design=design, source=src, factors=factors, path=path, text=text)
-    _check_size(protocol)
-    return protocol
+        src.update(_mesh_source(source, base))
+    allowed_factors = FACTORS if "plate" in source else tuple(RENDER_FACTORS)
+    unknown = sorted(set(factors_in) - set(allowed_factors))
+    if unknown:
+        raise InputError(f"unknown factor(s) {', '.join(map(repr, unknown))}; a rendered study has: "
+                         f"{', '.join(allowed_factors)}")
+    return src, {k: _levels(k, v) for k, v in factors_in.items()}
+
+
+def _plate_table(plate: dict) -> dict:
+    """The ``[source.plate]`` table checked, with its defaults, version and size resolved."""
+    _check_keys(plate, (*DEFAULT_PLATE, *PLATE_FACTORS), "source.plate")
+    plate = {**DEFAULT_PLATE, **PLATE_FACTORS, **plate}
+    for key in PLATE_FACTORS:
+        plate[key] = _levels(f"source.plate.{key}", [plate[key]])[0]
+    qz = plate["quiet_zone"]
+    if isinstance(qz, bool) or not isinstance(qz, int) or qz < 0:
+        raise InputError(f"source.plate.quiet_zone must be an integer >= 0 (modules), got {qz!r}")
+    sym = encode(plate["payload"], version=plate["version"], ecc=plate["ecc"])  # PayloadError if too long
+    plate["version"] = sym.version
+    plate["size"] = sym.size
+    return plate
+
+
+def _mesh_source(source: dict, base: Path) -> dict:
+    """The mesh file, the code's text, module size, modules a side and centre of a mesh source."""
+    mesh = (base / source["mesh"]).resolve()
+    if not mesh.is_file():
+        raise InputError(f"source mesh {mesh} does not exist; give a path relative to the protocol file")
+    for key in ("expected", "module_mm", "size_modules"):
+        if key not in source:
+            raise InputError(f"[source] with a mesh needs {key} (the code's text, module size mm, modules a side)")
+    center = source.get("center")
+    return dict(mesh=str(mesh), expected=str(source["expected"]),
+                module_mm=_levels("source.module_mm", [source["module_mm"]])[0],
+                size_modules=check_positive_int(source["size_modules"], "source.size_modules"),
+                center=None if center is None else tuple(as_vector(center, "source.center").tolist()))
+
+
+def _photo_source(source: dict, base: Path, factors_in: dict) -> tuple[dict, dict]:
+    """A ``kind = "photos"`` source (a folder and its manifest) and the factors its columns give."""
+    _check_keys(source, ("kind", "folder", "manifest", "expected"), "source")
+    folder = (base / str(source.get("folder", "."))).resolve()
+    if not folder.is_dir():
+        raise InputError(f"photo folder {folder} does not exist")
+    if "manifest" not in source:
+        raise InputError("[source] of kind 'photos' needs manifest = \"FILE.csv\" (columns file, expected, conditions)")
+    manifest = (base / str(source["manifest"])).resolve()
+    rows = _read_manifest(manifest, folder, source.get("expected"))
+    if factors_in:
+        raise InputError("a photo study takes its factors from the manifest's columns; remove [factors]")
+    columns = [c for c in rows[0] if c not in ("file", "expected")]
+    factors = {c: tuple(dict.fromkeys(r[c] for r in rows)) for c in columns}
+    return {"kind": "photos", "folder": str(folder), "manifest": str(manifest), "rows": rows}, factors
 
 
 def with_trials(protocol: Protocol, trials: int) -> Protocol:
@@ -1160,6 +1183,42 @@ def run_study(
     trials_path = out / "trials.csv"
     specs = trial_specs(protocol)
     columns = [*TRIAL_COLUMNS[:4], *factor_cols, *TRIAL_COLUMNS[4:]]
+    rows, todo = _resumed(protocol, out, specs, columns, record)
+    skipped = len(specs) - len(todo)
+    study_record = partial(_study_record, protocol, record, started_utc, {"workers": workers, "dask": dask_address},
+                           _made_with(protocol), len(specs), len(todo), skipped)
+    if dask_address is not None and todo:
+        check_dask_scheduler(dask_address)  # before anything is written
+    if not trials_path.is_file():
+        # a new study's record comes first: an interrupted run is resumed against it (a resumed
+        # folder's study.json already records this protocol, and stays until the new one is complete)
+        atomic_write_json(out / "study.json", study_record(False, time.perf_counter() - start))
+    _run_trials(protocol, todo, rows, columns, trials_path, workers=workers, dask_address=dask_address,
+                progress=progress)
+
+    order = {s.trial_id: i for i, s in enumerate(specs)}
+    line_order = [*protocol.decoders, VALIDATOR_LINE]
+    rank = {d: i for i, d in enumerate(line_order)}
+    rows.sort(key=lambda r: (order.get(r["trial_id"], len(order)), rank.get(r["decoder"], len(rank))))
+    atomic_write_text(trials_path, _csv_text(rows, columns))
+    summary = summarize(rows, factor_cols, line_order)
+    summary_path = atomic_write_text(out / "summary.csv", _csv_text(summary, list(summary[0]) if summary else ["factor"]))
+    for f, rel in plot_names.items():
+        atomic_write_bytes(out / rel, _plot(summary, f, f"{protocol.name}: success rate against {f}"))
+    seconds = time.perf_counter() - start
+    final = study_record(True, seconds)
+    report = atomic_write_text(out / "report.html", _report_html(protocol, summary, plot_names, final))
+    study_json = atomic_write_json(out / "study.json", final)
+    return StudyResult(out=str(out), trials_csv=str(trials_path), summary_csv=str(summary_path),
+                       report_html=str(report), plots=tuple(str(out / p) for p in plot_names.values()),
+                       n_trials=len(specs), n_run=len(todo), n_skipped=skipped, seconds=seconds,
+                       summary=tuple(summary), study_json=str(study_json))
+
+
+def _resumed(protocol: Protocol, out: Path, specs: list, columns: list[str], record: dict):
+    """The rows of ``out``'s trials.csv whose trials finished (every decoder line there) and the
+    specs still to run; InputError where the folder holds another protocol's trials."""
+    trials_path = out / "trials.csv"
     rows = _read_trials(trials_path)
     if trials_path.is_file():
         _check_same_protocol(out, record)
@@ -1179,23 +1238,23 @@ def run_study(
         lines.setdefault(r["trial_id"], set()).add(r["decoder"])
     done = {tid for tid, seen in lines.items() if seen >= lines_needed}
     rows = [r for r in rows if r["trial_id"] in done]  # a trial cut short is run again
-    todo = [s for s in specs if s.trial_id not in done]
-    skipped = len(specs) - len(todo)
-    made_with = _made_with(protocol)
-    runner = {"workers": workers, "dask": dask_address}
+    return rows, [s for s in specs if s.trial_id not in done]
 
-    def study_record(complete: bool, seconds: float) -> dict:
-        return stamp({"schema_version": STUDY_SCHEMA_VERSION, "name": protocol.name, "complete": complete,
-                "trials": len(specs), "run": len(todo), "skipped": skipped, "seconds": round(seconds, 3),
-                "started_utc": started_utc, "finished_utc": utc_now() if complete else None, "runner": runner,
-                **made_with, "protocol": record})
 
-    if dask_address is not None and todo:
-        check_dask_scheduler(dask_address)  # before anything is written
-    if not trials_path.is_file():
-        # a new study's record comes first: an interrupted run is resumed against it (a resumed
-        # folder's study.json already records this protocol, and stays until the new one is complete)
-        atomic_write_json(out / "study.json", study_record(False, time.perf_counter() - start))
+def _study_record(protocol: Protocol, record: dict, started_utc: str, runner: dict, made_with: dict, n_trials: int,
+                  n_run: int, skipped: int, complete: bool, seconds: float) -> dict:
+    """study.json: the run (complete or not, how long, where) and the protocol as run."""
+    return stamp({"schema_version": STUDY_SCHEMA_VERSION, "name": protocol.name, "complete": complete,
+                  "trials": n_trials, "run": n_run, "skipped": skipped, "seconds": round(seconds, 3),
+                  "started_utc": started_utc, "finished_utc": utc_now() if complete else None, "runner": runner,
+                  **made_with, "protocol": record})
+
+
+def _run_trials(protocol: Protocol, todo: list, rows: list[dict], columns: list[str], trials_path: Path, *,
+                workers, dask_address, progress: bool) -> None:
+    """Run ``todo``, appending each result's rows to ``rows`` and writing trials.csv every
+    :data:`CHECKPOINT_SECONDS` and at the end, also when interrupted."""
+    factor_cols = list(protocol.factors)
     last_write = time.perf_counter()
 
     def checkpoint(force: bool = False) -> None:
@@ -1214,21 +1273,3 @@ def run_study(
                   desc=protocol.name, unit="trial", on_result=collect)
     finally:
         checkpoint(force=True)  # what finished is kept, even on an interrupt
-
-    order = {s.trial_id: i for i, s in enumerate(specs)}
-    line_order = [*protocol.decoders, VALIDATOR_LINE]
-    rank = {d: i for i, d in enumerate(line_order)}
-    rows.sort(key=lambda r: (order.get(r["trial_id"], len(order)), rank.get(r["decoder"], len(rank))))
-    atomic_write_text(trials_path, _csv_text(rows, columns))
-    summary = summarize(rows, factor_cols, line_order)
-    summary_path = atomic_write_text(out / "summary.csv", _csv_text(summary, list(summary[0]) if summary else ["factor"]))
-    for f, rel in plot_names.items():
-        atomic_write_bytes(out / rel, _plot(summary, f, f"{protocol.name}: success rate against {f}"))
-    seconds = time.perf_counter() - start
-    final = study_record(True, seconds)
-    report = atomic_write_text(out / "report.html", _report_html(protocol, summary, plot_names, final))
-    study_json = atomic_write_json(out / "study.json", final)
-    return StudyResult(out=str(out), trials_csv=str(trials_path), summary_csv=str(summary_path),
-                       report_html=str(report), plots=tuple(str(out / p) for p in plot_names.values()),
-                       n_trials=len(specs), n_run=len(todo), n_skipped=skipped, seconds=seconds,
-                       summary=tuple(summary), study_json=str(study_json))
