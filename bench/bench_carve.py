@@ -12,7 +12,7 @@ default runs ``centre``; ``--full`` both, ``--region`` picks.
 For each material, three carves meeting the same target:
 
 - ``uniform``: the code as encoded, every black module at one depth, the shallowest
-  uniform depth that meets the target (``carve(uniform="shallowest")``:
+  uniform depth that meets the target (``CarveSettings(depth="shallowest")``:
   :func:`carve.depth.shallowest_uniform_depths`, to 0.05 mm);
 - ``uniform+modules``: the same after module optimization (mask, padding, flips);
 - ``optimized``: module optimization, then per-module depths (:func:`carve.depth.optimize_depths`).
@@ -54,6 +54,7 @@ from bench.cost import cost_line, measure, profile, raw_embree_seconds
 from carve.carving import carve
 from carve.mesh import load_mesh
 from carve.placement import placement_for
+from carve.settings import DEPTH_SHALLOWEST, CarveSettings, SymbolSettings, TargetSettings
 
 __all__ = ["BUNNY", "BUNNY_LENGTH_MM", "CLI_ARGS", "SCALING_VERSIONS", "bunny", "bunny_placement", "cli_case", "run",
            "scaling"]
@@ -61,9 +62,13 @@ __all__ = ["BUNNY", "BUNNY_LENGTH_MM", "CLI_ARGS", "SCALING_VERSIONS", "bunny", 
 BUNNY = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "bunny.off"
 BUNNY_LENGTH_MM = 150.0
 PAYLOAD = "https://example.org/shadowqr/carved-not-printed/v4"  # 50 bytes: Version 4 at M
-VERSION = 4
-ECC = "M"
-MODULE_MM = 1.2
+#: The bench's carve: a Version-4 code at level M, the default module size and samples; the
+#: other settings are the defaults of carve.settings.
+SETTINGS = CarveSettings(symbol=SymbolSettings(version=4, ecc="M"))
+VERSION, ECC = SETTINGS.symbol.version, SETTINGS.symbol.ecc
+MODULE_MM = SETTINGS.placement.module_size
+#: The final check's render (carve.settings.RenderSettings defaults: 8 px a module, 64 spp).
+RENDER = SETTINGS.render
 MATERIALS_DEFAULT = (("pla-white-measured", "paper"),)
 MATERIALS_FULL = (("pla-white-measured", "paper"), ("lambertian-0.87", "paper"))
 #: --full: the ideal matte carve is also rendered tilted towards AZIMUTHS_DEG, with sensor
@@ -99,7 +104,7 @@ def bunny(path: Path = BUNNY):
     return mesh
 
 
-def bunny_placement(mesh, samples: int = 5, region: str = "centre"):
+def bunny_placement(mesh, samples: int = SETTINGS.placement.samples, region: str = "centre"):
     """The bench's placement: ``'centre'`` (where the ray along -Z through the bounding-box
     centre meets the bunny, facing the surface: its back, as the paper's) or ``'flattest'``
     (:func:`carve.region.find_region`, as ``shadowqr carve`` without ``--at``)."""
@@ -125,7 +130,7 @@ def _final_check(result, *, tilt_deg: float = 0.0, azimuth_deg: float = 0.0, noi
     from protocols.report import final_render
 
     t = time.perf_counter()
-    image, sc_path, rms = final_render(result, px_per_module=8, spp=64, seed=seed, tilt_deg=tilt_deg,
+    image, sc_path, rms = final_render(result, px_per_module=RENDER.px_per_module, spp=RENDER.spp, seed=seed, tilt_deg=tilt_deg,
                                        azimuth_deg=azimuth_deg, noise_sigma=noise_sigma)
     readers = _readers(image.to_uint8())
     return time.perf_counter() - t, sc_path, rms, readers
@@ -139,7 +144,8 @@ def _robustness(mesh, result) -> list[dict]:
     rows = []
     for tilt in TILTS_DEG:
         azimuths = AZIMUTHS_DEG[:1] if tilt == 0 else AZIMUTHS_DEG
-        by_seed = [tilt_check(mesh, result, tilt, payload=PAYLOAD, px_per_module=8, spp=64, seed=noise_seed,
+        by_seed = [tilt_check(mesh, result, tilt, payload=PAYLOAD, px_per_module=RENDER.px_per_module,
+                              spp=RENDER.spp, seed=noise_seed,
                               azimuths_deg=azimuths, noise_sigma=NOISE_SIGMA) for noise_seed in NOISE_SEEDS]
         for k, azimuth in enumerate(azimuths):
             printed = sum(by_seed[0][k]["printed_decoded_by"].values())
@@ -157,7 +163,12 @@ def _flat_control(material, target):
     w, h, t = FLAT_PLATE_MM
     plate = pocketed_plate(w, h, t)
     placement = placement_for(plate, (w / 2.0, h / 2.0, t), module_size=MODULE_MM)
-    return plate, carve(plate, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC)
+    return plate, carve(plate, PAYLOAD, placement, _settings(material, target))
+
+
+def _settings(material: str, target: str, **changes) -> CarveSettings:
+    """:data:`SETTINGS` with ``material`` and ``target`` (and ``changes``)."""
+    return SETTINGS.replace(material=material, target=TargetSettings(target), **changes)
 
 
 def run(full: bool = False, regions: tuple[str, ...] | None = None) -> list[dict]:
@@ -198,14 +209,13 @@ def run(full: bool = False, regions: tuple[str, ...] | None = None) -> list[dict
         for material, target in MATERIALS_FULL if full else MATERIALS_DEFAULT:
             for name, optimize_modules in (("uniform", False), ("uniform+modules", True)):
                 t = time.perf_counter()
-                res = carve(mesh, PAYLOAD, placement, material=material, target=target, version=VERSION, ecc=ECC,
-                            uniform="shallowest", optimize_modules=optimize_modules)
+                res = carve(mesh, PAYLOAD, placement, _settings(material, target, depth=DEPTH_SHALLOWEST,
+                                                                optimize_modules=optimize_modules))
                 emit(dict(region=region, material=material, target=target, carve=name, meets=res.meets_target,
                           mean_depth_mm=res.mean_depth_mm, mean_depth_code_mm=res.mean_depth_code_mm,
                           seconds=time.perf_counter() - t, sc=res.sc_simulated, readers=None, sc_path=None,
                           rms=None))
-            res, cost = measure(lambda: carve(mesh, PAYLOAD, placement, material=material, target=target,
-                                              version=VERSION, ecc=ECC))
+            res, cost = measure(lambda: carve(mesh, PAYLOAD, placement, _settings(material, target)))
             carve_s = cost.wall_s
             render_s, sc_path, rms, readers = _final_check(res)
             emit(dict(region=region, material=material, target=target, carve="optimized", meets=res.meets_target,
@@ -272,8 +282,8 @@ def scaling(versions=SCALING_VERSIONS) -> list[dict]:
         side = (n + 2 * 4 + 2 * SCALING_MARGIN_MODULES) * MODULE_MM
         plate = pocketed_plate(side, side, SCALING_THICKNESS_MM)
         placement = placement_for(plate, (side / 2.0, side / 2.0, SCALING_THICKNESS_MM), module_size=MODULE_MM)
-        res, cost = measure(lambda: carve(plate, "shadowqr", placement, material=PAPER_MATERIAL, target="paper",
-                                          version=version, ecc=ECC))
+        scaled = _settings(PAPER_MATERIAL, "paper", symbol=SymbolSettings(version=version, ecc=ECC))
+        res, cost = measure(lambda: carve(plate, "shadowqr", placement, scaled))
         raw = raw_embree_seconds(res.mesh, res.surface, cost)
         rows.append(dict(version=version, modules=n * n, cost=cost, raw=raw, meets=res.meets_target))
         base = rows[0]

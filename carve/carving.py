@@ -20,19 +20,16 @@ open mesh, a region off the mesh, a payload too long, a shape too thin.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
 
 from carve.depth import (
-    DEFAULT_MAX_ITERATIONS,
-    DEFAULT_SEED,
-    MIN_DEPTH_MM,
     DepthIteration,
     DepthResult,
-    default_rays,
     optimize_depths,
     shallowest_uniform_depths,
     uniform_depths,
@@ -42,23 +39,36 @@ from carve.modules import DEFAULT_RESERVE, ModuleResult, NeighbourhoodModel, opt
 from carve.placement import Placement
 from carve.pockets import grid_corner_depths
 from carve.qr import QRSymbol, encode
+from carve.room import conditions_illumination, refine_for_conditions
+from carve.settings import (
+    DEFAULT_ECC,
+    DEPTH_OPTIMIZED,
+    DEPTH_SHALLOWEST,
+    DEPTH_UNIFORM,
+    MODULE_LAM,
+    RENDER_PX_PER_MODULE,
+    CarveSettings,
+    SymbolSettings,
+    settings_from_keywords,
+)
 from carve.surface import (
-    MIN_WALL_MM,
     PlaneDeviation,
     SurfaceSamples,
     plane_deviation,
     project_grid,
 )
-from carve.targets import CONDITIONED_TARGETS, DEFAULT_TARGET, Target, get_target
+from carve.targets import CONDITIONED_TARGETS, Target
 from sim.camera import Camera
 from sim.errors import InputError
-from sim.material import DEFAULT_MATERIAL, Material, get_material
+from sim.material import Material
 from sim.validation import check_mesh
 
 __all__ = [
     "DEFAULT_ECC",
     "MODULE_LAM",
     "UNIFORM_SHALLOWEST",
+    "DEPTH_METHODS",
+    "CarveSettings",
     "CARVE_STAGES",
     "RENDER_PX_PER_MODULE",
     "CAMERA_STANDOFF_MM",
@@ -74,25 +84,10 @@ __all__ = [
     "printed_image",
 ]
 
-DEFAULT_ECC = "M"
-#: Weight of the error-budget term in module optimization (:func:`carve.modules.optimize`'s
-#: ``lam``; the paper's 0.1). A carve pays for every black module in depth, so flips that save
-#: depth are worth more budget than the paper spends; the ``reserve`` (1 correctable codeword
-#: a block, :data:`carve.modules.DEFAULT_RESERVE`) stays the safety margin. Measured on the
-#: bench's bunny (V4-M, pla-white-measured, paper target; 16 codewords of budget): lam 0.1
-#: spends 6, code-area mean 1.89 mm; 0.05 spends 12, 1.77 mm, still 5 decoders on the path
-#: render and 4 with sensor noise 0.01 on 7 of 8 seeds (3 on one; 0.1: 4 on all 8); 0.02 (and
-#: 0.03) spends all 16, 1.73 mm, but 4 decoders clean and 2-4 with noise (zxing-cpp and zbar
-#: drop out). With lambertian-0.87 0.05 saves 0.05 mm (black mean 1.87 -> 1.82 mm) at about
-#: the same noisy decodes (8 seeds: mean 4.1 decoders, min 2; 0.1: mean 4.0, min 3).
-MODULE_LAM = 0.05
-#: ``carve(uniform=...)``: search the shallowest uniform depth that meets the target
-#: (:func:`carve.depth.shallowest_uniform_depths`) instead of giving one.
-UNIFORM_SHALLOWEST = "shallowest"
+#: ``carve(uniform=...)`` of earlier versions: now ``CarveSettings(depth="shallowest")``.
+UNIFORM_SHALLOWEST = DEPTH_SHALLOWEST
 #: The stages :func:`carve` reports to its ``stage`` callback, in order (also its timings' keys).
 CARVE_STAGES = ("qr", "surface", "modules", "depths")
-#: Pixels a module in the final render (the issue asks at least 8).
-RENDER_PX_PER_MODULE = 8
 #: The orthographic camera stands this far (mm) in front of the nearest vertex along -d.
 CAMERA_STANDOFF_MM = 10.0
 #: Extra margin (modules) on each side of the quiet zone in the render: at 8 px a module the
@@ -259,26 +254,14 @@ def carve(
     mesh: trimesh.Trimesh,
     payload: str | bytes,
     placement: Placement,
+    settings: CarveSettings | None = None,
     *,
-    material: Material | str = DEFAULT_MATERIAL,
-    target: str | Target = DEFAULT_TARGET,
-    version: int | None = None,
-    ecc: str = DEFAULT_ECC,
-    mask: int | None = None,
-    layer_height: float | None = None,
-    uniform: float | str | None = None,
-    optimize_modules: bool = True,
-    module_lam: float = MODULE_LAM,
-    min_wall: float = MIN_WALL_MM,
-    min_depth: float = MIN_DEPTH_MM,
-    max_iterations: int = DEFAULT_MAX_ITERATIONS,
-    n_rays: int | None = None,
-    seed: int = DEFAULT_SEED,
+    symbol: QRSymbol | None = None,
     progress: Callable[[DepthIteration], None] | None = None,
     stage: Callable[[str], None] | None = None,
-    conditions=None,
     extra_margins: np.ndarray | None = None,
     initial_depths: np.ndarray | None = None,
+    **keywords,
 ) -> CarveResult:
     """Carve a QR code of ``payload`` into ``mesh`` at ``placement``.
 
@@ -288,47 +271,30 @@ def carve(
         A closed volume (watertight, consistently wound, outward normals). Not modified.
     payload : str or bytes
     placement : Placement
-        Where the code goes and the view direction ``d`` (:func:`carve.placement.placement_for`).
-    material : Material or str
-        Its irradiance model and response curve predict the gray (default
-        ``pla-white-measured``).
-    target : str or Target
-        ``'paper'`` (default) or ``'iso-c'``.
-    version : int, optional
-        QR version (smallest that fits if None).
-    ecc : {'L', 'M', 'Q', 'H'}
-    mask : int, optional
-        Data mask (module optimization picks the best one unless it is off).
-    layer_height : float, mm, optional
-        Depths on whole layers.
-    uniform : float (mm) or 'shallowest', optional
-        Carve every black module at this depth instead of optimizing; ``'shallowest'``
-        (:data:`UNIFORM_SHALLOWEST`) searches the shallowest one that meets the target.
-    optimize_modules : bool
-        Run module optimization (mask, padding, flips) first.
-    module_lam : float in [0, 1]
-        Its weight of the error budget (:data:`MODULE_LAM`; lower spends more on flips).
-    min_wall : float, mm
-        Material kept behind every pocket floor along ``d``.
-    min_depth : float, mm
-        Shallowest pocket.
-    max_iterations, n_rays, seed
-        Of the depth loop (:func:`carve.depth.optimize_depths`); ``n_rays`` None:
-        :func:`carve.depth.default_rays` of the material.
+        Where the code goes and the view direction ``d`` (:func:`carve.placement.placement_for`,
+        made with ``settings.placement``).
+    settings : CarveSettings, optional
+        What to carve and how (:mod:`carve.settings`: symbol, target and conditions,
+        material, depth method, the loop's counts); default ``CarveSettings()``.
+    symbol : QRSymbol, optional
+        ``payload`` as :func:`carve.qr.encode` gave it with ``settings.symbol`` (a caller
+        that encoded it already, to learn its size, passes it on instead of encoding twice).
     progress : callable, optional
         Called with each iteration of the depth loop.
     stage : callable, optional
         Called with the name of each stage as it starts, one of :data:`CARVE_STAGES`
-        ('modules' only when ``optimize_modules``); a caller draws progress with it.
-    conditions : carve.conditions.Conditions or str, optional
-        Viewing conditions of a conditioned target (``room``; default the built-in
-        ``room`` panel): the depths meet the target under the worst lighting and camera,
-        and the predicted views are decoded in the loop (:mod:`carve.room`).
+        ('modules' only when ``settings.optimize_modules``); a caller draws progress with it.
     extra_margins : (n, n) float, optional
         Margins below the goal (target units) asked for modules that path renders
         misread (:func:`protocols.report.conditions_check`); conditioned targets only.
     initial_depths : (n, n) float, mm, optional
         Where the depth loop starts (e.g. the depths of an earlier carve of the same code).
+    **keywords
+        Deprecated: the settings as the keyword arguments of earlier versions (``material``,
+        ``target``, ``version``, ``ecc``, ``mask``, ``layer_height``, ``uniform``,
+        ``optimize_modules``, ``module_lam``, ``min_wall``, ``min_depth``,
+        ``max_iterations``, ``n_rays``, ``seed``, ``conditions``), applied on ``settings``
+        (:func:`carve.settings.settings_from_keywords`).
 
     Returns
     -------
@@ -347,14 +313,19 @@ def carve(
     """
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
+    if settings is not None and not isinstance(settings, CarveSettings):
+        raise InputError(f"settings must be a carve.settings.CarveSettings, got {type(settings).__name__}")
+    if keywords:
+        warnings.warn("carve(): pass a carve.settings.CarveSettings instead of keyword arguments "
+                      f"({', '.join(sorted(keywords))})", DeprecationWarning, stacklevel=2)
+        settings = settings_from_keywords(settings, **keywords)
+    s = CarveSettings() if settings is None else settings
     check_closed(mesh)
     if not isinstance(placement, Placement):
         raise InputError(f"placement must be a carve.placement.Placement, got {type(placement).__name__}")
-    mat = get_material(material) if isinstance(material, str) else material
-    if not isinstance(mat, Material):
-        raise InputError(f"material must be a Material or a built-in name, got {type(material).__name__}")
-    tgt = get_target(target)
-    n_rays = default_rays(mat) if n_rays is None else n_rays
+    if not s.target.conditioned and extra_margins is not None:
+        raise InputError(f"viewing conditions go with the {', '.join(CONDITIONED_TARGETS)} target, "
+                         f"not {s.target.target.name}")
 
     def starts(name: str) -> float:
         if stage is not None:
@@ -362,96 +333,138 @@ def carve(
         return time.perf_counter()
 
     t = starts("qr")
-    symbol = encode(payload, version=version, ecc=ecc, mask=mask)
+    symbol = _symbol_of(payload, s.symbol, symbol)
     timings["qr"] = time.perf_counter() - t
 
     t = starts("surface")
-    surface = project_grid(mesh, placement, symbol.size, min_wall=min_wall)
+    surface = project_grid(mesh, placement, symbol.size, min_wall=s.min_wall)
     corners = grid_corner_depths(mesh, placement, symbol.size)
     timings["surface"] = time.perf_counter() - t
 
     t = time.perf_counter()
     modules = None
     matrix = np.asarray(symbol.matrix, dtype=bool)
-    if optimize_modules:
+    if s.optimize_modules:
         t = starts("modules")
-        modules = optimize(symbol, NeighbourhoodModel(), lam=module_lam, reserve=DEFAULT_RESERVE, seed=seed)
+        modules = optimize(symbol, NeighbourhoodModel(), lam=s.module_lam, reserve=DEFAULT_RESERVE, seed=s.seed)
         symbol = modules.symbol
         matrix = np.asarray(modules.matrix, dtype=bool)
     timings["modules"] = time.perf_counter() - t
 
     t = starts("depths")
-    panel = None
-    reads: tuple = ()
-    if tgt.name in CONDITIONED_TARGETS:
-        from carve.conditions import DEFAULT_CONDITIONS, get_conditions
-
-        panel = get_conditions(DEFAULT_CONDITIONS if conditions is None else conditions)
-        if uniform is not None:
-            raise InputError(f"the {tgt.name} target optimizes depths under its conditions; leave out uniform "
-                             "(or use the paper or iso-c target with a uniform depth)")
-    elif conditions is not None or extra_margins is not None:
-        raise InputError(f"viewing conditions go with the {', '.join(CONDITIONED_TARGETS)} target, not {tgt.name}")
-    if panel is not None:
-        from carve.room import conditions_illumination, refine_for_conditions
-
-        illumination = conditions_illumination(placement, panel)
-        offset = None if extra_margins is None else np.asarray(extra_margins, dtype=np.float64)
-        depth = optimize_depths(
-            mesh, surface, matrix, symbol.function_mask, material=mat, target=tgt,
-            layer_height=layer_height, min_depth=min_depth, max_iterations=max_iterations,
-            n_rays=n_rays, seed=seed, corner_depths=corners, progress=progress, illumination=illumination,
-            goal_offset=offset, initial=initial_depths,
-        )
-        timings["depths"] = time.perf_counter() - t
-        t = time.perf_counter()
-        refined = refine_for_conditions(
-            mesh, surface, matrix, symbol.function_mask, payload if isinstance(payload, str) else payload.decode(),
-            panel, material=mat, target=tgt, first=depth, illumination=illumination, layer_height=layer_height,
-            n_rays=n_rays, seed=seed, corner_depths=corners, extra=offset,
-            progress=None if progress is None else getattr(progress, "decode_round", None),
-        )
-        depth, reads = refined.depth, refined.reads
-        timings["decode_loop"] = time.perf_counter() - t
-    elif isinstance(uniform, str):
-        if uniform != UNIFORM_SHALLOWEST:
-            raise InputError(f"uniform must be a depth in mm or {UNIFORM_SHALLOWEST!r}, got {uniform!r}")
-        depth = shallowest_uniform_depths(
-            mesh, surface, matrix, symbol.function_mask, material=mat, target=tgt,
-            layer_height=layer_height, n_rays=n_rays, seed=seed, corner_depths=corners, progress=progress,
-        )
-    elif uniform is not None:
-        depth = uniform_depths(
-            mesh, surface, matrix, symbol.function_mask, uniform, material=mat, target=tgt,
-            layer_height=layer_height, n_rays=n_rays, seed=seed, corner_depths=corners,
-        )
-    else:
-        depth = optimize_depths(
-            mesh, surface, matrix, symbol.function_mask, material=mat, target=tgt,
-            layer_height=layer_height, min_depth=min_depth, max_iterations=max_iterations,
-            n_rays=n_rays, seed=seed, corner_depths=corners, progress=progress,
-        )
-    timings.setdefault("depths", time.perf_counter() - t)
+    job = _DepthJob(mesh=mesh, payload=payload, placement=placement, surface=surface, matrix=matrix,
+                    function_mask=symbol.function_mask, corners=corners, settings=s, progress=progress,
+                    extra_margins=extra_margins, initial_depths=initial_depths)
+    depth, reads, more = DEPTH_METHODS[s.depth_method](job)
+    timings["depths"] = time.perf_counter() - t
+    timings.update(more)
     carved = depth.mesh
     removed = float(mesh.volume - carved.volume)
     timings["total"] = time.perf_counter() - t0
+    uniform = None
+    if s.depth_method == DEPTH_SHALLOWEST:
+        uniform = float(depth.depths[matrix].max())
+    elif s.depth_method == DEPTH_UNIFORM:
+        uniform = float(s.depth)
     return CarveResult(
         symbol=symbol,
         modules=modules,
         matrix=matrix,
         placement=placement,
         surface=surface,
-        material=mat,
-        target=tgt,
+        material=s.material,
+        target=s.target.target,
         depth=depth,
         mesh=carved,
         removed_volume_mm3=removed,
-        layer_height=None if layer_height is None else float(layer_height),
-        uniform=None if uniform is None else float(depth.depths[matrix].max()) if isinstance(uniform, str) else float(uniform),
+        layer_height=s.layer_height,
+        uniform=uniform,
         timings_s=timings,
-        conditions=panel,
+        conditions=s.target.conditions,
         predicted_reads=reads,
     )
+
+
+def _symbol_of(payload: str | bytes, settings: SymbolSettings, symbol: QRSymbol | None) -> QRSymbol:
+    """The symbol of ``payload``: ``symbol`` if it is the one ``settings`` encode, else encoded."""
+    if symbol is None:
+        return encode(payload, version=settings.version, ecc=settings.ecc, mask=settings.mask)
+    if not isinstance(symbol, QRSymbol) or symbol.payload != payload or symbol.ecc != settings.ecc or any(
+        want is not None and got != want for got, want in ((symbol.version, settings.version),
+                                                           (symbol.mask, settings.mask))
+    ):
+        raise InputError("symbol must be the QRSymbol of the payload encoded with the settings' version, ecc and "
+                         "mask (carve.qr.encode); leave it out to encode here")
+    return symbol
+
+
+@dataclass(frozen=True, eq=False)
+class _DepthJob:
+    """What a depth method works on: the projected grid, the modules to carve, the settings."""
+
+    mesh: trimesh.Trimesh
+    payload: str | bytes
+    placement: Placement
+    surface: SurfaceSamples
+    matrix: np.ndarray
+    function_mask: np.ndarray
+    corners: np.ndarray
+    settings: CarveSettings
+    progress: Callable | None
+    extra_margins: np.ndarray | None
+    initial_depths: np.ndarray | None
+
+    def common(self) -> dict:
+        """Keyword arguments every depth function of :mod:`carve.depth` takes."""
+        s = self.settings
+        return dict(material=s.material, target=s.target.target, layer_height=s.layer_height, n_rays=s.rays,
+                    seed=s.seed, corner_depths=self.corners)
+
+
+def _optimized_depths(job: _DepthJob) -> tuple[DepthResult, tuple, dict]:
+    """Per-module depths (:func:`carve.depth.optimize_depths`); under viewing conditions the
+    worst lighting in the loop, then the predicted views decoded (:mod:`carve.room`)."""
+    s = job.settings
+    args = (job.mesh, job.surface, job.matrix, job.function_mask)
+    loop = dict(min_depth=s.min_depth, max_iterations=s.max_iterations, progress=job.progress)
+    if not s.target.conditioned:
+        return optimize_depths(*args, **job.common(), **loop), (), {}
+    panel = s.target.conditions
+    t = time.perf_counter()
+    illumination = conditions_illumination(job.placement, panel)
+    offset = None if job.extra_margins is None else np.asarray(job.extra_margins, dtype=np.float64)
+    first = optimize_depths(*args, **job.common(), **loop, illumination=illumination, goal_offset=offset,
+                            initial=job.initial_depths)
+    depths_s = time.perf_counter() - t
+    t = time.perf_counter()
+    payload = job.payload if isinstance(job.payload, str) else job.payload.decode()
+    refined = refine_for_conditions(
+        *args, payload, panel, **job.common(), first=first, illumination=illumination, extra=offset, progress=None if job.progress is None else getattr(job.progress, "decode_round", None),
+    )
+    # the loop's own seconds under "depths", the decoding rounds beside
+    return refined.depth, refined.reads, {"depths": depths_s, "decode_loop": time.perf_counter() - t}
+
+
+def _shallowest_depths(job: _DepthJob) -> tuple[DepthResult, tuple, dict]:
+    """The shallowest uniform depth that meets the target (:func:`carve.depth.shallowest_uniform_depths`)."""
+    depth = shallowest_uniform_depths(job.mesh, job.surface, job.matrix, job.function_mask, **job.common(),
+                                      progress=job.progress)
+    return depth, (), {}
+
+
+def _uniform_depths(job: _DepthJob) -> tuple[DepthResult, tuple, dict]:
+    """Every black module at the settings' depth (:func:`carve.depth.uniform_depths`)."""
+    depth = uniform_depths(job.mesh, job.surface, job.matrix, job.function_mask, job.settings.depth, **job.common())
+    return depth, (), {}
+
+
+#: The depth methods of :data:`carve.settings.DEPTH_METHODS`, by name: (depths, predicted
+#: reads, extra timings) of a :class:`_DepthJob`.
+DEPTH_METHODS: Mapping[str, Callable[[_DepthJob], tuple]] = {
+    DEPTH_OPTIMIZED: _optimized_depths,
+    DEPTH_SHALLOWEST: _shallowest_depths,
+    DEPTH_UNIFORM: _uniform_depths,
+}
 
 
 def camera_along(

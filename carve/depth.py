@@ -33,6 +33,14 @@ import trimesh
 
 from carve.pockets import grid_corner_depths, surface_pockets
 from carve.surface import SurfaceSamples
+from carve.settings import (  # the loop's defaults, defined with every carve setting
+    BOUNCE_N_RAYS,
+    DEFAULT_MAX_ITERATIONS,
+    DEFAULT_N_RAYS,
+    DEFAULT_SEED,
+    MIN_DEPTH_MM,
+    default_rays,
+)
 from carve.targets import (
     DEFAULT_TARGET,
     Target,
@@ -89,35 +97,21 @@ __all__ = [
     "shallowest_uniform_depths",
 ]
 
-#: Ray directions per sample point in the loop (one fixed stratified set), for a material
-#: without inter-reflection (ambient occlusion).
-DEFAULT_N_RAYS = 64
 #: :func:`optimize_depths` traces the samples of uncarved modules in its first iteration
 #: only (:func:`uncarved_irradiance`), for ambient occlusion: on the bench's bunny
 #: (pla-white-measured, paper, flattest region) the depths come out identical and the loop
 #: casts half the rays (14.2 M against 29.1 M). With bounced light the depths moved by up
 #: to 2 mm (the optimizer follows small changes of the white level), so it is off there.
 REUSE_UNCARVED = True
-#: The same for a material with bounced light, whose estimates are noisier: on the bench's
-#: bunny (lambertian-0.87) 64 rays left the predicted SC 0.014 below the path render's on
-#: one region; 96 agree within 0.003 on both regions, and the depths come out shallower
-#: (1.93 -> 1.87 mm there), at about 1.4 times the loop's time.
-BOUNCE_N_RAYS = 96
 #: The lamps' bounced light is traced on this many times fewer paths than the sky's: a lamp
 #: adds a third of the sky or less, and its direct light (shadow rays) is exact.
 LAMP_RAY_SHARE = 4
-#: Seed of that direction set.
-DEFAULT_SEED = 0
 #: A sample none of whose rays escaped is traced again with this many times the rays. Deep
 #: in a narrow pocket a floor sees 1-2 % of the sky (AO 0.012-0.023 at the demo's finder
 #: edges, 12 mm deep), so 64 rays often all hit a wall; a flat response curve maps that 0
 #: to black where 1/64 already gives 8-bit 133 (pla-white-measured): black specks in the
 #: prediction, and modules judged darker than they are.
 DARK_RECAST_FACTOR = 16
-#: Simulations of the carved geometry at most.
-DEFAULT_MAX_ITERATIONS = 18
-#: Shallowest pocket cut (mm): below it a printer leaves no real pocket.
-MIN_DEPTH_MM = 0.2
 #: A module's bracket this narrow (mm) is converged (or one layer, if larger).
 DEPTH_TOLERANCE_MM = 0.05
 #: Aim this far (target units) inside the module's goal, against the coupling of neighbours.
@@ -157,12 +151,6 @@ def uncarved_irradiance(irradiance, carved) -> np.ndarray:
     E = np.array(irradiance, dtype=np.float64)
     E[np.asarray(carved, dtype=bool)] = np.nan
     return E
-
-
-def default_rays(material: Material) -> int:
-    """Ray directions a sample for ``material``'s model: :data:`DEFAULT_N_RAYS` for ambient
-    occlusion, :data:`BOUNCE_N_RAYS` with inter-reflection."""
-    return DEFAULT_N_RAYS if material.bounces == 0 else BOUNCE_N_RAYS
 
 
 def snap_to_layers(depths, layer_height: float | None) -> np.ndarray:

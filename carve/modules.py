@@ -46,6 +46,7 @@ import numpy as np
 
 from carve.qr import N_MASKS, QRSymbol, with_codewords
 from carve.rs import ec_bit_basis
+from carve.settings import DEFAULT_SEED  # defined with every carve setting
 from sim.errors import InputError
 from sim.validation import check_nonnegative_int, check_positive_int, check_seed, validate_method
 
@@ -83,7 +84,6 @@ __all__ = [
 DEFAULT_LAM = 0.1
 #: Correctable codewords left unspent in every block.
 DEFAULT_RESERVE = 1
-DEFAULT_SEED = 0
 #: The optimization steps, in the order they run.
 STEPS = ("mask", "padding", "flips")
 #: Moves of the flip step (see :func:`optimize`).

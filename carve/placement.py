@@ -27,6 +27,13 @@ import numpy as np
 import trimesh
 
 from carve.files import atomic_write_json, check_not_input, read_user_text
+from carve.settings import (  # the placement's defaults and check, defined with every carve setting
+    DEFAULT_MODULE_SIZE,
+    DEFAULT_QUIET_ZONE,
+    DEFAULT_SAMPLES,
+    MODULE_SIZE_RANGE_MM,
+    check_module_size,
+)
 from sim.errors import PlacementError
 from sim.validation import UNIT_TOLERANCE, as_direction, as_vector, check_mesh
 from sim.versions import stamp
@@ -51,16 +58,6 @@ __all__ = [
     "read_placement",
 ]
 
-#: Module size (mm): the paper's 1.2 mm, three widths of a 0.4 mm nozzle.
-DEFAULT_MODULE_SIZE = 1.2
-#: Module sizes a code may have (mm, inclusive). Below 0.1 mm no printer forms a module
-#: (the paper's 0.6 mm ones already fail on a 0.4 mm nozzle) and the sample grid nears the
-#: float32 spacing rays are cast at; above 100 mm a Version 1 code is 2.9 m wide.
-MODULE_SIZE_RANGE_MM = (0.1, 100.0)
-#: Quiet zone around the symbol (modules), read as uncarved surface; ISO/IEC 18004 asks 4.
-DEFAULT_QUIET_ZONE = 4
-#: Samples per module along each side (the paper's 5 x 5).
-DEFAULT_SAMPLES = 5
 #: Radius (in modules) of the patch whose mean face normal gives the default view direction.
 NORMAL_RADIUS_MODULES = 4.0
 #: Farthest a given point may lie from the surface (mm) before it is refused, not snapped.
@@ -97,19 +94,6 @@ def _vector(value, name: str) -> tuple[float, float, float]:
 def _unit(value, name: str) -> tuple[float, float, float]:
     """``value`` normalised (unit vectors kept exactly: JSON round trips), as a 3-tuple."""
     return tuple(float(c) for c in as_direction(value, name, PlacementError))
-
-
-def check_module_size(size, name: str = "module_size") -> float:
-    """``size`` as a float in :data:`MODULE_SIZE_RANGE_MM`, or PlacementError naming ``name``.
-
-    The one check of a module size, wherever one enters (a placement, a plate, the CLI).
-    """
-    low, high = MODULE_SIZE_RANGE_MM
-    if isinstance(size, bool) or not isinstance(size, (int, float, np.floating, np.integer)) or not (
-        math.isfinite(size) and low <= size <= high
-    ):
-        raise PlacementError(f"{name} must be a number of mm from {low:g} to {high:g}, got {size!r}")
-    return float(size)
 
 
 def default_up(direction) -> np.ndarray:

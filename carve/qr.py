@@ -21,6 +21,7 @@ from functools import lru_cache
 import numpy as np
 
 from carve.rs import ec_codewords
+from carve.settings import DEFAULT_ECC, ECC_LEVELS  # defined with every carve setting
 from sim.errors import InputError, PayloadError
 from sim.validation import validate_method
 
@@ -48,8 +49,6 @@ __all__ = [
     "MODES",
 ]
 
-#: Error-correction levels, lowest to highest.
-ECC_LEVELS = ("L", "M", "Q", "H")
 MIN_VERSION = 1
 MAX_VERSION = 40
 #: Data mask patterns 0-7 (ISO/IEC 18004:2015, Table 10).
@@ -462,7 +461,7 @@ def _capacity_message(payload, segments, version: int | None, ecc: str) -> str:
     return "; ".join(parts)
 
 
-def encode(payload: str | bytes, *, version: int | None = None, ecc: str = "M", mask: int | None = None) -> QRSymbol:
+def encode(payload: str | bytes, *, version: int | None = None, ecc: str = DEFAULT_ECC, mask: int | None = None) -> QRSymbol:
     """Encode a payload as a QR code with its codeword map.
 
     Parameters

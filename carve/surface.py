@@ -21,6 +21,7 @@ import numpy as np
 import trimesh
 
 from carve.placement import Placement
+from carve.settings import MIN_WALL_MM  # defined with every carve setting
 from sim.errors import PlacementError
 from sim.rays import engine_for
 from sim.validation import check_mesh
@@ -38,8 +39,6 @@ __all__ = [
     "project_grid",
 ]
 
-#: Material left behind the deepest pocket floor, along d (mm): what a printer needs.
-MIN_WALL_MM = 1.0
 #: Least maximal depth (mm) worth carving: at 1.2 mm modules a 0.6 mm pocket still has an
 #: AO of about 0.55 at an isolated module's centre (view factor, DESIGN.md).
 MIN_USEFUL_DEPTH_MM = 0.6

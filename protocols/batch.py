@@ -41,10 +41,22 @@ from carve.files import (
     check_not_input,
     png_bytes,
 )
-from carve.carving import RENDER_PX_PER_MODULE
-from sim.path import MAX_PATH_SEED
+from carve.settings import (
+    DEFAULT_DEPTH,
+    DEFAULT_ECC,
+    DEFAULT_SEED,
+    MAX_SEED,
+    RENDER_PX_PER_MODULE,
+    RENDER_SPP,
+    CarveSettings,
+    RenderSettings,
+    SymbolSettings,
+    TargetSettings,
+)
+from carve.targets import DEFAULT_TARGET
 from sim.errors import InputError, ShadowQRError
-from sim.validation import check_positive_int, check_seed, validate_method
+from sim.material import DEFAULT_MATERIAL
+from sim.validation import validate_method
 from sim.versions import stamp
 
 __all__ = [
@@ -76,13 +88,13 @@ _ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,79}$")
 BATCH_FILES = ("summary.csv", "summary.json")
 #: Fewest pixels a module of the check render (what ``shadowqr carve`` asks of its render).
 MIN_PX_PER_MODULE = RENDER_PX_PER_MODULE
-#: Largest seed: the path engine (Mitsuba) takes 32-bit seeds.
-MAX_SEED = MAX_PATH_SEED
 
 
 @dataclass(frozen=True)
 class BatchSettings:
-    """What every row of a batch shares.
+    """What every row of a batch shares: the carve's settings (:meth:`carve_settings`, whose
+    defaults and checks these are) as plain values, stored in every row's report.json and
+    compared on resume, and the files.
 
     Attributes
     ----------
@@ -114,32 +126,37 @@ class BatchSettings:
     mesh: str
     placement: str
     scale: float = 1.0
-    profile: str = "pla-white-measured"
-    target: str = "paper"
+    profile: str = DEFAULT_MATERIAL
+    target: str = DEFAULT_TARGET
     version: int | None = None
-    ecc: str = "M"
+    ecc: str = DEFAULT_ECC
     uniform: float | str | None = None
     n_rays: int | None = None
     engine: str = "path"
-    spp: int = 64
-    px_per_module: int = 8
-    seed: int = 0
+    spp: int = RENDER_SPP
+    px_per_module: int = RENDER_PX_PER_MODULE
+    seed: int = DEFAULT_SEED
 
     def __post_init__(self):
         validate_method(self.engine, RENDER_ENGINES, "render engine")
-        if self.n_rays is not None:
-            check_positive_int(self.n_rays, "n_rays")
-        check_positive_int(self.spp, "spp")
-        if check_positive_int(self.px_per_module, "px_per_module") < MIN_PX_PER_MODULE:
-            raise InputError(f"px_per_module must be at least {MIN_PX_PER_MODULE} (the check render needs it), "
-                             f"got {self.px_per_module}")
-        if check_seed(self.seed) > MAX_SEED:
-            raise InputError(f"seed must be an integer in [0, {MAX_SEED}] (32 bits), got {self.seed}")
+        self.carve_settings()  # the carve's own checks (the profile is resolved where it is read)
         if not Path(self.mesh).is_file():
             raise InputError(f"mesh {self.mesh} does not exist")
         if not Path(self.placement).is_file():
             raise InputError(f"placement {self.placement} does not exist; write one with `shadowqr carve` "
                              "(its placement.json) or carve.placement.write_placement")
+
+    def carve_settings(self, material=DEFAULT_MATERIAL) -> CarveSettings:
+        """The rows' :class:`carve.settings.CarveSettings`, with ``material`` (the resolved ``profile``)."""
+        return CarveSettings(
+            symbol=SymbolSettings(version=self.version, ecc=self.ecc),
+            target=TargetSettings(self.target),
+            render=RenderSettings(px_per_module=self.px_per_module, spp=self.spp),
+            material=material,
+            depth=DEFAULT_DEPTH if self.uniform is None else self.uniform,
+            n_rays=self.n_rays,
+            seed=self.seed,
+        )
 
 
 @dataclass(frozen=True)
@@ -269,8 +286,7 @@ def compute_row(task: BatchTask) -> RowOutput:
     out = Path(task.out)
     try:
         mesh = _mesh(s.mesh, s.scale)
-        result = carve(mesh, task.payload, _placement(s.placement), material=resolve_profile(s.profile),
-                       target=s.target, version=s.version, ecc=s.ecc, uniform=s.uniform, n_rays=s.n_rays, seed=s.seed)
+        result = carve(mesh, task.payload, _placement(s.placement), s.carve_settings(resolve_profile(s.profile)))
         t = time.perf_counter()
         image, sc_render, rms_render = final_render(result, px_per_module=s.px_per_module, spp=s.spp, seed=s.seed,
                                                     engine=s.engine)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from carve.settings import RENDER_SPP  # defined with every carve setting
 from sim.versions import SCHEMA_VERSION, stamp
 
 __all__ = [
@@ -22,8 +23,6 @@ __all__ = [
     "CONDITIONS_SKY_SPP", "CONDITIONS_LAMP_SPP", "PATH_ROUNDS", "conditions_check", "confirm_on_path", "contact_sheet",
 ]
 
-#: Samples per pixel of the final path render.
-RENDER_SPP = 64
 #: Gaussian blur (px, at 8 px a module) of the final render before decoding and measuring: a
 #: camera's optics, and it evens out the Monte Carlo noise of a path render at a few dozen
 #: samples a pixel. Other resolutions keep the blur on the object: carve.depth's

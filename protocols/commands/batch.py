@@ -13,17 +13,22 @@ import argparse
 import json
 import sys
 
-from protocols.batch import BATCH_FILES, MIN_PX_PER_MODULE, RENDER_ENGINES, BatchSettings, read_payloads, run_batch
-from protocols.commands.options import positive_mm
+from carve.settings import DEPTH_SHALLOWEST
+from protocols.batch import BATCH_FILES, RENDER_ENGINES, BatchSettings, read_payloads, run_batch
+from protocols.commands.options import (
+    add_check_render,
+    add_profile,
+    add_rays,
+    add_seed,
+    add_symbol,
+    add_target,
+    positive_mm,
+)
 
 __all__ = ["add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from carve.carving import UNIFORM_SHALLOWEST
-    from protocols.commands.options import add_check_render, add_profile, add_seed, add_symbol, add_target
-    from protocols.report import RENDER_SPP
-
     parser.add_argument("payloads", metavar="PAYLOADS.csv", help="CSV with a payload column (and an optional id)")
     parser.add_argument("--mesh", required=True, help="mesh to carve (STL, 3MF, OBJ, PLY, OFF), mm")
     parser.add_argument("--placement", required=True, help="placement.json (as `shadowqr carve` writes it)")
@@ -35,14 +40,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_profile(parser)
     add_target(parser)
     add_symbol(parser)
-    parser.add_argument("--uniform", type=positive_mm(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
+    parser.add_argument("--uniform", type=positive_mm(DEPTH_SHALLOWEST), default=None, metavar="MM|shallowest",
                         help="carve every black module this deep (mm), or the shallowest one depth that meets the "
                              "target (default: per-module depths)")
-    parser.add_argument("--rays", type=int, default=None,
-                        help="rays a sample in the depth loop (default 64; 96 for materials with inter-reflection)")
+    add_rays(parser)
     parser.add_argument("--engine", choices=RENDER_ENGINES, default="path",
                         help="engine of the check render (default path)")
-    add_check_render(parser, spp_default=RENDER_SPP)
+    add_check_render(parser)
     add_seed(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -27,12 +27,28 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-
+from carve.qr import QRSymbol
+from carve.settings import (
+    DEFAULT_DEPTH,
+    DEFAULT_QUIET_ZONE,
+    DEFAULT_SAMPLES,
+    DEFAULT_SEED,
+    DEPTH_SHALLOWEST,
+    MAX_TILT_DEG,
+    MIN_WALL_MM,
+    CarveSettings,
+    PlacementSettings,
+    RenderSettings,
+    SymbolSettings,
+    TargetSettings,
+)
 from protocols.commands.options import (
+    CARVE_DEFAULTS,
     add_check_render,
     add_data,
     add_json,
     add_profile,
+    add_rays,
     add_seed,
     add_symbol,
     add_target,
@@ -40,7 +56,7 @@ from protocols.commands.options import (
     positive_mm,
     vector3,
 )
-from protocols.report import RENDER_SPP, build_report, confirm_on_path, final_render, tilt_check
+from protocols.report import build_report, confirm_on_path, final_render, tilt_check
 
 __all__ = [
     "add_arguments",
@@ -54,15 +70,18 @@ __all__ = [
     "OUTPUTS",
     "MARKER",
     "CarveJob",
-    "conditions_input",
+    "carve_settings",
+    "input_files",
 ]
 
-#: Largest --tilt-check (degrees): beyond it the surface is seen too obliquely to judge.
-MAX_TILT_DEG = 60.0
 #: The files of one carve, written as a set; the marker (report.json) last (views.png: the
 #: room target's contact sheet of its path-rendered views).
 OUTPUTS = ("carved.stl", "carved.3mf", "placement.json", "simulated.png", "render.png", "views.png", "report.json")
 MARKER = "report.json"
+#: The flag of each setting whose check names it (:func:`carve_settings`).
+SETTING_FLAGS = {"module_size": "--module-size", "samples": "--samples", "n_rays": "--rays", "version": "--qr-version",
+                 "layer_height": "--layer-height", "depth": "--uniform", "px_per_module": "--px-per-module",
+                 "spp": "--spp", "tilt_check": "--tilt-check", "seed": "--seed"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -81,14 +100,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_carve_options(parser: argparse.ArgumentParser) -> None:
-    """The options of the carve itself, shared by ``carve`` and ``demo``."""
-    from carve.carving import UNIFORM_SHALLOWEST
+    """The options of the carve itself, shared by ``carve`` and ``demo``: defaults, choices and
+    help from :class:`carve.settings.CarveSettings` (:func:`carve_settings` builds it back)."""
     from carve.conditions import DEFAULT_CONDITIONS
-    from carve.placement import DEFAULT_MODULE_SIZE, DEFAULT_SAMPLES
     from carve.targets import DEFAULT_TARGET, READ_TARGET
 
-    parser.add_argument("--module-size", type=positive_mm(), default=DEFAULT_MODULE_SIZE, metavar="MM",
-                        help=f"module size, mm (default {DEFAULT_MODULE_SIZE:g})")
+    d = CARVE_DEFAULTS
+    parser.add_argument("--module-size", type=positive_mm(), default=d.placement.module_size, metavar="MM",
+                        help=f"module size, mm (default {d.placement.module_size:g})")
     add_symbol(parser)
     add_profile(parser)
     add_target(parser, default=None,
@@ -98,19 +117,17 @@ def add_carve_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--conditions", default=None, metavar="NAME|FILE",
                         help=f"viewing conditions of the room target: built-in name or .toml file (default "
                              f"{DEFAULT_CONDITIONS}; 'shadowqr conditions show {DEFAULT_CONDITIONS} --toml' prints one)")
-    parser.add_argument("--layer-height", type=positive_mm(), default=None, metavar="MM",
+    parser.add_argument("--layer-height", type=positive_mm(), default=d.layer_height, metavar="MM",
                         help="snap depths up to whole layers, mm (default: no snapping)")
-    parser.add_argument("--uniform", type=positive_mm(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
+    parser.add_argument("--uniform", type=positive_mm(DEPTH_SHALLOWEST), default=None, metavar="MM|shallowest",
                         help="carve every black module this deep (mm), or at the shallowest one depth that "
-                             "meets the target ('shallowest', a search) (default: per-module depths)")
+                             f"meets the target ('{DEPTH_SHALLOWEST}', a search) (default: per-module depths)")
     parser.add_argument("--no-module-optimization", action="store_true", help="carve the code as encoded")
-    parser.add_argument("--samples", type=int, default=DEFAULT_SAMPLES, metavar="N",
-                        help=f"samples a module side in the depth loop (default {DEFAULT_SAMPLES})")
-    parser.add_argument("--rays", type=int, default=None, metavar="N",
-                        help="ray directions a sample in the depth loop (default 64; 96 for materials with "
-                             "inter-reflection)")
-    add_check_render(parser, spp_default=RENDER_SPP)
-    parser.add_argument("--tilt-check", type=_tilt, default=None, metavar="DEG",
+    parser.add_argument("--samples", type=int, default=d.placement.samples, metavar="N",
+                        help=f"samples a module side in the depth loop (default {d.placement.samples})")
+    add_rays(parser)
+    add_check_render(parser)
+    parser.add_argument("--tilt-check", type=_tilt, default=d.render.tilt_check, metavar="DEG",
                         help="also decode path renders seen DEG degrees off the view direction, towards four "
                              "azimuths, beside the same code printed in ink (report.json 'tilt_check') "
                              "(default: off)")
@@ -129,8 +146,9 @@ def _tilt(text: str) -> float:
     return value
 
 
-def auto_placement(mesh, modules: int, *, module_size: float, samples: int = 5, direction=None, up=None,
-                   seed: int = 0, conditions=None):
+def auto_placement(mesh, modules: int, *, module_size: float, samples: int = DEFAULT_SAMPLES,
+                   quiet_zone: int = DEFAULT_QUIET_ZONE, direction=None, up=None, seed: int = DEFAULT_SEED,
+                   conditions=None, min_wall: float = MIN_WALL_MM):
     """A placement without --at: the flattest carvable region (:func:`carve.region.find_region`).
 
     With ``direction`` (--direction) the view direction is fixed and only the point is
@@ -152,8 +170,8 @@ def auto_placement(mesh, modules: int, *, module_size: float, samples: int = 5, 
         from carve.room import ROOM_PREFERRED_DEPTH_MM, max_peak_for
 
         kw = {"max_peak": max_peak_for(conditions, module_size), "preferred_depth": ROOM_PREFERRED_DEPTH_MM}
-    region = find_region(mesh, modules, module_size=module_size, samples=samples, direction=direction, up=up,
-                         seed=seed, **kw)
+    region = find_region(mesh, modules, module_size=module_size, samples=samples, quiet_zone=quiet_zone,
+                         direction=direction, up=up, seed=seed, min_wall=min_wall, **kw)
     return region.placement, "no --at given: the code goes on " + region.describe()
 
 
@@ -163,79 +181,135 @@ class CarveJob:
 
     Attributes
     ----------
-    material : sim.material.Material
-        The resolved --profile.
-    modules : int
-        Modules a side of the encoded symbol (the payload fits).
-    samples, rays, px, spp : int
-        Checked counts (``rays`` None: the material's default).
-    target : str
-        The readability target (--target, else room; paper with --uniform).
-    conditions : carve.conditions.Conditions or None
-        The viewing conditions of a conditioned target (room), else None.
+    settings : carve.settings.CarveSettings
+        The carve asked for (the resolved --profile and --conditions in it).
+    symbol : carve.qr.QRSymbol
+        The payload encoded (it fits): its size places the code, and the carve takes it as it is.
+    payload : str
+    mesh : Path
+        The mesh file (an input no output may replace).
+    profile : str
+        --profile as given (the report names it).
+    at, direction, up : (3,) float or None
+        --at, --direction, --up.
+    inputs : tuple of Path
+        Every input file (the mesh, a --conditions file): never an output.
+    json : bool
+        --json: the report on stdout, no progress line.
+    command : str
+        The command that runs the carve (``carve``, ``demo``), for its messages.
     """
 
-    material: object
-    modules: int
-    samples: int
-    rays: int | None
-    px: int
-    spp: int
-    target: str
-    conditions: object = None
+    settings: CarveSettings
+    symbol: QRSymbol
+    payload: str
+    mesh: Path
+    profile: str
+    at: tuple | None = None
+    direction: tuple | None = None
+    up: tuple | None = None
+    inputs: tuple = ()
+    json: bool = False
+    command: str = "carve"
+
+    @property
+    def modules(self) -> int:
+        """Modules a side of the encoded symbol."""
+        return self.symbol.size
+
+    @property
+    def conditions(self):
+        """The viewing conditions of a conditioned target (room), else None."""
+        return self.settings.target.conditions
 
 
-def prepare(args: argparse.Namespace, *, inputs=()) -> CarveJob:
-    """Check every input of a carve (not the mesh) before any work; raise ShadowQRError."""
-    from calib.profile import resolve_profile
-    from carve.conditions import DEFAULT_CONDITIONS, load_conditions
-    from carve.placement import check_module_size
-    from carve.qr import encode
+def carve_settings(args: argparse.Namespace, *, material) -> CarveSettings:
+    """The :class:`carve.settings.CarveSettings` of the carve options (:func:`add_carve_options`).
+
+    ``material`` is the resolved --profile; --conditions, a name or a file, is loaded here.
+    Without --target the target is room, or paper with --uniform (the paper's comparison).
+
+    Raises
+    ------
+    ShadowQRError
+        A setting out of range, a --conditions file that cannot be read, --conditions with a
+        target that takes none.
+    """
+    from carve.conditions import load_conditions
     from carve.targets import CONDITIONED_TARGETS, DEFAULT_TARGET, READ_TARGET
-    from sim.errors import InputError
-    from sim.validation import check_positive_int
+    from sim.errors import InputError, ShadowQRError
 
-    check_module_size(args.module_size, "--module-size")
-    samples = check_positive_int(args.samples, "--samples")
-    rays = None if args.rays is None else check_positive_int(args.rays, "--rays")
-    material = resolve_profile(args.profile)
-    modules = encode(args.data, version=args.version, ecc=args.ecc).size  # PayloadError if it does not fit
     target = args.target
     if target is None:
         # a uniform depth is the paper's comparison (carve.depth.shallowest_uniform_depths)
         target = DEFAULT_TARGET if args.uniform is not None else READ_TARGET
     conditions = None
     if target in CONDITIONED_TARGETS:
-        conditions = load_conditions(args.conditions or DEFAULT_CONDITIONS)
+        if args.conditions is not None:
+            conditions = load_conditions(args.conditions)
     elif args.conditions is not None:
         raise InputError(f"--conditions goes with --target {'/'.join(CONDITIONED_TARGETS)}, not {target}")
-    return CarveJob(material=material, modules=modules, samples=samples, rays=rays, px=int(args.px_per_module),
-                    spp=int(args.spp), target=target, conditions=conditions)
+    try:
+        return CarveSettings(
+            symbol=SymbolSettings(version=args.version, ecc=args.ecc),
+            placement=PlacementSettings(module_size=args.module_size, samples=args.samples),
+            target=TargetSettings(target, conditions),
+            render=RenderSettings(px_per_module=args.px_per_module, spp=args.spp, tilt_check=args.tilt_check),
+            material=material,
+            depth=DEFAULT_DEPTH if args.uniform is None else args.uniform,
+            layer_height=args.layer_height,
+            optimize_modules=not args.no_module_optimization,
+            n_rays=args.rays,
+            seed=args.seed,
+        )
+    except ShadowQRError as exc:  # the settings' one check, its message naming the flag
+        name, _, rest = str(exc).partition(" ")
+        if name not in SETTING_FLAGS:
+            raise
+        raise type(exc)(f"{SETTING_FLAGS[name]} {rest}") from None
 
 
-def conditions_input(args: argparse.Namespace) -> list[Path]:
-    """The --conditions file, when one was given (an input no output may replace)."""
-    return [Path(args.conditions)] if args.conditions is not None and Path(args.conditions).is_file() else []
+def prepare(args: argparse.Namespace, *, mesh: Path, at=None, direction=None, up=None) -> CarveJob:
+    """Check every input of a carve (not the mesh's content) before any work; raise ShadowQRError.
+
+    ``args`` holds the carve options (:func:`add_carve_options`) and ``--data``; the mesh
+    file and the view are given apart (the demo makes its own).
+    """
+    from calib.profile import resolve_profile
+    from carve.qr import encode
+
+    settings = carve_settings(args, material=resolve_profile(args.profile))
+    sym = settings.symbol
+    symbol = encode(args.data, version=sym.version, ecc=sym.ecc, mask=sym.mask)  # PayloadError if it does not fit
+    return CarveJob(settings=settings, symbol=symbol, payload=args.data, mesh=Path(mesh), profile=str(args.profile),
+                    at=at, direction=direction, up=up, inputs=input_files(mesh, args.conditions), json=bool(args.json),
+                    command=getattr(args, "command", None) or "carve")
 
 
-def progress_stages(args, *, at_given: bool, extra=(), job: CarveJob | None = None) -> list[str]:
+def input_files(mesh, conditions=None) -> tuple[Path, ...]:
+    """The input files of a carve, which no output may replace: the mesh, a --conditions file."""
+    given = [] if conditions is None or not Path(conditions).is_file() else [Path(conditions)]
+    return (Path(mesh), *given)
+
+
+def progress_stages(job: CarveJob, *, extra=()) -> list[str]:
     """The labels of a carve's stages in the order they run (for :class:`protocols.progress.StageBar`)."""
     from protocols.progress import CARVE_STAGE_LABELS
 
     stages = [*extra, "load"]
-    if not at_given:
+    if job.at is None:
         stages.append("region search")
-    lib = [k for k in CARVE_STAGE_LABELS if k != "modules" or not args.no_module_optimization]
+    lib = [k for k in CARVE_STAGE_LABELS if k != "modules" or job.settings.optimize_modules]
     stages += [CARVE_STAGE_LABELS[k] for k in lib]
-    if job is not None and job.conditions is not None:
+    if job.conditions is not None:
         stages.append("path views")
     stages += ["path render", "decode"]
-    if args.tilt_check is not None:
+    if job.settings.render.tilt_check is not None:
         stages.append("tilt check")
     return stages + ["write"]
 
 
-def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0: float, timings: dict) -> int:
+def carve_into(files, mesh, job: CarveJob, bar, *, t0: float, timings: dict) -> int:
     """Carve ``mesh``, render, decode and write the set into ``files`` (an OutputSet); the exit code.
 
     ``timings`` holds the seconds of the stages before (loading the mesh); ``t0`` is when
@@ -252,25 +326,20 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
     from sim.color import to_uint8_srgb
 
     timings = dict(timings)
+    s, payload = job.settings, job.payload
     where = None
-    if args.at is not None:
-        placement = placement_for(mesh, args.at, direction=args.direction, up=args.up,
-                                  module_size=args.module_size, samples=job.samples)
+    if job.at is not None:
+        placement = placement_for(mesh, job.at, direction=job.direction, up=job.up, **s.placement.keywords())
     else:
         bar.stage("region search")
         t = time.perf_counter()
-        placement, where = auto_placement(mesh, job.modules, module_size=args.module_size, samples=job.samples,
-                                          direction=args.direction, up=args.up, seed=args.seed,
-                                          conditions=job.conditions)
+        placement, where = auto_placement(mesh, job.modules, **s.placement.keywords(), direction=job.direction,
+                                          up=job.up, seed=s.seed, conditions=job.conditions, min_wall=s.min_wall)
         timings["region_search"] = time.perf_counter() - t
 
     def do(placement, **more):
-        return carve(
-            mesh, args.data, placement, material=job.material, target=job.target, version=args.version,
-            ecc=args.ecc, layer_height=args.layer_height, uniform=args.uniform,
-            optimize_modules=not args.no_module_optimization, n_rays=job.rays, seed=args.seed,
-            progress=bar.iteration, stage=bar.library_stage, conditions=job.conditions, **more,
-        )
+        return carve(mesh, payload, placement, s, symbol=job.symbol, progress=bar.iteration,
+                     stage=bar.library_stage, **more)
 
     result = do(placement)
     room_rows = room_photos = None
@@ -279,29 +348,31 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
         bar.stage("path views")
         t = time.perf_counter()
         result, room_rows, room_photos = confirm_on_path(result, lambda extra, start: do(
-            result.placement, extra_margins=extra, initial_depths=start), args.data, seed=args.seed)
+            result.placement, extra_margins=extra, initial_depths=start), payload, seed=s.seed)
         timings["path_views"] = time.perf_counter() - t
 
     bar.stage("path render")
     t = time.perf_counter()
-    image, sc_path, rms = final_render(result, px_per_module=job.px, spp=job.spp, seed=args.seed)
+    image, sc_path, rms = final_render(result, px_per_module=s.render.px_per_module, spp=s.render.spp,
+                                      seed=s.seed)
     render_s = time.perf_counter() - t
     photo = image.to_uint8()
     bar.stage("decode")
     t = time.perf_counter()
     decoded = decode_all(photo)
     decode_s = time.perf_counter() - t
-    read = {name: r.text == args.data for name, r in decoded.items()}
+    read = {name: r.text == payload for name, r in decoded.items()}
     views = None
-    if args.tilt_check is not None:
+    tilt = s.render.tilt_check
+    if tilt is not None:
         bar.stage("tilt check")
         t = time.perf_counter()
-        views = tilt_check(mesh, result, args.tilt_check, payload=args.data, px_per_module=job.px, spp=job.spp,
-                           seed=args.seed)
+        views = tilt_check(mesh, result, tilt, payload=payload, px_per_module=s.render.px_per_module,
+                           spp=s.render.spp, seed=s.seed)
         tilt_s = time.perf_counter() - t
 
     bar.stage("write")
-    inputs = [args.mesh, *conditions_input(args)]
+    inputs = list(job.inputs)
     export_mesh(result.mesh, files.path("carved.stl"), inputs=inputs)
     export_mesh(result.mesh, files.path("carved.3mf"), inputs=inputs)
     write_placement(result.placement, files.path("placement.json"), inputs=inputs)
@@ -321,7 +392,7 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
         atomic_write_bytes(files.path("views.png"), png.tobytes())
         n_read = sum(r["met"] for r in room_rows)
     timings["total"] = time.perf_counter() - t0
-    report = build_report(result, payload=args.data, profile=str(args.profile), render=image, decoded=decoded,
+    report = build_report(result, payload=payload, profile=job.profile, render=image, decoded=decoded,
                           sc_path=sc_path, rms_path=rms, timings=timings)
     if where is not None:
         report["placement_chosen"] = where
@@ -342,7 +413,7 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
     met = result.meets_target and any(read.values())
     if room_rows is not None:
         met = n_read == len(room_rows)
-    if args.json:
+    if job.json:
         print(json.dumps(report, indent=2))
     else:
         if where:
@@ -358,15 +429,15 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
             towards = "/".join(f"{v['azimuth_deg']:g}" for v in views)
             carved = "/".join(str(sum(v["decoded_by"].values())) for v in views)
             ink = "/".join(str(sum(v["printed_decoded_by"].values())) for v in views)
-            print(f"seen {args.tilt_check:g} deg off axis towards {towards} deg: read by {carved} decoders; "
-                  f"the same code in ink by {ink} (bend {result.plane_deviation.bend_modules(args.tilt_check):.1f} "
+            print(f"seen {tilt:g} deg off axis towards {towards} deg: read by {carved} decoders; "
+                  f"the same code in ink by {ink} (bend {result.plane_deviation.bend_modules(tilt):.1f} "
                   f"modules)")
         if room_rows is not None:
             print(f"read in {n_read} of {len(room_rows)} views of {result.conditions.name} (path renders; "
                   f"{result.conditions.decoders.describe()})")
         names = " ".join(x for x in files.names if x != "views.png" or room_rows is not None)
         print(f"wrote {out}/: {names} ({timings['total']:.1f} s)")
-    command = f"shadowqr {getattr(args, 'command', 'carve')}"  # demo runs this too
+    command = f"shadowqr {job.command}"  # demo runs this too
     if room_rows is not None and n_read < len(room_rows):
         failing = [f"{r['lighting']}/{r['camera']}" + (f" tilt {r['tilt_deg']:g}" if r["tilt_deg"] else "")
                    for r in room_rows if not r["met"]]
@@ -389,9 +460,9 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     # refuses an input as an output
-    files = OutputSet(args.out, OUTPUTS, marker=MARKER, inputs=[args.mesh, *conditions_input(args)])
-    job = prepare(args)
-    with StageBar(progress_stages(args, at_given=args.at is not None, job=job), enabled=not args.json) as bar:
+    files = OutputSet(args.out, OUTPUTS, marker=MARKER, inputs=input_files(args.mesh, args.conditions))
+    job = prepare(args, mesh=args.mesh, at=args.at, direction=args.direction, up=args.up)
+    with StageBar(progress_stages(job), enabled=not job.json) as bar:
         bar.stage("load")
         t = time.perf_counter()
         mesh = load_mesh(args.mesh, scale=args.scale)
@@ -399,4 +470,4 @@ def run(args: argparse.Namespace) -> int:
         for note in mesh_repairs(mesh):
             sys.stderr.write(f"shadowqr carve: note: {Path(args.mesh).name}: {note}\n")
         with files:
-            return carve_into(files, mesh, args, job, bar, t0=t0, timings=timings)
+            return carve_into(files, mesh, job, bar, t0=t0, timings=timings)

@@ -17,6 +17,7 @@ that cannot be processed; 130/143 when interrupted.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -86,19 +87,17 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     files = OutputSet(args.out, (SHAPE_FILE, *carve_command.OUTPUTS), marker=carve_command.MARKER)
-    carve_args = argparse.Namespace(**vars(args), mesh=Path(args.out) / SHAPE_FILE, at=None, direction=None,
-                                    up=None, scale=1.0)
-    job = carve_command.prepare(carve_args)  # every input checked before anything is made or written
-    stages = carve_command.progress_stages(carve_args, at_given=True, extra=["built-in shape"], job=job)
-    with StageBar(stages, enabled=not args.json) as bar:
+    # every input checked before anything is made or written; the code goes on the top's apex
+    job = carve_command.prepare(args, mesh=Path(args.out) / SHAPE_FILE, at=(0.0, 0.0, 0.0))
+    with StageBar(carve_command.progress_stages(job, extra=["built-in shape"]), enabled=not job.json) as bar:
         bar.stage("built-in shape")
         t = time.perf_counter()
         shape = demo_shape()
-        carve_args.at = (0.0, 0.0, float(np.asarray(shape.bounds)[1, 2]))
+        job = dataclasses.replace(job, at=(0.0, 0.0, float(np.asarray(shape.bounds)[1, 2])))
         with files:
             staged = export_mesh(shape, files.path(SHAPE_FILE))
             timings = {"shape": time.perf_counter() - t}
-            if not args.json:
+            if not job.json:
                 bar.write(f"built-in shape ({SHAPE_SIDE_MM:g} mm block, top a cap of radius "
                           f"{SHAPE_CAP_RADIUS_MM:g} mm): {files.folder / SHAPE_FILE}")
             bar.stage("load")
@@ -107,4 +106,4 @@ def run(args: argparse.Namespace) -> int:
             t = time.perf_counter()
             mesh = load_mesh(staged)
             timings["load"] = time.perf_counter() - t
-            return carve_command.carve_into(files, mesh, carve_args, job, bar, t0=t0, timings=timings)
+            return carve_command.carve_into(files, mesh, job, bar, t0=t0, timings=timings)

@@ -1,5 +1,8 @@
 """Options and argument types shared by the subcommands, each defined once.
 
+Defaults, choices and help defaults of the carve's options come from one
+:class:`carve.settings.CarveSettings` (:data:`CARVE_DEFAULTS`), where each is defined once.
+
 One name for one thing across the commands (as rasterio's ``rio/options.py``): the text to
 encode is ``--data``, the material ``--profile NAME|FILE``, the view ``--direction`` and
 ``--up``, the readability target ``--target``, the QR version ``--qr-version``, the seed
@@ -18,9 +21,15 @@ import math
 import re
 from typing import Iterable, Sequence
 
-from carve.carving import DEFAULT_ECC, RENDER_PX_PER_MODULE
-from carve.qr import ECC_LEVELS
-from sim.path import MAX_PATH_SEED
+from carve.settings import (
+    BOUNCE_N_RAYS,
+    DEFAULT_N_RAYS,
+    ECC_LEVELS,
+    MAX_PX_PER_MODULE,
+    MAX_SEED,
+    RENDER_PX_PER_MODULE,
+    CarveSettings,
+)
 
 __all__ = [
     "vector3",
@@ -32,6 +41,7 @@ __all__ = [
     "DEFAULT_PX_PER_MODULE",
     "MIN_PX_PER_MODULE",
     "MAX_PX_PER_MODULE",
+    "CARVE_DEFAULTS",
     "add_option",
     "add_data",
     "add_profile",
@@ -39,6 +49,7 @@ __all__ = [
     "add_view",
     "add_symbol",
     "add_check_render",
+    "add_rays",
     "add_seed",
     "add_json",
     "format_vector",
@@ -47,12 +58,11 @@ __all__ = [
 
 #: Words that ask for converged bounces (None).
 CONVERGED_WORDS = ("converged", "none")
-#: Largest seed: the path engine's (Mitsuba's sampler takes an unsigned 32-bit seed).
-MAX_SEED = MAX_PATH_SEED
-#: Pixels a module of the final render: at least carve's 8 (the decoders and the blur need
-#: them); at most 64 (a Version 40 code is then 11,000 pixels a side).
-DEFAULT_PX_PER_MODULE = MIN_PX_PER_MODULE = RENDER_PX_PER_MODULE  # protocols.batch checks the same
-MAX_PX_PER_MODULE = 64
+#: The carve's settings at their defaults: every carve option's default and help default.
+CARVE_DEFAULTS = CarveSettings()
+#: Pixels a module of the final render (:class:`carve.settings.RenderSettings`).
+DEFAULT_PX_PER_MODULE = CARVE_DEFAULTS.render.px_per_module
+MIN_PX_PER_MODULE = RENDER_PX_PER_MODULE
 
 # A value that argparse would take for an option: '-' then a digit or '.digit'.
 _NEGATIVE_VALUE = re.compile(r"^-\.?\d")
@@ -181,11 +191,11 @@ def add_profile(parser) -> None:
     """``--profile NAME|FILE`` (alias ``--material``): a built-in profile or a profile file,
     resolved by :func:`calib.profile.resolve_profile` in every command."""
     from calib.profile import BUILTIN_PROFILES
-    from sim.material import DEFAULT_MATERIAL
 
-    add_option(parser, "--profile", "--material", default=DEFAULT_MATERIAL, metavar="NAME|FILE",
+    default = CARVE_DEFAULTS.material.name
+    add_option(parser, "--profile", "--material", default=default, metavar="NAME|FILE",
                help=f"material profile: a built-in name ({', '.join(BUILTIN_PROFILES)}) or a .toml file "
-                    f"from 'shadowqr calibrate' (default {DEFAULT_MATERIAL})")
+                    f"from 'shadowqr calibrate' (default {default})")
 
 
 def add_target(parser, *, default: str | None = None, help_default: str | None = None) -> None:
@@ -194,10 +204,10 @@ def add_target(parser, *, default: str | None = None, help_default: str | None =
     ``default`` None is :data:`carve.targets.DEFAULT_TARGET`; ``help_default`` says in the
     help what a default the command resolves itself (``default=None``) is.
     """
-    from carve.targets import DEFAULT_TARGET, TARGETS
+    from carve.targets import TARGETS
 
     if default is None and help_default is None:
-        default = DEFAULT_TARGET
+        default = CARVE_DEFAULTS.target.target.name
     parser.add_argument("--target", default=default, choices=tuple(TARGETS),
                         help="readability target: 'room' (decoded under viewing conditions, confirmed on path "
                              "renders), 'paper' (the paper's per-module rules on camera gray) or 'iso-c' "
@@ -215,23 +225,32 @@ def add_symbol(parser) -> None:
     """``--qr-version N`` (alias ``--version``) and ``--ecc L|M|Q|H``: the QR symbol."""
     add_option(parser, "--qr-version", "--version", dest="version", type=int, default=None, metavar="N",
                help="QR version 1-40 (default: the smallest that holds the data)")
-    parser.add_argument("--ecc", default=DEFAULT_ECC, choices=ECC_LEVELS,
-                        help=f"error-correction level (default {DEFAULT_ECC})")
+    ecc = CARVE_DEFAULTS.symbol.ecc
+    parser.add_argument("--ecc", default=ecc, choices=ECC_LEVELS, help=f"error-correction level (default {ecc})")
 
 
-def add_check_render(parser, *, spp_default: int) -> None:
+def add_check_render(parser) -> None:
     """``--px-per-module`` and ``--spp``: the final path render that is decoded."""
+    spp = CARVE_DEFAULTS.render.spp
     parser.add_argument("--px-per-module", type=_px_per_module, default=DEFAULT_PX_PER_MODULE, metavar="PX",
                         help=f"pixels a module of render.png, {MIN_PX_PER_MODULE}-{MAX_PX_PER_MODULE} "
                              f"(default {DEFAULT_PX_PER_MODULE})")
-    parser.add_argument("--spp", type=_positive_int, default=spp_default, metavar="N",
-                        help=f"samples per pixel of the path render (default {spp_default})")
+    parser.add_argument("--spp", type=_positive_int, default=spp, metavar="N",
+                        help=f"samples per pixel of the path render (default {spp})")
+
+
+def add_rays(parser) -> None:
+    """``--rays N``: ray directions a sample in the depth loop (default: the material's)."""
+    parser.add_argument("--rays", type=int, default=CARVE_DEFAULTS.n_rays, metavar="N",
+                        help=f"ray directions a sample in the depth loop (default {DEFAULT_N_RAYS}; {BOUNCE_N_RAYS} "
+                             "for materials with inter-reflection)")
 
 
 def add_seed(parser) -> None:
     """``--seed N``: the seed of every random choice, 0 to :data:`MAX_SEED`."""
-    parser.add_argument("--seed", type=seed_type, default=0, metavar="N",
-                        help=f"seed of every random choice, 0 to {MAX_SEED} (default 0)")
+    seed = CARVE_DEFAULTS.seed
+    parser.add_argument("--seed", type=seed_type, default=seed, metavar="N",
+                        help=f"seed of every random choice, 0 to {MAX_SEED} (default {seed})")
 
 
 def add_json(parser, what: str, *, progress: bool = False) -> None:
