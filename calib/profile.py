@@ -27,9 +27,11 @@ The file (schema 1; ``[printer]``, ``[covariance]``, ``[fit]``, ``[validity]``,
     [fit]                # method, criterion, rms, heldout_rms, n_points, n_heldout, aic, bic, message
     [validity]           # sizes_mm = [lo, hi], depths_mm = [lo, hi], irradiance = [lo, hi]
 
-Built-in profiles (:data:`BUILTIN_PROFILES`) ship as package data in
-``calib/profiles/*.toml``: ``pla-white-measured`` and ``lambertian-0.87``, the two
-materials of :data:`sim.material.MATERIALS`, each with its provenance.
+Built-in profiles (:data:`BUILTIN_PROFILES`): ``pla-white-measured`` and
+``lambertian-0.87``, the two materials of :data:`sim.material.MATERIALS` (defined there
+once, their numbers and description), each with what a profile adds here (provenance,
+printer, lighting, validity). They are made from those definitions, not stored as files;
+``shadowqr profile show NAME --json`` prints one (:func:`builtin_profile`).
 
 Examples
 --------
@@ -43,7 +45,6 @@ from __future__ import annotations
 import datetime as _dt
 import math
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -56,7 +57,7 @@ import numpy as np
 
 from carve.files import atomic_write_text, check_not_input, read_user_text
 from sim.errors import InputError, ProfileError
-from sim.material import RESPONSE_METHODS, Material, ResponseCurve, response_curve
+from sim.material import MATERIALS, RESPONSE_METHODS, Material, ResponseCurve, response_curve
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -76,7 +77,7 @@ __all__ = [
     "format_profile",
     "read_profile",
     "write_profile",
-    "builtin_profile_path",
+    "builtin_profile",
     "load_profile",
     "resolve_profile",
     "calibration_profile",
@@ -84,11 +85,9 @@ __all__ = [
 
 #: Schema of the profile files this version writes and the newest it reads.
 SCHEMA_VERSION = 1
-#: Built-in profiles shipped in ``calib/profiles/`` (name -> file name).
-BUILTIN_PROFILES: Mapping[str, str] = {
-    "pla-white-measured": "pla-white-measured.toml",
-    "lambertian-0.87": "lambertian-0.87.toml",
-}
+#: Built-in profiles, by name (:func:`builtin_profile`): the materials of
+#: :data:`sim.material.MATERIALS`.
+BUILTIN_PROFILES: tuple[str, ...] = tuple(MATERIALS)
 #: How a profile file writes ``bounces=None`` (TOML has no null).
 CONVERGED = "converged"
 #: Largest linear gray a response curve may give an open surface (E = 1): gray is reflected
@@ -210,6 +209,43 @@ class Profile:
             name=self.name, albedo=self.albedo, bounces=self.bounces, curve=self.curve,
             description=self.description,
         )
+
+
+#: What a built-in profile says beside its material (:data:`sim.material.MATERIALS` holds the
+#: name, albedo, bounces, curve and description): where it comes from, what was printed.
+_BUILTIN_NOTES: Mapping[str, Mapping[str, Any]] = {
+    "pla-white-measured": dict(
+        material_name='PLA',
+        colour='white',
+        created='2026-12-13T00:00:00Z',
+        provenance=(
+            "Not measured by shadowqr. The curve g = 195.6 * AO**0.09219 (8-bit photo gray) comes from the "
+            "published code of 'Fabricating QR codes on 3D objects using self-shadows', fitted by its authors on a "
+            "photographed plate of square holes in white PLA. It is taken here as sRGB-encoded camera gray, so "
+            "linear gray = srgb_decode(195.6 * E**0.09219 / 255) with E the ambient occlusion. Very flat: a 0.2 "
+            "drop below white needs AO near 0.04 (translucent PLA, light bounced in pockets). The realistic "
+            "default for white PLA until you calibrate; a calibration of your own printer and material beats it."
+        ),
+        lighting="indoor room light as in the paper's photographs (not specified further there)",
+        printer=Printer(name="unknown (the paper's authors' FDM printer)", nozzle_mm=0.4),
+        validity=Validity(irradiance=(0.0, 1.0)),
+    ),
+    "lambertian-0.87": dict(
+        material_name='ideal matte',
+        colour='white',
+        created='2026-12-13T00:00:00Z',
+        provenance=(
+            "Analytic, not measured: an opaque Lambertian surface of albedo 0.87 (the paper's white PLA albedo) "
+            "under a uniform sky, with light bounced inside pockets until converged. It is what the path engine "
+            "renders, and calibrating on path renders of the reference plate recovers it "
+            "(tests/test_calib_roundtrip.py). Pick it for opaque matte materials and for simulation studies; real "
+            "white PLA is translucent and reads flatter (pla-white-measured), and a calibration of your own beats "
+            "both."
+        ),
+        lighting='uniform white sky (ambient only), no direct light',
+        validity=Validity(irradiance=(0.0, 1.0)),
+    ),
+}
 
 
 # ---------------------------------------------------------------------------- reading
@@ -543,11 +579,14 @@ def write_profile(profile: Profile, path: str | Path, *, inputs=()) -> Path:
 # ---------------------------------------------------------------------------- resolving
 
 
-def builtin_profile_path(name: str) -> Path:
-    """Path of the shipped profile file of the built-in profile ``name``."""
+def builtin_profile(name: str) -> Profile:
+    """The built-in profile ``name``: its material from :data:`sim.material.MATERIALS`, with
+    its provenance (made here, not read from a file: the material is defined once, in sim)."""
     if name not in BUILTIN_PROFILES:
         raise ProfileError(f"no built-in profile {name!r}; built-in: {', '.join(BUILTIN_PROFILES)}")
-    return Path(str(resources.files("calib") / "profiles" / BUILTIN_PROFILES[name]))
+    m = MATERIALS[name]
+    return Profile(name=m.name, albedo=m.albedo, bounces=m.bounces, curve=m.curve, description=m.description,
+                   **_BUILTIN_NOTES[name])
 
 
 def load_profile(name_or_path: str | Path) -> Profile:
@@ -559,7 +598,7 @@ def load_profile(name_or_path: str | Path) -> Profile:
         Neither a built-in name nor an existing file, or the file is malformed.
     """
     if isinstance(name_or_path, str) and name_or_path in BUILTIN_PROFILES:
-        return read_profile(builtin_profile_path(name_or_path))
+        return builtin_profile(name_or_path)
     path = Path(name_or_path)
     if not path.is_file():
         raise ProfileError(

@@ -14,7 +14,7 @@ from calib.profile import (
     FitQuality,
     Printer,
     Validity,
-    builtin_profile_path,
+    builtin_profile,
     calibration_profile,
     format_profile,
     load_profile,
@@ -31,14 +31,21 @@ from sim.material import MATERIALS, response_curve
 E_GRID = np.linspace(0.0, 1.0, 11)
 
 
+def test_builtin_profiles_are_the_sim_materials_once():
+    assert BUILTIN_PROFILES == tuple(MATERIALS)
+    with pytest.raises(ProfileError, match="no built-in profile"):
+        builtin_profile("lambertian-0.5")
+
+
 @pytest.mark.parametrize("name", list(BUILTIN_PROFILES))
 def test_builtin_profiles_are_the_sim_materials(name):
-    assert builtin_profile_path(name).is_file()
     material = resolve_profile(name)
     assert material == MATERIALS[name]
     profile = load_profile(name)
-    assert profile.schema_version == SCHEMA_VERSION and profile.provenance
+    assert profile.schema_version == SCHEMA_VERSION and profile.provenance and profile.validity.irradiance
     np.testing.assert_array_equal(material.gray(E_GRID), MATERIALS[name].gray(E_GRID))
+    # a valid profile file: written and read back, the same profile
+    assert parse_profile(format_profile(profile), source=name) == profile
 
 
 def test_pla_white_profile_keeps_the_papers_8bit_curve():
