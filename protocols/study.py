@@ -86,6 +86,7 @@ except ModuleNotFoundError:  # Python 3.10: tomli is the same parser
 
 from carve.files import atomic_write_bytes, atomic_write_json, atomic_write_text, check_not_input
 from protocols.runner import check_dask_scheduler, run_tasks
+from sim.conditions import MAX_TILT_DEG  # largest camera tilt a study may ask, degrees
 from sim.errors import InputError
 from sim.validation import as_vector, check_positive_int, validate_method
 from sim.versions import stamp
@@ -135,8 +136,6 @@ RENDER_FACTORS: dict[str, float] = {
 PLATE_FACTORS: dict[str, float] = {"module_mm": 1.2, "depth_mm": 3.0}
 #: Every factor name a protocol may list.
 FACTORS = tuple(RENDER_FACTORS) + tuple(PLATE_FACTORS)
-#: Largest camera tilt a study may ask, degrees.
-MAX_TILT_DEG = 60.0
 #: Ways of combining factor levels into cells.
 DESIGNS = ("grid", "one-at-a-time")
 SOURCE_KINDS = ("render", "photos")
