@@ -20,6 +20,7 @@ from carve.carving import (
 from carve.mesh import load_mesh
 from carve.placement import placement_for, read_placement
 from carve.pockets import pocketed_plate
+from carve.settings import CarveSettings, SymbolSettings
 from carve.surface import project_grid
 from protocols.cli import main
 from carve.decoders import decode_all
@@ -29,7 +30,7 @@ from sim.errors import MeshError, PayloadError, PlacementError
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 PAYLOAD = "shadowqr"
 #: Small and quick: Version 1, 3 x 3 samples a module, 32 ray directions, 32 spp renders.
-FAST = dict(version=1, n_rays=32)
+FAST = CarveSettings(symbol=SymbolSettings(version=1), n_rays=32)
 SAMPLES = 3
 SPP = 32
 PX = 8
@@ -93,7 +94,7 @@ def test_flat_plate_cli_writes_everything_and_decodes(plate_file, tmp_path, caps
 def test_plate_removed_volume_is_the_pockets():
     plate = pocketed_plate(40.0, 40.0, 8.0)
     placement = placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES)
-    result = carve(plate, PAYLOAD, placement, material="lambertian-0.87", uniform=2.0, **FAST)
+    result = carve(plate, PAYLOAD, placement, FAST.replace(material="lambertian-0.87", depth=2.0))
     expected = float((result.depths * placement.module_size**2).sum())
     assert result.removed_volume_mm3 == pytest.approx(expected, rel=VOLUME_RTOL)
     assert np.all(result.depths[result.matrix] == 2.0)
@@ -113,7 +114,7 @@ def _cylinder():
 def test_curved_caps_carve_and_decode(make):
     mesh = make()
     placement = placement_for(mesh, (0.0, 0.0, float(mesh.bounds[1, 2])), samples=SAMPLES)
-    result = carve(mesh, PAYLOAD, placement, material="lambertian-0.87", target="paper", **FAST)
+    result = carve(mesh, PAYLOAD, placement, FAST.replace(material="lambertian-0.87"))
     assert result.meets_target
     assert result.mesh.is_watertight and result.mesh.body_count == 1
     readers, _sc, _rms = _readers(result)
@@ -132,7 +133,7 @@ def test_thin_shell_gets_shallower_pockets_and_says_so():
     inner = manifold3d.Manifold.cube((44.0 - 2 * wall, 44.0 - 2 * wall, 20.0)).translate((wall, wall, -wall))
     shell = from_manifold(outer - inner)
     placement = placement_for(shell, (22.0, 22.0, 20.0), samples=SAMPLES)
-    result = carve(shell, PAYLOAD, placement, material="lambertian-0.87", target="paper", **FAST)
+    result = carve(shell, PAYLOAD, placement, FAST.replace(material="lambertian-0.87"))
     assert np.all(result.depths <= wall - 1.0 + 1e-9)
     assert not result.meets_target and result.depth.at_max.any()
     assert any("thicker region" in line for line in result.advice())
@@ -221,12 +222,12 @@ def test_open_mesh_is_refused(tmp_path, capsys):
 def test_region_off_the_mesh_payload_too_long_and_too_thin():
     plate = pocketed_plate(40.0, 40.0, 8.0)
     with pytest.raises(PlacementError, match="leaves the mesh"):
-        carve(plate, PAYLOAD, placement_for(plate, (5.0, 5.0, 8.0), samples=SAMPLES), **FAST)
+        carve(plate, PAYLOAD, placement_for(plate, (5.0, 5.0, 8.0), samples=SAMPLES), FAST)
     with pytest.raises(PayloadError):
-        carve(plate, "x" * 40, placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES), **FAST)
+        carve(plate, "x" * 40, placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES), FAST)
     thin = pocketed_plate(40.0, 40.0, 1.4)
     with pytest.raises(PlacementError, match="too thin"):
-        carve(thin, PAYLOAD, placement_for(thin, (20.0, 20.0, 1.4), samples=SAMPLES), **FAST)
+        carve(thin, PAYLOAD, placement_for(thin, (20.0, 20.0, 1.4), samples=SAMPLES), FAST)
 
 
 def test_output_over_the_input_is_refused(tmp_path, capsys):
@@ -257,7 +258,7 @@ def test_render_camera_keeps_module_edges_off_the_pixel_blocks():
     # 8 px modules on multiples of 8 px defeat zxing-cpp's 8 x 8 block binarizer
     plate = pocketed_plate(40.0, 40.0, 8.0)
     placement = placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES)
-    result = carve(plate, PAYLOAD, placement, material="lambertian-0.87", uniform=1.0, **FAST)
+    result = carve(plate, PAYLOAD, placement, FAST.replace(material="lambertian-0.87", depth=1.0))
     camera, (x0, y0) = camera_along(result, px_per_module=PX)
     n, q = result.symbol.size, placement.quiet_zone
     margin = CAMERA_MARGIN_MODULES * PX
@@ -268,7 +269,7 @@ def test_render_camera_keeps_module_edges_off_the_pixel_blocks():
 def test_printed_control_is_the_matrix_and_reads_tilted_on_a_plate():
     plate = pocketed_plate(40.0, 40.0, 8.0)
     placement = placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES)
-    result = carve(plate, PAYLOAD, placement, material="lambertian-0.87", uniform=1.0, **FAST)
+    result = carve(plate, PAYLOAD, placement, FAST.replace(material="lambertian-0.87", depth=1.0))
     n = result.symbol.size
     camera, (x0, y0) = camera_along(result, px_per_module=PX)
     image = printed_image(plate, result, camera, supersample=1)
@@ -289,10 +290,10 @@ def test_printed_control_is_the_matrix_and_reads_tilted_on_a_plate():
 def test_printed_control_on_a_cap_bends_with_the_relief():
     sphere = _sphere()
     placement = placement_for(sphere, (0.0, 0.0, float(sphere.bounds[1, 2])), samples=SAMPLES)
-    cap = carve(sphere, PAYLOAD, placement, material="lambertian-0.87", uniform=1.0, **FAST)
+    cap = carve(sphere, PAYLOAD, placement, FAST.replace(material="lambertian-0.87", depth=1.0))
     plate = pocketed_plate(40.0, 40.0, 8.0)
     flat = carve(plate, PAYLOAD, placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES),
-                 material="lambertian-0.87", uniform=1.0, **FAST)
+                 FAST.replace(material="lambertian-0.87", depth=1.0))
     assert np.array_equal(flat.matrix, cap.matrix)
 
     def seen(mesh, result, tilt):

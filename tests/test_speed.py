@@ -16,6 +16,7 @@ from carve.carving import carve
 from carve.decoders import decode_all
 from carve.placement import placement_for
 from carve.pockets import pocketed_plate
+from carve.settings import CarveSettings, SymbolSettings
 from protocols.report import final_render
 from sim import ambient_occlusion
 from sim.path import mitsuba_available
@@ -23,7 +24,7 @@ from sim.rays import engine_for, ray_tally
 
 PAYLOAD = "shadowqr"
 #: Small and quick: Version 1, 3 x 3 samples a module, 32 ray directions, 32 spp renders.
-FAST = dict(version=1, n_rays=32)
+FAST = CarveSettings(symbol=SymbolSettings(version=1), n_rays=32)
 SAMPLES = 3
 SPP = 32
 PX = 8
@@ -47,7 +48,7 @@ def _carve(mesh, reuse: bool, monkeypatch):
     placement = placement_for(mesh, (float(mesh.centroid[0]), float(mesh.centroid[1]), float(mesh.bounds[1, 2])),
                               samples=SAMPLES)
     before = ray_tally().snapshot()["occluded"]
-    result = carve(mesh, PAYLOAD, placement, material="pla-white-measured", target="paper", **FAST)
+    result = carve(mesh, PAYLOAD, placement, FAST.replace(material="pla-white-measured"))
     return result, ray_tally().snapshot()["occluded"] - before
 
 
@@ -85,7 +86,7 @@ def test_bounced_light_is_traced_in_full_every_iteration(monkeypatch):
         return original(*args, **kwargs)
 
     monkeypatch.setattr(depth_module, "evaluate_depths", spy)
-    carve(plate, PAYLOAD, placement, material="lambertian-0.87", target="paper", max_iterations=2, **FAST)
+    carve(plate, PAYLOAD, placement, FAST.replace(material="lambertian-0.87", max_iterations=2))
     assert seen and all(k is None for k in seen)
 
 

@@ -19,6 +19,7 @@ import trimesh
 from carve.carving import carve
 from carve.placement import placement_for
 from carve.pockets import pocketed_plate
+from carve.settings import CarveSettings, SymbolSettings
 from protocols.report import final_render
 from protocols.validate import validate
 from sim.color import to_uint8_srgb
@@ -27,7 +28,7 @@ from sim.path import mitsuba_available
 pytestmark = pytest.mark.skipif(not mitsuba_available(), reason="the path renders need Mitsuba")
 
 PAYLOAD = "SHADOWQR-TRUTH"
-FAST = dict(version=2, ecc="M", n_rays=32)
+FAST = CarveSettings(symbol=SymbolSettings(version=2, ecc="M"), n_rays=32, material="lambertian-0.87")
 SAMPLES = 3
 SPP = 32
 PX = 8
@@ -55,7 +56,7 @@ def _cap():
 CARVES = {
     "flat-optimized": (_plate, {}),
     "cap-optimized": (_cap, {}),
-    "flat-uniform-2mm": (_plate, {"uniform": 2.0}),
+    "flat-uniform-2mm": (_plate, {"depth": 2.0}),
 }
 
 
@@ -64,7 +65,7 @@ def rendered(request):
     make, extra = CARVES[request.param]
     mesh, at = make()
     placement = placement_for(mesh, at, samples=SAMPLES)
-    result = carve(mesh, PAYLOAD, placement, material="lambertian-0.87", target="paper", **FAST, **extra)
+    result = carve(mesh, PAYLOAD, placement, FAST.replace(**extra))
     image, _sc, _rms = final_render(result, px_per_module=PX, spp=SPP, seed=0)
     flipped = result.symbol.matrix & ~result.matrix
     return request.param, image, flipped
@@ -115,8 +116,7 @@ def test_a_uniform_carve_without_flips_has_no_wrong_module():
     # threshold and read light: honestly marginal, and the carve says it misses its target.
     mesh, at = _plate()
     placement = placement_for(mesh, at, samples=SAMPLES)
-    result = carve(mesh, PAYLOAD, placement, material="lambertian-0.87", target="paper", optimize_modules=False,
-                   uniform=UNFLIPPED_UNIFORM_MM, **FAST)
+    result = carve(mesh, PAYLOAD, placement, FAST.replace(optimize_modules=False, depth=UNFLIPPED_UNIFORM_MM))
     image, _sc, _rms = final_render(result, px_per_module=PX, spp=SPP, seed=0)
     v = validate(image.to_uint8(), expected=PAYLOAD)
     assert v and v.n_wrong_modules == 0
