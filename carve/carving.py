@@ -1,14 +1,18 @@
 """The whole carve, in memory: payload + mesh + placement + material -> carved mesh and its numbers.
 
-:func:`carve` runs the stages of DESIGN.md's flow and reads or writes no file:
+:func:`carve` runs the stages of DESIGN.md's flow, as one :class:`carve.settings.CarveSettings`
+asks, and reads or writes no file:
 
-1. ``qr``: :func:`carve.qr.encode` the payload (version, level, mask as asked);
+1. ``qr``: :func:`carve.qr.encode` the payload (version, level, mask as asked), unless the
+   caller passes the symbol it encoded already;
 2. ``surface``: :func:`carve.surface.project_grid` the module grid onto the mesh along ``d``
    (refuses a region off the mesh, hidden, too steep or too thin);
 3. ``modules``: :func:`carve.modules.optimize` with the neighbourhood proxy of per-module
    darkness (mask, padding, then flips of black data/EC modules within the error budget);
-4. ``depths``: :func:`carve.depth.optimize_depths` (or one uniform depth), the material's
-   irradiance model in the loop, judged by the named target (:mod:`carve.targets`);
+4. ``depths``: the settings' depth method (:data:`DEPTH_METHODS`: ``optimized``,
+   :func:`carve.depth.optimize_depths`; ``shallowest``, the shallowest uniform depth that
+   meets the target; or one uniform depth in mm), the material's irradiance model in the
+   loop, judged by the named target (:mod:`carve.targets`);
 5. the carved mesh from :func:`carve.pockets.surface_pockets` (watertight, one body).
 
 The result is a :class:`CarveResult`, met or not: a target that cannot be met is a result
@@ -123,7 +127,7 @@ class CarveResult:
         Volume of the input less that of the carved mesh.
     layer_height : float or None, mm
     uniform : float or None, mm
-        The uniform depth carved, if any (the one found for ``uniform='shallowest'``).
+        The uniform depth carved, if any (the one found for ``depth='shallowest'``).
     timings_s : dict of str to float
         Seconds per stage ('qr', 'surface', 'modules', 'depths', 'total').
     conditions : carve.conditions.Conditions or None

@@ -162,12 +162,12 @@ def default_rays(material: Material) -> int:
     return DEFAULT_N_RAYS if material.bounces == 0 else BOUNCE_N_RAYS
 
 
-def _positive_mm(value, name: str) -> float:
-    """``value`` as a finite float > 0 (mm), or InputError naming ``name``."""
+def _length_mm(value, name: str, *, zero: bool = False) -> float:
+    """``value`` as a finite float > 0 (>= 0 with ``zero``), mm, or InputError naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not (
-        math.isfinite(value) and value > 0
+        math.isfinite(value) and (value >= 0 if zero else value > 0)
     ):
-        raise InputError(f"{name} must be a length in mm > 0, got {value!r}")
+        raise InputError(f"{name} must be a length in mm {'>=' if zero else '>'} 0, got {value!r}")
     return float(value)
 
 
@@ -318,7 +318,7 @@ class CarveSettings:
         Run module optimization (mask, padding, flips) first.
     module_lam : float in [0, 1]
         Its weight of the error budget (:data:`MODULE_LAM`; lower spends more on flips).
-    min_wall, min_depth : float, mm
+    min_wall, min_depth : float, mm, >= 0
         Material kept behind every pocket floor along ``d``; shallowest pocket.
     max_iterations : int >= 1
         Of the depth loop.
@@ -357,18 +357,18 @@ class CarveSettings:
         if isinstance(self.depth, str):
             validate_method(self.depth, DEPTH_METHODS[:2], "depth method (or a depth in mm)")
         else:
-            _set(self, "depth", _positive_mm(self.depth, "depth"))
+            _set(self, "depth", _length_mm(self.depth, "depth"))
         if self.target.conditioned and self.depth != DEPTH_OPTIMIZED:
             raise InputError(f"the {self.target.target.name} target optimizes depths under its conditions; leave "
                              "out uniform (or use the paper or iso-c target with a uniform depth)")
         if self.layer_height is not None:
-            _set(self, "layer_height", _positive_mm(self.layer_height, "layer_height"))
+            _set(self, "layer_height", _length_mm(self.layer_height, "layer_height"))
         if not isinstance(self.optimize_modules, (bool, np.bool_)):
             raise InputError(f"optimize_modules must be True or False, got {self.optimize_modules!r}")
         if not (isinstance(self.module_lam, (int, float)) and 0.0 <= self.module_lam <= 1.0):
             raise InputError(f"module_lam must be a number in [0, 1], got {self.module_lam!r}")
-        _set(self, "min_wall", _positive_mm(self.min_wall, "min_wall"))
-        _set(self, "min_depth", _positive_mm(self.min_depth, "min_depth"))
+        _set(self, "min_wall", _length_mm(self.min_wall, "min_wall", zero=True))
+        _set(self, "min_depth", _length_mm(self.min_depth, "min_depth", zero=True))
         check_positive_int(self.max_iterations, "max_iterations")
         if self.n_rays is not None:
             check_positive_int(self.n_rays, "n_rays")

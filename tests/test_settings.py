@@ -72,6 +72,7 @@ def test_rays_follow_the_material():
 
 def test_settings_are_frozen_and_replace_checks_again():
     s = CarveSettings()
+    assert s.replace(min_wall=0, min_depth=0).min_wall == 0.0  # as the library allows
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.seed = 3
     with pytest.raises(InputError, match="max_iterations must be an integer >= 1"):
@@ -96,6 +97,8 @@ def test_settings_are_frozen_and_replace_checks_again():
         (lambda: CarveSettings(material="unobtainium"), ProfileError, "unknown material"),
         (lambda: CarveSettings(seed=2**32), InputError, r"seed must be an integer in \[0, 4294967295\]"),
         (lambda: CarveSettings(n_rays=0), InputError, "n_rays must be an integer >= 1"),
+        (lambda: CarveSettings(min_wall=-0.5), InputError, "min_wall must be a length in mm >= 0"),
+        (lambda: CarveSettings(layer_height=0.0), InputError, "layer_height must be a length in mm > 0"),
         (lambda: CarveSettings(module_lam=2.0), InputError, r"module_lam must be a number in \[0, 1\]"),
         (lambda: CarveSettings(symbol="M"), InputError, "symbol must be a carve.settings.SymbolSettings"),
     ],
