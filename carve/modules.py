@@ -47,6 +47,7 @@ import numpy as np
 from carve.pockets import module_pocket_plate
 from carve.qr import N_MASKS, QRSymbol, mask_pattern, with_codewords
 from carve.rs import ec_bit_basis
+from carve.settings import DEFAULT_SEED  # defined with every carve setting
 from sim.checks import check_nonnegative_int, check_positive_int, check_seed, validate_method
 from sim.errors import InputError
 from sim.irradiance import ambient_occlusion
@@ -87,7 +88,6 @@ __all__ = [
 DEFAULT_LAM = 0.1
 #: Correctable codewords left unspent in every block.
 DEFAULT_RESERVE = 1
-DEFAULT_SEED = 0
 #: The optimization steps, in the order they run.
 STEPS = ("mask", "padding", "flips")
 #: Moves of the flip step (see :func:`optimize`).
