@@ -30,6 +30,7 @@ __all__ = [
     "surface_pockets",
 ]
 
+EXPERIMENT_FLOOR = None
 #: The top of the prism tools lies this far (mm, along -d) above the highest corner of the grid.
 TOOL_CLEARANCE_MM = 1.0
 #: Where two pockets meet only diagonally at a grid corner (a pinch: an edge of four faces
@@ -276,42 +277,95 @@ def _pinches(depths: np.ndarray) -> list[tuple[int, int, float]]:
     return out
 
 
-def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float):
-    """Manifolds of the module prisms in grid units: x = column, y = -row (modules), z = depth (mm)."""
-    import manifold3d
+def relief_corners(black: np.ndarray, sub: int, slope: float, cap, module_size: float, ridge=None) -> np.ndarray:
+    """(n sub + 1, n sub + 1) float, mm: how far below its rim a pocket's floor sinks at each
+    point of a ``sub``-times finer grid: ``slope`` times the distance (mm) to the nearest
+    uncarved module (the quiet zone counts as uncarved), at most ``cap`` (mm, or (n, n) per module,
+    taken from the module the point lies in, its deepest neighbour at shared corners)."""
+    black = np.asarray(black, dtype=bool)
+    n = black.shape[0]
+    k = int(sub)
+    cap_m = np.broadcast_to(np.asarray(cap, dtype=np.float64), black.shape)
+    reach = int(np.ceil(float(cap_m.max()) / max(slope * module_size, 1e-9))) + 1
+    white = np.pad(~black, reach, constant_values=True)
+    t = np.arange(n * k + 1) / k  # corner coordinates, modules
+    y, x = np.meshgrid(t, t, indexing="ij")
+    dist = np.full(x.shape, np.inf)
+    base_r = np.clip(np.floor(y).astype(int), 0, n - 1)
+    base_c = np.clip(np.floor(x).astype(int), 0, n - 1)
+    for dr in range(-reach, reach + 1):
+        for dc in range(-reach, reach + 1):
+            a, b = base_r + dr, base_c + dc
+            is_white = white[a + reach, b + reach]
+            dx = np.maximum.reduce([b - x, np.zeros_like(x), x - (b + 1)])
+            dy = np.maximum.reduce([a - y, np.zeros_like(y), y - (a + 1)])
+            dist = np.where(is_white, np.minimum(dist, np.hypot(dx, dy)), dist)
+    # the cap of a corner: the largest of the carved modules around it
+    padded = np.pad(np.where(black, cap_m, 0.0), 1)
+    i = np.arange(n * k + 1)
+    lo, hi = (i - 1) // k + 1, np.minimum(i // k, n - 1) + 1  # module rows/cols touching each corner, +1 padded
+    cap_c = np.maximum.reduce([padded[np.ix_(r_, c_)] for r_ in (lo, hi) for c_ in (lo, hi)])
+    rel = slope * module_size * dist
+    if ridge is not None:
+        fy, fx = y - np.floor(y), x - np.floor(x)
+        edge = np.minimum.reduce([fx, 1 - fx, fy, 1 - fy])
+        rel = np.minimum(rel, slope * module_size * edge + ridge)
+    return np.minimum(rel, cap_c)
 
+
+def _module_tool_mesh(k: int):
+    """Faces of a module tool with a ``k x k`` floor: top corners 0-3 (as the prism's), floor
+    grid 4 + i (k + 1) + j (i down the rows, j along the columns), wound as the prism's."""
+    B = lambda i, j: 4 + i * (k + 1) + j  # noqa: E731
+    faces = [[0, 1, 2], [0, 2, 3]]
+    for i in range(k):
+        for j in range(k):
+            a, b, c, d = B(i, j), B(i, j + 1), B(i + 1, j + 1), B(i + 1, j)
+            faces += [[a, c, b], [a, d, c]]
+    faces += [[0, B(0, j), B(0, j + 1)] for j in range(k)] + [[0, B(0, k), 1]]
+    faces += [[1, B(i, k), B(i + 1, k)] for i in range(k)] + [[1, B(k, k), 2]]
+    faces += [[2, B(k, j), B(k, j - 1)] for j in range(k, 0, -1)] + [[2, B(k, 0), 3]]
+    faces += [[3, B(i, 0), B(i - 1, 0)] for i in range(k, 0, -1)] + [[3, B(0, 0), 0]]
+    return np.array(faces, dtype=np.uint32)
+
+
+def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float, relief: np.ndarray | None = None,
+                 sub: int = 1, caps=None):
+    """Manifolds of the module prisms in grid units: x = column, y = -row (modules), z = depth (mm).
+
+    With ``relief`` ((n sub + 1, n sub + 1) mm, :func:`relief_corners`) a module's floor is a
+    ``sub x sub`` grid sunk that far below the plane of its four corners.
+    """
     rows, cols = np.nonzero(depths > 0)
-    # 8 vertices a prism: top 0-3, floor 4-7, in the order (i, j), (i, j+1), (i+1, j+1), (i+1, j)
-    # seen from the camera (looking along +z in these units, x right, y up) the top is wound
-    # clockwise, so that its normal points to -z (out of the prism, towards the camera)
-    faces = np.array(
-        [
-            [0, 1, 2], [0, 2, 3],  # top (z = top, normal -z)
-            [4, 6, 5], [4, 7, 6],  # floor (normal +z)
-            [0, 4, 5], [0, 5, 1],  # row i side
-            [1, 5, 6], [1, 6, 2],  # column j + 1 side
-            [2, 6, 7], [2, 7, 3],  # row i + 1 side
-            [3, 7, 4], [3, 4, 0],  # column j side
-        ],
-        dtype=np.uint32,
-    )
+    k = int(sub) if relief is not None else 1
+    caps = np.broadcast_to(np.inf if caps is None else np.asarray(caps, dtype=np.float64), depths.shape)
+    faces = _module_tool_mesh(k)
+    w = np.linspace(0.0, 1.0, k + 1)
+    wi, wj = np.meshgrid(w, w, indexing="ij")  # (k + 1, k + 1): down, along
     tools = []
     boxes = []
     for r, c in zip(rows, cols):
-        xy = np.array([[c, -r], [c + 1, -r], [c + 1, -r - 1], [c, -r - 1]], dtype=np.float64)
-        floor = np.array([corners[r, c], corners[r, c + 1], corners[r + 1, c + 1], corners[r + 1, c]]) + depths[r, c]
-        boxes.append((xy, floor))
+        top_xy = np.array([[c, -r], [c + 1, -r], [c + 1, -r - 1], [c, -r - 1]], dtype=np.float64)
+        f = np.array([corners[r, c], corners[r, c + 1], corners[r + 1, c + 1], corners[r + 1, c]]) + depths[r, c]
+        z = (f[0] * (1 - wi) * (1 - wj) + f[1] * (1 - wi) * wj + f[2] * wi * wj + f[3] * wi * (1 - wj))
+        if relief is not None:
+            z = z + np.minimum(relief[r * k : r * k + k + 1, c * k : c * k + k + 1], caps[r, c])
+        floor_xy = np.column_stack([(c + wj).ravel(), (-r - wi).ravel()])
+        boxes.append((top_xy, floor_xy, z.ravel(), faces))
     e = CONNECTOR_HALF_WIDTH_MODULES
+    pinch_faces = _module_tool_mesh(1)
     for i, j, depth in _pinches(depths):
         # grid corner (i, j): x = j, y = -i
         xy = np.array([[j - e, -i + e], [j + e, -i + e], [j + e, -i - e], [j - e, -i - e]], dtype=np.float64)
-        boxes.append((xy, np.full(4, corners[i, j] + depth + CONNECTOR_EXTRA_DEPTH_MM)))
-    for xy, floor in boxes:
-        verts = np.vstack([np.column_stack([xy, np.full(4, top)]), np.column_stack([xy, floor])])
-        tool = manifold_or_none(verts, faces)
+        # the floor grid of a 1 x 1 tool runs (0, 0), (0, 1), (1, 0), (1, 1): corners 0, 1, 3, 2
+        boxes.append((xy, xy[[0, 1, 3, 2]], np.full(4, corners[i, j] + depth + CONNECTOR_EXTRA_DEPTH_MM),
+                      pinch_faces))
+    for top_xy, floor_xy, z, f in boxes:
+        verts = np.vstack([np.column_stack([top_xy, np.full(4, top)]), np.column_stack([floor_xy, z])])
+        tool = manifold_or_none(verts, f)
         if tool is None:
             # the winding convention above failed (a mirrored frame): flip it
-            tool = manifold_or_none(verts, faces[:, ::-1])
+            tool = manifold_or_none(verts, f[:, ::-1])
         if tool is None:
             raise MeshError("a pocket prism is degenerate; check the placement's frame (u, v, d)")
         tools.append(tool)
@@ -324,6 +378,7 @@ def surface_pockets(
     depths: np.ndarray,
     *,
     corner_depths: np.ndarray | None = None,
+    floor=None,
 ) -> trimesh.Trimesh:
     """Cut one prism pocket per carved module into a closed mesh, along the view direction.
 
@@ -380,7 +435,16 @@ def surface_pockets(
     if corners.shape != (n + 1, n + 1) or not np.all(np.isfinite(corners)):
         raise InputError(f"corner_depths must be a finite ({n + 1}, {n + 1}) array, got shape {corners.shape}")
     top = float(corners.min()) - TOOL_CLEARANCE_MM
-    tool = manifold3d.Manifold.batch_boolean(_prism_tools(depths, corners, top), manifold3d.OpType.Add)
+    relief, sub = None, 1
+    floor = EXPERIMENT_FLOOR if floor is None else floor
+    if floor is not None and floor.slope > 0:
+        sub = floor.sub
+        caps = floor.cap_for(depths)
+        relief = relief_corners(depths > 0, sub, floor.slope, caps, placement.module_size, floor.ridge)
+    else:
+        caps = None
+    tool = manifold3d.Manifold.batch_boolean(_prism_tools(depths, corners, top, relief, sub, caps),
+                                             manifold3d.OpType.Add)
     # grid units -> world: x (column) * m u, y (-row) * m v, z * d, about the grid's top-left corner
     m = placement.module_size
     u, v, d = placement.u, placement.v, placement.d
@@ -397,3 +461,24 @@ def surface_pockets(
             "(merge vertices, fill holes, fix winding) and that the pockets stay inside it"
         )
     return from_manifold(carved)
+
+
+@dataclass(frozen=True)
+class FloorShape:
+    """EXPERIMENT: sloped floors."""
+
+    slope: float = 0.0
+    sub: int = 6
+    cap: float = 6.0
+    ridge: float | None = None
+    max_depths: np.ndarray | None = None
+
+    sloped: np.ndarray | None = None
+
+    def cap_for(self, depths):
+        cap = np.full(np.shape(depths), self.cap)
+        if self.max_depths is not None:
+            cap = np.clip(np.minimum(cap, np.asarray(self.max_depths) - depths), 0.0, None)
+        if self.sloped is not None:
+            cap = np.where(self.sloped, cap, 0.0)
+        return cap
