@@ -40,7 +40,7 @@ from carve.depth import (
 from carve.mesh import check_closed
 from carve.modules import DEFAULT_RESERVE, ModuleResult, NeighbourhoodModel, optimize
 from carve.placement import Placement
-from carve.pockets import grid_corner_depths
+from carve.pockets import floors_for, grid_corner_depths
 from carve.qr import QRSymbol, encode
 from carve.surface import (
     MIN_WALL_MM,
@@ -135,6 +135,8 @@ class CarveResult:
         The viewing conditions the target was judged under (``room``), else None.
     predicted_reads : tuple of carve.room.CaseRead
         How each case of the conditions read on photographs of the prediction.
+    floors : {'flat', 'sloped'}
+        The pocket floors carved (:data:`carve.pockets.FLOOR_SHAPES`).
     """
 
     symbol: QRSymbol
@@ -152,6 +154,7 @@ class CarveResult:
     timings_s: dict = field(default_factory=dict)
     conditions: object | None = None
     predicted_reads: tuple = ()
+    floors: str = "flat"
 
     # --- numbers of the report -----------------------------------------------------------
 
@@ -166,19 +169,28 @@ class CarveResult:
         return self.depths > 0
 
     @property
+    def pocket_depths(self) -> np.ndarray:
+        """(n, n) float, mm: mean depth of each module's pocket below the surface: its floor's
+        mean (``depths`` with flat floors, more with sloped ones)."""
+        return self.depth.state.pocket_depths
+
+    @property
     def mean_depth_mm(self) -> float:
-        """Mean depth along ``d`` over the area of the black (carved) modules."""
+        """Mean pocket depth along ``d`` over the area of the black (carved) modules (the
+        removed volume over that area, on a flat surface)."""
         c = self.carved
-        return float(self.depths[c].mean()) if c.any() else 0.0
+        return float(self.pocket_depths[c].mean()) if c.any() else 0.0
 
     @property
     def mean_depth_code_mm(self) -> float:
         """Mean depth over the whole code area, white modules counting 0."""
-        return float(self.depths.mean())
+        return float(self.pocket_depths.mean())
 
     @property
     def max_depth_mm(self) -> float:
-        return float(self.depths.max())
+        """Deepest point of any pocket (a sloped floor's lowest corner)."""
+        st = self.depth.state
+        return float((self.depths if st.deepest is None else st.deepest).max())
 
     @property
     def flipped_modules(self) -> int:
@@ -279,6 +291,7 @@ def carve(
     conditions=None,
     extra_margins: np.ndarray | None = None,
     initial_depths: np.ndarray | None = None,
+    floors: str | None = None,
 ) -> CarveResult:
     """Carve a QR code of ``payload`` into ``mesh`` at ``placement``.
 
@@ -329,6 +342,10 @@ def carve(
         misread (:func:`protocols.report.conditions_check`); conditioned targets only.
     initial_depths : (n, n) float, mm, optional
         Where the depth loop starts (e.g. the depths of an earlier carve of the same code).
+    floors : {'flat', 'sloped'}, optional
+        Pocket floors (:data:`carve.pockets.FLOOR_SHAPES`; default the target's: ``sloped``
+        for ``room``, ``flat`` for ``paper`` and ``iso-c``). Sloped floors
+        (:class:`carve.pockets.SlopedFloors`) sink steeply below each module's depth.
 
     Returns
     -------
@@ -381,6 +398,11 @@ def carve(
     timings["modules"] = time.perf_counter() - t
 
     t = starts("depths")
+    floor_shape = tgt.floors if floors is None else floors
+    sloped = floors_for(floor_shape, symbol.function_mask)
+    if sloped is not None and isinstance(uniform, str):
+        raise InputError("sloped floors go with optimized or uniform depths, not the shallowest-uniform search; "
+                         "use --floors flat")
     panel = None
     reads: tuple = ()
     if tgt.name in CONDITIONED_TARGETS:
@@ -401,7 +423,7 @@ def carve(
             mesh, surface, matrix, symbol.function_mask, material=mat, target=tgt,
             layer_height=layer_height, min_depth=min_depth, max_iterations=max_iterations,
             n_rays=n_rays, seed=seed, corner_depths=corners, progress=progress, illumination=illumination,
-            goal_offset=offset, initial=initial_depths,
+            goal_offset=offset, initial=initial_depths, floors=sloped,
         )
         timings["depths"] = time.perf_counter() - t
         t = time.perf_counter()
@@ -409,7 +431,7 @@ def carve(
             mesh, surface, matrix, symbol.function_mask, payload if isinstance(payload, str) else payload.decode(),
             panel, material=mat, target=tgt, first=depth, illumination=illumination, layer_height=layer_height,
             n_rays=n_rays, seed=seed, corner_depths=corners, extra=offset,
-            progress=None if progress is None else getattr(progress, "decode_round", None),
+            progress=None if progress is None else getattr(progress, "decode_round", None), floors=sloped,
         )
         depth, reads = refined.depth, refined.reads
         timings["decode_loop"] = time.perf_counter() - t
@@ -423,13 +445,13 @@ def carve(
     elif uniform is not None:
         depth = uniform_depths(
             mesh, surface, matrix, symbol.function_mask, uniform, material=mat, target=tgt,
-            layer_height=layer_height, n_rays=n_rays, seed=seed, corner_depths=corners,
+            layer_height=layer_height, n_rays=n_rays, seed=seed, corner_depths=corners, floors=sloped,
         )
     else:
         depth = optimize_depths(
             mesh, surface, matrix, symbol.function_mask, material=mat, target=tgt,
             layer_height=layer_height, min_depth=min_depth, max_iterations=max_iterations,
-            n_rays=n_rays, seed=seed, corner_depths=corners, progress=progress,
+            n_rays=n_rays, seed=seed, corner_depths=corners, progress=progress, floors=sloped,
         )
     timings.setdefault("depths", time.perf_counter() - t)
     carved = depth.mesh
@@ -451,6 +473,7 @@ def carve(
         timings_s=timings,
         conditions=panel,
         predicted_reads=reads,
+        floors=floor_shape,
     )
 
 

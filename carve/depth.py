@@ -32,7 +32,7 @@ from functools import partial
 import numpy as np
 import trimesh
 
-from carve.pockets import grid_corner_depths, surface_pockets
+from carve.pockets import SlopedFloors, grid_corner_depths, surface_pockets
 from carve.surface import SurfaceSamples
 from carve.targets import (
     DEFAULT_TARGET,
@@ -118,6 +118,8 @@ DEFAULT_SEED = 0
 DARK_RECAST_FACTOR = 16
 #: Simulations of the carved geometry at most.
 DEFAULT_MAX_ITERATIONS = 18
+#: Sloped floors start the loop at this share of the flat pocket's depth (they sink below it).
+SLOPED_START_SHARE = 0.4
 #: Shallowest pocket cut (mm): below it a printer leaves no real pocket.
 MIN_DEPTH_MM = 0.2
 #: A module's bracket this narrow (mm) is converged (or one layer, if larger).
@@ -269,6 +271,10 @@ class DepthState:
     seconds : float
     lit_gray : tuple of (n, n, s, s) float
         Predicted gray under each lighting of the :class:`Illumination` judged (empty: sky only).
+    relief : (n, n) float, mm, optional
+        Mean depth of each module's floor below its rim (sloped floors); None: flat floors.
+    deepest : (n, n) float, mm, optional
+        The deepest point of each module's pocket (sloped floors); None: ``depths``.
     """
 
     depths: np.ndarray
@@ -278,6 +284,13 @@ class DepthState:
     check: TargetCheck
     seconds: float
     lit_gray: tuple = ()
+    relief: np.ndarray | None = None
+    deepest: np.ndarray | None = None
+
+    @property
+    def pocket_depths(self) -> np.ndarray:
+        """(n, n) float, mm: mean depth of each module's pocket below the surface (its floor's mean)."""
+        return self.depths if self.relief is None else self.depths + self.relief
 
 
 @dataclass(frozen=True)
@@ -529,6 +542,7 @@ def evaluate_depths(
     illumination: Illumination | None = None,
     goal_offset: np.ndarray | None = None,
     known_irradiance: np.ndarray | None = None,
+    floors: SlopedFloors | None = None,
 ) -> DepthState:
     """Carve ``depths`` into ``mesh``, simulate the samples and judge them against ``target``.
 
@@ -554,6 +568,9 @@ def evaluate_depths(
     known_irradiance : (n, n, s, s) float, optional
         Sky irradiance known at some samples (nan elsewhere), not traced again
         (:func:`simulate_gray`); used without ``illumination`` only.
+    floors : carve.pockets.SlopedFloors, optional
+        Sloped pocket floors below each module's depth (None: flat), down to the module's
+        maximal depth (:func:`module_max_depths`).
 
     Returns
     -------
@@ -563,7 +580,13 @@ def evaluate_depths(
     """
     start = time.perf_counter()
     depths = np.asarray(depths, dtype=np.float64)
-    carved = surface_pockets(mesh, surface.placement, depths, corner_depths=corner_depths)
+    max_depths = None if floors is None else module_max_depths(surface)
+    carved = surface_pockets(mesh, surface.placement, depths, corner_depths=corner_depths, floors=floors,
+                             max_depths=max_depths)
+    relief = deepest = None
+    if floors is not None:
+        mean, most = floors.mean_relief(depths, surface.placement.module_size, max_depths)
+        relief, deepest = _frozen(np.where(depths > 0, mean, 0.0)), _frozen(np.where(depths > 0, depths + most, 0.0))
     if illumination is None:
         gray, E = simulate_gray(carved, surface, material, n_rays=n_rays, seed=seed, known_irradiance=known_irradiance)
         check = evaluate_target(
@@ -597,6 +620,8 @@ def evaluate_depths(
         check=check,
         seconds=time.perf_counter() - start,
         lit_gray=lit,
+        relief=relief,
+        deepest=deepest,
     )
 
 
@@ -604,7 +629,7 @@ def _iteration(index: int, state: DepthState, black: np.ndarray) -> DepthIterati
     carved = black & (state.depths > 0)
     return DepthIteration(
         index=index,
-        mean_depth_mm=float(state.depths[carved].mean()) if carved.any() else 0.0,
+        mean_depth_mm=float(state.pocket_depths[carved].mean()) if carved.any() else 0.0,
         n_failing=int((~state.check.module_ok).sum()),
         sc=state.check.sc,
         meets=state.check.meets,
@@ -696,6 +721,7 @@ def optimize_depths(
     illumination: Illumination | None = None,
     goal_offset: np.ndarray | None = None,
     reuse_uncarved: bool | None = None,
+    floors: SlopedFloors | None = None,
 ) -> DepthResult:
     """The shallowest per-module depths that make the carved code meet ``target``.
 
@@ -726,6 +752,8 @@ def optimize_depths(
         Called with each :class:`DepthIteration`.
     illumination, goal_offset
         As :func:`evaluate_depths`: the target holds under the worst lighting.
+    floors : carve.pockets.SlopedFloors, optional
+        Sloped floors below the depths found (:func:`evaluate_depths`); None: flat.
     reuse_uncarved : bool, optional
         Trace the samples of uncarved modules once, in the first iteration, and reuse
         their irradiance after (default :data:`REUSE_UNCARVED`); for ambient occlusion
@@ -749,6 +777,8 @@ def optimize_depths(
     module_size = surface.placement.module_size
     if initial is None:
         depth = _initial_depths(material, t, func, module_size)
+        if floors is not None:
+            depth = depth * SLOPED_START_SHARE
     else:
         depth = np.asarray(initial, dtype=np.float64)
         if depth.shape != (n, n):
@@ -766,7 +796,7 @@ def optimize_depths(
     for index in range(max_iterations):
         state = evaluate_depths(
             mesh, surface, depth, black, func, material, t, corner_depths=corner_depths, n_rays=n_rays, seed=seed,
-            illumination=illumination, goal_offset=goal_offset, known_irradiance=known,
+            illumination=illumination, goal_offset=goal_offset, known_irradiance=known, floors=floors,
         )
         if known is None and reuse and illumination is None:
             known = uncarved_irradiance(state.irradiance, black)
@@ -974,11 +1004,13 @@ def uniform_depths(
     n_rays: int = AO_N_RAYS,
     seed: int = DEFAULT_SEED,
     corner_depths: np.ndarray | None = None,
+    floors: SlopedFloors | None = None,
 ) -> DepthResult:
     """Every carved module at one depth (for comparisons), judged like an optimized carve.
 
     A module whose maximal depth is smaller is cut at its maximal depth (counted in
-    ``clipped``). Parameters as :func:`optimize_depths`; ``depth`` in mm, > 0.
+    ``clipped``). Parameters as :func:`optimize_depths`; ``depth`` in mm, > 0 (with
+    ``floors``, the rim's: the floors sink below it).
     """
     if not (isinstance(depth, (int, float, np.floating)) and math.isfinite(depth) and depth > 0):
         raise InputError(f"uniform depth must be a number of mm > 0, got {depth!r}")
@@ -993,7 +1025,7 @@ def uniform_depths(
         )
     state = evaluate_depths(
         mesh, surface, depths, black, function_mask, _check_material(material), target,
-        corner_depths=corner_depths, n_rays=n_rays, seed=seed,
+        corner_depths=corner_depths, n_rays=n_rays, seed=seed, floors=floors,
     )
     fail = black & ~state.check.module_ok
     return DepthResult(

@@ -28,9 +28,14 @@ __all__ = [
     "CORNER_NUDGE_MODULES",
     "grid_corner_depths",
     "surface_pockets",
+    "relief_corners",
+    "FLOOR_SLOPE",
+    "FLOOR_SUBDIVISIONS",
+    "FLOOR_SHAPES",
+    "SlopedFloors",
+    "floors_for",
 ]
 
-EXPERIMENT_FLOOR = None
 #: The top of the prism tools lies this far (mm, along -d) above the highest corner of the grid.
 TOOL_CLEARANCE_MM = 1.0
 #: Where two pockets meet only diagonally at a grid corner (a pinch: an edge of four faces
@@ -277,40 +282,38 @@ def _pinches(depths: np.ndarray) -> list[tuple[int, int, float]]:
     return out
 
 
-def relief_corners(black: np.ndarray, sub: int, slope: float, cap, module_size: float, ridge=None) -> np.ndarray:
-    """(n sub + 1, n sub + 1) float, mm: how far below its rim a pocket's floor sinks at each
-    point of a ``sub``-times finer grid: ``slope`` times the distance (mm) to the nearest
-    uncarved module (the quiet zone counts as uncarved), at most ``cap`` (mm, or (n, n) per module,
-    taken from the module the point lies in, its deepest neighbour at shared corners)."""
+def relief_corners(black: np.ndarray, sub: int, slope: float, module_size: float, reach_mm: float,
+                   cells: bool = False) -> np.ndarray:
+    """(n sub + 1, n sub + 1) float, mm: how far below its rim a sloped floor sinks at each
+    corner of a ``sub``-times finer grid than the modules'.
+
+    ``slope`` (mm of depth a mm across) times the distance to the nearest uncarved module
+    (the quiet zone counts as uncarved); with ``cells`` also at most ``slope`` times the
+    distance to the edge of the module the corner lies in, so that every module sinks to a
+    pit of its own (the edges between carved modules stay at the rim). Distances are found
+    up to ``reach_mm`` (deeper is cut off by the caller's caps anyway).
+    """
     black = np.asarray(black, dtype=bool)
     n = black.shape[0]
     k = int(sub)
-    cap_m = np.broadcast_to(np.asarray(cap, dtype=np.float64), black.shape)
-    reach = int(np.ceil(float(cap_m.max()) / max(slope * module_size, 1e-9))) + 1
+    reach = int(np.ceil(reach_mm / max(slope * module_size, 1e-9))) + 1
     white = np.pad(~black, reach, constant_values=True)
     t = np.arange(n * k + 1) / k  # corner coordinates, modules
     y, x = np.meshgrid(t, t, indexing="ij")
     dist = np.full(x.shape, np.inf)
-    base_r = np.clip(np.floor(y).astype(int), 0, n - 1)
-    base_c = np.clip(np.floor(x).astype(int), 0, n - 1)
+    row0 = np.clip(np.floor(y).astype(int), 0, n - 1)
+    col0 = np.clip(np.floor(x).astype(int), 0, n - 1)
+    zero = np.zeros_like(x)
     for dr in range(-reach, reach + 1):
         for dc in range(-reach, reach + 1):
-            a, b = base_r + dr, base_c + dc
-            is_white = white[a + reach, b + reach]
-            dx = np.maximum.reduce([b - x, np.zeros_like(x), x - (b + 1)])
-            dy = np.maximum.reduce([a - y, np.zeros_like(y), y - (a + 1)])
-            dist = np.where(is_white, np.minimum(dist, np.hypot(dx, dy)), dist)
-    # the cap of a corner: the largest of the carved modules around it
-    padded = np.pad(np.where(black, cap_m, 0.0), 1)
-    i = np.arange(n * k + 1)
-    lo, hi = (i - 1) // k + 1, np.minimum(i // k, n - 1) + 1  # module rows/cols touching each corner, +1 padded
-    cap_c = np.maximum.reduce([padded[np.ix_(r_, c_)] for r_ in (lo, hi) for c_ in (lo, hi)])
-    rel = slope * module_size * dist
-    if ridge is not None:
+            a, b = row0 + dr, col0 + dc
+            dx = np.maximum.reduce([b - x, zero, x - (b + 1)])
+            dy = np.maximum.reduce([a - y, zero, y - (a + 1)])
+            dist = np.where(white[a + reach, b + reach], np.minimum(dist, np.hypot(dx, dy)), dist)
+    if cells:
         fy, fx = y - np.floor(y), x - np.floor(x)
-        edge = np.minimum.reduce([fx, 1 - fx, fy, 1 - fy])
-        rel = np.minimum(rel, slope * module_size * edge + ridge)
-    return np.minimum(rel, cap_c)
+        dist = np.minimum(dist, np.minimum.reduce([fx, 1 - fx, fy, 1 - fy]))
+    return slope * module_size * dist
 
 
 def _module_tool_mesh(k: int):
@@ -329,16 +332,16 @@ def _module_tool_mesh(k: int):
     return np.array(faces, dtype=np.uint32)
 
 
-def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float, relief: np.ndarray | None = None,
-                 sub: int = 1, caps=None):
+def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float, floors: "SlopedFloors | None" = None,
+                 module_size: float = 1.0, max_depths=None):
     """Manifolds of the module prisms in grid units: x = column, y = -row (modules), z = depth (mm).
 
-    With ``relief`` ((n sub + 1, n sub + 1) mm, :func:`relief_corners`) a module's floor is a
-    ``sub x sub`` grid sunk that far below the plane of its four corners.
+    With ``floors`` a module's floor is a grid of ``floors.subdivisions`` a side sunk below
+    the plane of its four corners (:meth:`SlopedFloors.relief`), no deeper than ``max_depths``.
     """
     rows, cols = np.nonzero(depths > 0)
-    k = int(sub) if relief is not None else 1
-    caps = np.broadcast_to(np.inf if caps is None else np.asarray(caps, dtype=np.float64), depths.shape)
+    k = floors.subdivisions if floors is not None else 1
+    relief = None if floors is None else floors.relief(depths, module_size, max_depths)
     faces = _module_tool_mesh(k)
     w = np.linspace(0.0, 1.0, k + 1)
     wi, wj = np.meshgrid(w, w, indexing="ij")  # (k + 1, k + 1): down, along
@@ -349,7 +352,7 @@ def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float, relief: np
         f = np.array([corners[r, c], corners[r, c + 1], corners[r + 1, c + 1], corners[r + 1, c]]) + depths[r, c]
         z = (f[0] * (1 - wi) * (1 - wj) + f[1] * (1 - wi) * wj + f[2] * wi * wj + f[3] * wi * (1 - wj))
         if relief is not None:
-            z = z + np.minimum(relief[r * k : r * k + k + 1, c * k : c * k + k + 1], caps[r, c])
+            z = z + relief[r, c]
         floor_xy = np.column_stack([(c + wj).ravel(), (-r - wi).ravel()])
         boxes.append((top_xy, floor_xy, z.ravel(), faces))
     e = CONNECTOR_HALF_WIDTH_MODULES
@@ -378,7 +381,8 @@ def surface_pockets(
     depths: np.ndarray,
     *,
     corner_depths: np.ndarray | None = None,
-    floor=None,
+    floors: "SlopedFloors | None" = None,
+    max_depths: np.ndarray | None = None,
 ) -> trimesh.Trimesh:
     """Cut one prism pocket per carved module into a closed mesh, along the view direction.
 
@@ -435,16 +439,8 @@ def surface_pockets(
     if corners.shape != (n + 1, n + 1) or not np.all(np.isfinite(corners)):
         raise InputError(f"corner_depths must be a finite ({n + 1}, {n + 1}) array, got shape {corners.shape}")
     top = float(corners.min()) - TOOL_CLEARANCE_MM
-    relief, sub = None, 1
-    floor = EXPERIMENT_FLOOR if floor is None else floor
-    if floor is not None and floor.slope > 0:
-        sub = floor.sub
-        caps = floor.cap_for(depths)
-        relief = relief_corners(depths > 0, sub, floor.slope, caps, placement.module_size, floor.ridge)
-    else:
-        caps = None
-    tool = manifold3d.Manifold.batch_boolean(_prism_tools(depths, corners, top, relief, sub, caps),
-                                             manifold3d.OpType.Add)
+    tools = _prism_tools(depths, corners, top, floors, placement.module_size, max_depths)
+    tool = manifold3d.Manifold.batch_boolean(tools, manifold3d.OpType.Add)
     # grid units -> world: x (column) * m u, y (-row) * m v, z * d, about the grid's top-left corner
     m = placement.module_size
     u, v, d = placement.u, placement.v, placement.d
@@ -463,22 +459,82 @@ def surface_pockets(
     return from_manifold(carved)
 
 
-@dataclass(frozen=True)
-class FloorShape:
-    """EXPERIMENT: sloped floors."""
+#: Depth (mm) a sloped floor sinks for every mm away from an uncarved module: 7.5 puts its
+#: faces 82 degrees off the code's plane, where a lamp 15 degrees off the normal lights them
+#: at a fifth of a flat floor's irradiance.
+FLOOR_SLOPE = 7.5
+#: Floor grid cells a module side of a sloped floor.
+FLOOR_SUBDIVISIONS = 6
+#: Floor shapes by name: ``flat`` (the paper's square pockets) and ``sloped`` (:class:`SlopedFloors`).
+FLOOR_SHAPES = ("flat", "sloped")
 
-    slope: float = 0.0
-    sub: int = 6
-    cap: float = 6.0
-    ridge: float | None = None
-    max_depths: np.ndarray | None = None
 
-    sloped: np.ndarray | None = None
+@dataclass(frozen=True, eq=False)
+class SlopedFloors:
+    """Pocket floors that slope down, steeply, away from the uncarved surface around them.
 
-    def cap_for(self, depths):
-        cap = np.full(np.shape(depths), self.cap)
-        if self.max_depths is not None:
-            cap = np.clip(np.minimum(cap, np.asarray(self.max_depths) - depths), 0.0, None)
-        if self.sloped is not None:
-            cap = np.where(self.sloped, cap, 0.0)
-        return cap
+    A pocket's rim (the module's depth) is where its vertical walls end; below it the floor
+    sinks :data:`FLOOR_SLOPE` mm for every mm away from the nearest uncarved module, so a
+    run of one module is a V groove along its length and a wide blob a pyramid capped by
+    the part's thickness; modules in ``cells`` (the data modules: a decoder samples their
+    centres) sink to a pit each, their shared edges staying at the rim, which keeps a wide
+    blob as dark as a lone module. The faces are steep, so a lamp near the code's normal
+    reaches them at a grazing angle and a lamp low over the code not at all; the narrow
+    pits trap the sky's light as a deep pocket would, at a fraction of its volume. Finder,
+    timing and alignment patterns (not in ``cells``) keep whole grooves and blobs, which
+    decoders' pattern finders need solid.
+
+    Parameters
+    ----------
+    cells : (n, n) bool
+        Modules that sink to a pit of their own.
+    slope : float > 0
+    subdivisions : int >= 2
+    """
+
+    cells: np.ndarray
+    slope: float = FLOOR_SLOPE
+    subdivisions: int = FLOOR_SUBDIVISIONS
+
+    def __post_init__(self):
+        if not (np.isfinite(self.slope) and self.slope > 0):
+            raise InputError(f"the floor slope must be > 0, got {self.slope!r}")
+        if int(self.subdivisions) != self.subdivisions or self.subdivisions < 2:
+            raise InputError(f"floor subdivisions must be an integer >= 2, got {self.subdivisions!r}")
+        object.__setattr__(self, "cells", np.asarray(self.cells, dtype=bool))
+
+    def relief(self, depths, module_size: float, max_depths=None) -> np.ndarray:
+        """(n, n, k + 1, k + 1) float, mm: how far below its rim each module's floor grid sinks
+        (``k`` subdivisions), no deeper than ``max_depths`` (n, n) mm below the surface."""
+        depths = np.asarray(depths, dtype=np.float64)
+        n, k = depths.shape[0], int(self.subdivisions)
+        if self.cells.shape != depths.shape:
+            raise InputError(f"floor cells must be {depths.shape}, got {self.cells.shape}")
+        black = depths > 0
+        cap = np.full(depths.shape, np.inf) if max_depths is None else np.clip(
+            np.asarray(max_depths, dtype=np.float64) - depths, 0.0, None)
+        reach = float(np.max(np.where(black & np.isfinite(cap), cap, 0.0), initial=0.0))
+        reach = reach if reach > 0 else self.slope * module_size * n
+        whole = relief_corners(black, k, self.slope, module_size, reach)
+        pits = relief_corners(black, k, self.slope, module_size, reach, cells=True)
+        out = np.zeros((n, n, k + 1, k + 1))
+        for r, c in zip(*np.nonzero(black)):
+            grid = pits if self.cells[r, c] else whole
+            out[r, c] = np.minimum(grid[r * k : r * k + k + 1, c * k : c * k + k + 1], cap[r, c])
+        return out
+
+    def mean_relief(self, depths, module_size: float, max_depths=None) -> tuple[np.ndarray, np.ndarray]:
+        """(n, n) float, mm, twice: the mean and the largest sinking of each module's floor
+        below its rim (0 for uncarved modules)."""
+        rel = self.relief(depths, module_size, max_depths)
+        k = int(self.subdivisions)
+        t = np.full(k + 1, 1.0 / k)
+        t[[0, -1]] = 0.5 / k
+        return np.einsum("rcij,i,j->rc", rel, t, t), rel.max(axis=(2, 3))
+
+
+def floors_for(shape: str, function_mask) -> SlopedFloors | None:
+    """The floors of a shape name (:data:`FLOOR_SHAPES`) for a symbol: None for ``flat``."""
+    if shape not in FLOOR_SHAPES:
+        raise InputError(f"unknown floor shape {shape!r}; use one of {', '.join(FLOOR_SHAPES)}")
+    return None if shape == "flat" else SlopedFloors(cells=~np.asarray(function_mask, dtype=bool))

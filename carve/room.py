@@ -378,6 +378,7 @@ def refine_for_conditions(
     rounds: int = DECODE_ROUNDS,
     extra=None,
     progress: Callable | None = None,
+    floors=None,
 ) -> RoomRefinement:
     """Decode the predicted views of ``first`` and deepen what they misread, until every case reads.
 
@@ -392,6 +393,8 @@ def refine_for_conditions(
         The depth loop's result under the panel's lightings.
     extra : (n, n) float, optional
         Margins (target units) the depths were asked for (reported back in ``goal_offset``).
+    floors : carve.pockets.SlopedFloors, optional
+        The floors ``first`` was carved with (None: flat).
     rounds : int >= 0
         Deepenings at most; 0 only reads the views of ``first``.
 
@@ -415,7 +418,7 @@ def refine_for_conditions(
     done = 0
     for round_ in range(rounds + 1):
         reads = read_cases(state.mesh, surface, black, state.lit_gray, material, conditions, illumination, payload,
-                           n_rays=WALL_RAYS, seed=seed, depths=state.depths)
+                           n_rays=WALL_RAYS, seed=seed, depths=state.pocket_depths)
         n_met = sum(r.met for r in reads)
         if best is None or n_met > best[0]:
             best = (n_met, state, reads)
@@ -433,7 +436,7 @@ def refine_for_conditions(
         depths = np.where(bad, np.minimum(snap_to_layers(state.depths * DEEPEN, layer_height), max_d), state.depths)
         state = evaluate_depths(mesh, surface, depths, black, function_mask, material, target,
                                 corner_depths=corner_depths, n_rays=n_rays, seed=seed, illumination=illumination,
-                                goal_offset=offset)
+                                goal_offset=offset, floors=floors)
         done += 1
     n_met, state, reads = best
     depth = replace(first, state=state, iterations=first.iterations, method=first.method)

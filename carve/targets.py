@@ -94,6 +94,8 @@ class Target:
     min_modulation : float or None
         Least modulation of every module, on the right side of GT; None: no such rule.
     description : str
+    floors : {'flat', 'sloped'}
+        The pocket floors carved for it unless asked otherwise (:data:`carve.pockets.FLOOR_SHAPES`).
     """
 
     name: str
@@ -103,9 +105,11 @@ class Target:
     min_sc: float
     min_modulation: float | None
     description: str = ""
+    floors: str = "flat"
 
     def __post_init__(self) -> None:
         validate_method(self.encoding, ENCODINGS, "target encoding")
+        validate_method(self.floors, ("flat", "sloped"), "target floors")
         for field_name in ("function_drop", "data_drop", "min_modulation"):
             value = getattr(self, field_name)
             if value is not None and not (np.isfinite(value) and value >= 0):
@@ -148,8 +152,10 @@ TARGETS: Mapping[str, Target] = {
             "Readable in a room: the paper's rules with margins for sensor noise and JPEG (black function "
             f"modules <= white - {ROOM_FUNCTION_DROP:g}, data modules <= white - {ROOM_DATA_DROP:g}, "
             f"SC >= {ROOM_MIN_SC:g}, camera-encoded gray) under every lighting and camera of the viewing "
-            "conditions (the worst, not the average), then views decoded in the loop and confirmed on path renders."
+            "conditions (the worst, not the average), then views decoded in the loop and confirmed on path renders; "
+            "sloped pocket floors."
         ),
+        floors="sloped",
     ),
 }
 #: Targets judged under viewing conditions (lamps, cameras) rather than the uniform sky alone.

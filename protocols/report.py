@@ -57,8 +57,10 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
         JSON-ready: ``schema_version`` (:data:`sim.versions.SCHEMA_VERSION`) and
         ``shadowqr_version`` (:func:`sim.versions.stamp`), the symbol (payload,
         version, ecc, mask, modules, module size), profile, material, target, method,
-        ``flipped_modules``, ``plane_deviation_mm``, ``mean_depth_mm`` (black modules'
-        area), ``mean_depth_code_mm`` (whole code, white 0), ``max_depth_mm``,
+        ``flipped_modules``, ``plane_deviation_mm``, ``floors`` (flat or sloped),
+        ``mean_depth_mm`` (mean pocket depth over the black modules' area),
+        ``mean_rim_depth_mm`` (where the walls end: the floors' top, less than the mean with
+        sloped floors), ``mean_depth_code_mm`` (whole code, white 0), ``max_depth_mm``,
         ``removed_volume_mm3``, ``sc_simulated``, ``sc_path``, ``rms_path``,
         ``grade_simulated``, ``meets_target``, failing modules and advice,
         ``decoded_by`` (decoder name -> bool), the render's settings, the mesh's
@@ -87,7 +89,9 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
         "carved_modules": int(result.carved.sum()),
         "plane_deviation_mm": {"rms": dev.rms_mm, "peak": dev.peak_mm,
                                "bend_modules_at_20_deg": dev.bend_modules(20.0)},
+        "floors": result.floors,
         "mean_depth_mm": result.mean_depth_mm,
+        "mean_rim_depth_mm": float(result.depths[result.carved].mean()) if result.carved.any() else 0.0,
         "mean_depth_code_mm": result.mean_depth_code_mm,
         "max_depth_mm": result.max_depth_mm,
         "removed_volume_mm3": result.removed_volume_mm3,
@@ -306,7 +310,7 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
         raise ValueError("conditions_check needs a carve made under viewing conditions (the room target)")
     illumination = conditions_illumination(result.placement, panel)
     px = int(round(panel.max_px_per_module))
-    centre = module_centres(result.surface, result.depths)
+    centre = module_centres(result.surface, result.pocket_depths)
     black = np.asarray(result.matrix, dtype=bool)
     rows, photos = [], []
     misread = np.zeros(black.shape, dtype=bool)

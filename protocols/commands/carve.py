@@ -27,7 +27,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-
+from carve.pockets import FLOOR_SHAPES
 from protocols.commands.options import (
     add_check_render,
     add_data,
@@ -102,6 +102,10 @@ def add_carve_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--uniform", type=positive_mm(UNIFORM_SHALLOWEST), default=None, metavar="MM|shallowest",
                         help="carve every black module this deep (mm), or at the shallowest one depth that "
                              "meets the target ('shallowest', a search) (default: per-module depths)")
+    parser.add_argument("--floors", choices=FLOOR_SHAPES, default=None,
+                        help="pocket floors: 'sloped' (steep pits and V grooves below each module's depth, which "
+                             "lamps barely reach) or 'flat' (the paper's square pockets) (default: sloped for the "
+                             "room target, flat for paper and iso-c)")
     parser.add_argument("--no-module-optimization", action="store_true", help="carve the code as encoded")
     parser.add_argument("--samples", type=int, default=DEFAULT_SAMPLES, metavar="N",
                         help=f"samples a module side in the depth loop (default {DEFAULT_SAMPLES})")
@@ -266,7 +270,7 @@ def carve_into(files, mesh, args: argparse.Namespace, job: CarveJob, bar, *, t0:
     def do(placement, **more):
         return carve(
             mesh, args.data, placement, material=job.material, target=job.target, version=args.version,
-            ecc=args.ecc, layer_height=args.layer_height, uniform=args.uniform,
+            ecc=args.ecc, layer_height=args.layer_height, uniform=args.uniform, floors=args.floors,
             optimize_modules=not args.no_module_optimization, n_rays=job.rays, seed=args.seed,
             progress=bar.iteration, stage=bar.library_stage, conditions=job.conditions, **more,
         )
