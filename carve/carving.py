@@ -41,7 +41,7 @@ from carve.depth import (
 from carve.mesh import check_closed
 from carve.modules import DEFAULT_RESERVE, ModuleResult, NeighbourhoodModel, optimize
 from carve.placement import Placement
-from carve.pockets import grid_corner_depths
+from carve.pockets import SlopedFloors, floors_for, grid_corner_depths
 from carve.qr import QRSymbol, encode
 from carve.room import conditions_illumination, refine_for_conditions
 from carve.settings import (
@@ -134,6 +134,8 @@ class CarveResult:
         The viewing conditions the target was judged under (``room``), else None.
     predicted_reads : tuple of carve.room.CaseRead
         How each case of the conditions read on photographs of the prediction.
+    floors : {'flat', 'sloped'}
+        The pocket floors carved (:data:`carve.pockets.FLOOR_SHAPES`).
     """
 
     symbol: QRSymbol
@@ -151,6 +153,7 @@ class CarveResult:
     timings_s: dict = field(default_factory=dict)
     conditions: object | None = None
     predicted_reads: tuple = ()
+    floors: str = "flat"
 
     # --- numbers of the report -----------------------------------------------------------
 
@@ -165,19 +168,28 @@ class CarveResult:
         return self.depths > 0
 
     @property
+    def pocket_depths(self) -> np.ndarray:
+        """(n, n) float, mm: mean depth of each module's pocket below the surface: its floor's
+        mean (``depths`` with flat floors, more with sloped ones)."""
+        return self.depth.state.pocket_depths
+
+    @property
     def mean_depth_mm(self) -> float:
-        """Mean depth along ``d`` over the area of the black (carved) modules."""
+        """Mean pocket depth along ``d`` over the area of the black (carved) modules (the
+        removed volume over that area, on a flat surface)."""
         c = self.carved
-        return float(self.depths[c].mean()) if c.any() else 0.0
+        return float(self.pocket_depths[c].mean()) if c.any() else 0.0
 
     @property
     def mean_depth_code_mm(self) -> float:
         """Mean depth over the whole code area, white modules counting 0."""
-        return float(self.depths.mean())
+        return float(self.pocket_depths.mean())
 
     @property
     def max_depth_mm(self) -> float:
-        return float(self.depths.max())
+        """Deepest point of any pocket (a sloped floor's lowest corner)."""
+        st = self.depth.state
+        return float((self.depths if st.deepest is None else st.deepest).max())
 
     @property
     def flipped_modules(self) -> int:
@@ -358,7 +370,8 @@ def carve(
     t = starts("depths")
     job = _DepthJob(mesh=mesh, payload=payload, placement=placement, surface=surface, matrix=matrix,
                     function_mask=symbol.function_mask, corners=corners, settings=s, progress=progress,
-                    extra_margins=extra_margins, initial_depths=initial_depths)
+                    extra_margins=extra_margins, initial_depths=initial_depths,
+                    floors=floors_for(s.floor_shape, symbol.function_mask))
     depth, reads, more = DEPTH_METHODS[s.depth_method](job)
     timings["depths"] = time.perf_counter() - t
     timings.update(more)
@@ -386,6 +399,7 @@ def carve(
         timings_s=timings,
         conditions=s.target.conditions,
         predicted_reads=reads,
+        floors=s.floor_shape,
     )
 
 
@@ -417,6 +431,7 @@ class _DepthJob:
     progress: Callable | None
     extra_margins: np.ndarray | None
     initial_depths: np.ndarray | None
+    floors: SlopedFloors | None = None
 
     def common(self) -> dict:
         """Keyword arguments every depth function of :mod:`carve.depth` takes."""
@@ -430,7 +445,7 @@ def _optimized_depths(job: _DepthJob) -> tuple[DepthResult, tuple, dict]:
     worst lighting in the loop, then the predicted views decoded (:mod:`carve.room`)."""
     s = job.settings
     args = (job.mesh, job.surface, job.matrix, job.function_mask)
-    loop = dict(min_depth=s.min_depth, max_iterations=s.max_iterations, progress=job.progress)
+    loop = dict(min_depth=s.min_depth, max_iterations=s.max_iterations, progress=job.progress, floors=job.floors)
     if not s.target.conditioned:
         return optimize_depths(*args, **job.common(), **loop), (), {}
     panel = s.target.conditions
@@ -443,7 +458,8 @@ def _optimized_depths(job: _DepthJob) -> tuple[DepthResult, tuple, dict]:
     t = time.perf_counter()
     payload = job.payload if isinstance(job.payload, str) else job.payload.decode()
     refined = refine_for_conditions(
-        *args, payload, panel, **job.common(), first=first, illumination=illumination, extra=offset, progress=None if job.progress is None else getattr(job.progress, "decode_round", None),
+        *args, payload, panel, **job.common(), first=first, illumination=illumination, extra=offset,
+        progress=None if job.progress is None else getattr(job.progress, "decode_round", None), floors=job.floors,
     )
     # the loop's own seconds under "depths", the decoding rounds beside
     return refined.depth, refined.reads, {"depths": depths_s, "decode_loop": time.perf_counter() - t}
@@ -458,7 +474,8 @@ def _shallowest_depths(job: _DepthJob) -> tuple[DepthResult, tuple, dict]:
 
 def _uniform_depths(job: _DepthJob) -> tuple[DepthResult, tuple, dict]:
     """Every black module at the settings' depth (:func:`carve.depth.uniform_depths`)."""
-    depth = uniform_depths(job.mesh, job.surface, job.matrix, job.function_mask, job.settings.depth, **job.common())
+    depth = uniform_depths(job.mesh, job.surface, job.matrix, job.function_mask, job.settings.depth, **job.common(),
+                           floors=job.floors)
     return depth, (), {}
 
 

@@ -13,6 +13,7 @@ import trimesh
 
 from carve.mesh import from_manifold, manifold_or_none, to_manifold
 from carve.placement import check_module_size
+from carve.settings import FLOOR_SHAPES  # defined with every carve setting
 from sim.errors import InputError, MeshError
 
 __all__ = [
@@ -28,6 +29,12 @@ __all__ = [
     "CORNER_NUDGE_MODULES",
     "grid_corner_depths",
     "surface_pockets",
+    "relief_corners",
+    "FLOOR_SLOPE",
+    "FLOOR_SUBDIVISIONS",
+    "FLOOR_SHAPES",
+    "SlopedFloors",
+    "floors_for",
 ]
 
 #: The top of the prism tools lies this far (mm, along -d) above the highest corner of the grid.
@@ -276,42 +283,93 @@ def _pinches(depths: np.ndarray) -> list[tuple[int, int, float]]:
     return out
 
 
-def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float):
-    """Manifolds of the module prisms in grid units: x = column, y = -row (modules), z = depth (mm)."""
-    import manifold3d
+def relief_corners(black: np.ndarray, sub: int, slope: float, module_size: float, reach_mm: float,
+                   cells: bool = False) -> np.ndarray:
+    """(n sub + 1, n sub + 1) float, mm: how far below its rim a sloped floor sinks at each
+    corner of a ``sub``-times finer grid than the modules'.
 
+    ``slope`` (mm of depth a mm across) times the distance to the nearest uncarved module
+    (the quiet zone counts as uncarved); with ``cells`` also at most ``slope`` times the
+    distance to the edge of the module the corner lies in, so that every module sinks to a
+    pit of its own (the edges between carved modules stay at the rim). Distances are found
+    up to ``reach_mm`` (deeper is cut off by the caller's caps anyway).
+    """
+    black = np.asarray(black, dtype=bool)
+    n = black.shape[0]
+    k = int(sub)
+    reach = int(np.ceil(reach_mm / max(slope * module_size, 1e-9))) + 1
+    white = np.pad(~black, reach, constant_values=True)
+    t = np.arange(n * k + 1) / k  # corner coordinates, modules
+    y, x = np.meshgrid(t, t, indexing="ij")
+    dist = np.full(x.shape, np.inf)
+    row0 = np.clip(np.floor(y).astype(int), 0, n - 1)
+    col0 = np.clip(np.floor(x).astype(int), 0, n - 1)
+    zero = np.zeros_like(x)
+    for dr in range(-reach, reach + 1):
+        for dc in range(-reach, reach + 1):
+            a, b = row0 + dr, col0 + dc
+            dx = np.maximum.reduce([b - x, zero, x - (b + 1)])
+            dy = np.maximum.reduce([a - y, zero, y - (a + 1)])
+            dist = np.where(white[a + reach, b + reach], np.minimum(dist, np.hypot(dx, dy)), dist)
+    if cells:
+        fy, fx = y - np.floor(y), x - np.floor(x)
+        dist = np.minimum(dist, np.minimum.reduce([fx, 1 - fx, fy, 1 - fy]))
+    return slope * module_size * dist
+
+
+def _module_tool_mesh(k: int):
+    """Faces of a module tool with a ``k x k`` floor: top corners 0-3 (as the prism's), floor
+    grid 4 + i (k + 1) + j (i down the rows, j along the columns), wound as the prism's."""
+    B = lambda i, j: 4 + i * (k + 1) + j  # noqa: E731
+    faces = [[0, 1, 2], [0, 2, 3]]
+    for i in range(k):
+        for j in range(k):
+            a, b, c, d = B(i, j), B(i, j + 1), B(i + 1, j + 1), B(i + 1, j)
+            faces += [[a, c, b], [a, d, c]]
+    faces += [[0, B(0, j), B(0, j + 1)] for j in range(k)] + [[0, B(0, k), 1]]
+    faces += [[1, B(i, k), B(i + 1, k)] for i in range(k)] + [[1, B(k, k), 2]]
+    faces += [[2, B(k, j), B(k, j - 1)] for j in range(k, 0, -1)] + [[2, B(k, 0), 3]]
+    faces += [[3, B(i, 0), B(i - 1, 0)] for i in range(k, 0, -1)] + [[3, B(0, 0), 0]]
+    return np.array(faces, dtype=np.uint32)
+
+
+def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float, floors: "SlopedFloors | None" = None,
+                 module_size: float = 1.0, max_depths=None):
+    """Manifolds of the module prisms in grid units: x = column, y = -row (modules), z = depth (mm).
+
+    With ``floors`` a module's floor is a grid of ``floors.subdivisions`` a side sunk below
+    the plane of its four corners (:meth:`SlopedFloors.relief`), no deeper than ``max_depths``.
+    """
     rows, cols = np.nonzero(depths > 0)
-    # 8 vertices a prism: top 0-3, floor 4-7, in the order (i, j), (i, j+1), (i+1, j+1), (i+1, j)
-    # seen from the camera (looking along +z in these units, x right, y up) the top is wound
-    # clockwise, so that its normal points to -z (out of the prism, towards the camera)
-    faces = np.array(
-        [
-            [0, 1, 2], [0, 2, 3],  # top (z = top, normal -z)
-            [4, 6, 5], [4, 7, 6],  # floor (normal +z)
-            [0, 4, 5], [0, 5, 1],  # row i side
-            [1, 5, 6], [1, 6, 2],  # column j + 1 side
-            [2, 6, 7], [2, 7, 3],  # row i + 1 side
-            [3, 7, 4], [3, 4, 0],  # column j side
-        ],
-        dtype=np.uint32,
-    )
+    k = floors.subdivisions if floors is not None else 1
+    relief = None if floors is None else floors.relief(depths, module_size, max_depths)
+    faces = _module_tool_mesh(k)
+    w = np.linspace(0.0, 1.0, k + 1)
+    wi, wj = np.meshgrid(w, w, indexing="ij")  # (k + 1, k + 1): down, along
     tools = []
     boxes = []
     for r, c in zip(rows, cols):
-        xy = np.array([[c, -r], [c + 1, -r], [c + 1, -r - 1], [c, -r - 1]], dtype=np.float64)
-        floor = np.array([corners[r, c], corners[r, c + 1], corners[r + 1, c + 1], corners[r + 1, c]]) + depths[r, c]
-        boxes.append((xy, floor))
+        top_xy = np.array([[c, -r], [c + 1, -r], [c + 1, -r - 1], [c, -r - 1]], dtype=np.float64)
+        f = np.array([corners[r, c], corners[r, c + 1], corners[r + 1, c + 1], corners[r + 1, c]]) + depths[r, c]
+        z = (f[0] * (1 - wi) * (1 - wj) + f[1] * (1 - wi) * wj + f[2] * wi * wj + f[3] * wi * (1 - wj))
+        if relief is not None:
+            z = z + relief[r, c]
+        floor_xy = np.column_stack([(c + wj).ravel(), (-r - wi).ravel()])
+        boxes.append((top_xy, floor_xy, z.ravel(), faces))
     e = CONNECTOR_HALF_WIDTH_MODULES
+    pinch_faces = _module_tool_mesh(1)
     for i, j, depth in _pinches(depths):
         # grid corner (i, j): x = j, y = -i
         xy = np.array([[j - e, -i + e], [j + e, -i + e], [j + e, -i - e], [j - e, -i - e]], dtype=np.float64)
-        boxes.append((xy, np.full(4, corners[i, j] + depth + CONNECTOR_EXTRA_DEPTH_MM)))
-    for xy, floor in boxes:
-        verts = np.vstack([np.column_stack([xy, np.full(4, top)]), np.column_stack([xy, floor])])
-        tool = manifold_or_none(verts, faces)
+        # the floor grid of a 1 x 1 tool runs (0, 0), (0, 1), (1, 0), (1, 1): corners 0, 1, 3, 2
+        boxes.append((xy, xy[[0, 1, 3, 2]], np.full(4, corners[i, j] + depth + CONNECTOR_EXTRA_DEPTH_MM),
+                      pinch_faces))
+    for top_xy, floor_xy, z, f in boxes:
+        verts = np.vstack([np.column_stack([top_xy, np.full(4, top)]), np.column_stack([floor_xy, z])])
+        tool = manifold_or_none(verts, f)
         if tool is None:
             # the winding convention above failed (a mirrored frame): flip it
-            tool = manifold_or_none(verts, faces[:, ::-1])
+            tool = manifold_or_none(verts, f[:, ::-1])
         if tool is None:
             raise MeshError("a pocket prism is degenerate; check the placement's frame (u, v, d)")
         tools.append(tool)
@@ -324,6 +382,8 @@ def surface_pockets(
     depths: np.ndarray,
     *,
     corner_depths: np.ndarray | None = None,
+    floors: "SlopedFloors | None" = None,
+    max_depths: np.ndarray | None = None,
 ) -> trimesh.Trimesh:
     """Cut one prism pocket per carved module into a closed mesh, along the view direction.
 
@@ -380,7 +440,8 @@ def surface_pockets(
     if corners.shape != (n + 1, n + 1) or not np.all(np.isfinite(corners)):
         raise InputError(f"corner_depths must be a finite ({n + 1}, {n + 1}) array, got shape {corners.shape}")
     top = float(corners.min()) - TOOL_CLEARANCE_MM
-    tool = manifold3d.Manifold.batch_boolean(_prism_tools(depths, corners, top), manifold3d.OpType.Add)
+    tools = _prism_tools(depths, corners, top, floors, placement.module_size, max_depths)
+    tool = manifold3d.Manifold.batch_boolean(tools, manifold3d.OpType.Add)
     # grid units -> world: x (column) * m u, y (-row) * m v, z * d, about the grid's top-left corner
     m = placement.module_size
     u, v, d = placement.u, placement.v, placement.d
@@ -397,3 +458,82 @@ def surface_pockets(
             "(merge vertices, fill holes, fix winding) and that the pockets stay inside it"
         )
     return from_manifold(carved)
+
+
+#: Depth (mm) a sloped floor sinks for every mm away from an uncarved module: 7.5 puts its
+#: faces 82 degrees off the code's plane, where a lamp 15 degrees off the normal lights them
+#: at a fifth of a flat floor's irradiance.
+FLOOR_SLOPE = 7.5
+#: Floor grid cells a module side of a sloped floor.
+FLOOR_SUBDIVISIONS = 6
+
+
+@dataclass(frozen=True, eq=False)
+class SlopedFloors:
+    """Pocket floors that slope down, steeply, away from the uncarved surface around them.
+
+    A pocket's rim (the module's depth) is where its vertical walls end; below it the floor
+    sinks :data:`FLOOR_SLOPE` mm for every mm away from the nearest uncarved module, so a
+    run of one module is a V groove along its length and a wide blob a pyramid capped by
+    the part's thickness; modules in ``cells`` (the data modules: a decoder samples their
+    centres) sink to a pit each, their shared edges staying at the rim, which keeps a wide
+    blob as dark as a lone module. The faces are steep, so a lamp near the code's normal
+    reaches them at a grazing angle and a lamp low over the code not at all; the narrow
+    pits trap the sky's light as a deep pocket would, at a fraction of its volume. Finder,
+    timing and alignment patterns (not in ``cells``) keep whole grooves and blobs, which
+    decoders' pattern finders need solid.
+
+    Parameters
+    ----------
+    cells : (n, n) bool
+        Modules that sink to a pit of their own.
+    slope : float > 0
+    subdivisions : int >= 2
+    """
+
+    cells: np.ndarray
+    slope: float = FLOOR_SLOPE
+    subdivisions: int = FLOOR_SUBDIVISIONS
+
+    def __post_init__(self):
+        if not (np.isfinite(self.slope) and self.slope > 0):
+            raise InputError(f"the floor slope must be > 0, got {self.slope!r}")
+        if int(self.subdivisions) != self.subdivisions or self.subdivisions < 2:
+            raise InputError(f"floor subdivisions must be an integer >= 2, got {self.subdivisions!r}")
+        object.__setattr__(self, "cells", np.asarray(self.cells, dtype=bool))
+
+    def relief(self, depths, module_size: float, max_depths=None) -> np.ndarray:
+        """(n, n, k + 1, k + 1) float, mm: how far below its rim each module's floor grid sinks
+        (``k`` subdivisions), no deeper than ``max_depths`` (n, n) mm below the surface."""
+        depths = np.asarray(depths, dtype=np.float64)
+        n, k = depths.shape[0], int(self.subdivisions)
+        if self.cells.shape != depths.shape:
+            raise InputError(f"floor cells must be {depths.shape}, got {self.cells.shape}")
+        black = depths > 0
+        cap = np.full(depths.shape, np.inf) if max_depths is None else np.clip(
+            np.asarray(max_depths, dtype=np.float64) - depths, 0.0, None)
+        reach = float(np.max(np.where(black & np.isfinite(cap), cap, 0.0), initial=0.0))
+        reach = reach if reach > 0 else self.slope * module_size * n
+        whole = relief_corners(black, k, self.slope, module_size, reach)
+        pits = relief_corners(black, k, self.slope, module_size, reach, cells=True)
+        out = np.zeros((n, n, k + 1, k + 1))
+        for r, c in zip(*np.nonzero(black)):
+            grid = pits if self.cells[r, c] else whole
+            out[r, c] = np.minimum(grid[r * k : r * k + k + 1, c * k : c * k + k + 1], cap[r, c])
+        return out
+
+    def mean_relief(self, depths, module_size: float, max_depths=None) -> tuple[np.ndarray, np.ndarray]:
+        """(n, n) float, mm, twice: the mean and the largest sinking of each module's floor
+        below its rim (0 for uncarved modules)."""
+        rel = self.relief(depths, module_size, max_depths)
+        k = int(self.subdivisions)
+        t = np.full(k + 1, 1.0 / k)
+        t[[0, -1]] = 0.5 / k
+        return np.einsum("rcij,i,j->rc", rel, t, t), rel.max(axis=(2, 3))
+
+
+def floors_for(shape: str, function_mask) -> SlopedFloors | None:
+    """The floors of a shape name (:data:`FLOOR_SHAPES`) for a symbol: None for ``flat``."""
+    if shape not in FLOOR_SHAPES:
+        raise InputError(f"unknown floor shape {shape!r}; use one of {', '.join(FLOOR_SHAPES)}")
+    return None if shape == "flat" else SlopedFloors(cells=~np.asarray(function_mask, dtype=bool))

@@ -39,6 +39,7 @@ from sim.path import MAX_PATH_SEED
 from sim.checks import check_nonnegative_int, check_positive_int, check_seed, validate_method
 
 __all__ = [
+    "FLOOR_SHAPES",
     "DEFAULT_MODULE_SIZE",
     "MODULE_SIZE_RANGE_MM",
     "DEFAULT_QUIET_ZONE",
@@ -132,6 +133,9 @@ DEPTH_SHALLOWEST = "shallowest"
 DEPTH_UNIFORM = "uniform"
 DEPTH_METHODS = (DEPTH_OPTIMIZED, DEPTH_SHALLOWEST, DEPTH_UNIFORM)
 DEFAULT_DEPTH = DEPTH_OPTIMIZED
+#: Pocket floors: ``flat`` (the paper's square pockets) and ``sloped``
+#: (:class:`carve.pockets.SlopedFloors`).
+FLOOR_SHAPES = ("flat", "sloped")
 
 # --- the final render (the check that is decoded) -----------------------------------------
 
@@ -327,6 +331,9 @@ class CarveSettings:
         (:attr:`rays`).
     seed : int in [0, :data:`MAX_SEED`]
         Of every random choice.
+    floors : {'flat', 'sloped'} or None
+        Pocket floors (:data:`carve.pockets.FLOOR_SHAPES`); None: the target's (sloped for
+        ``room``, flat for ``paper`` and ``iso-c``: :attr:`floor_shape`).
     """
 
     symbol: SymbolSettings = field(default_factory=SymbolSettings)
@@ -343,6 +350,7 @@ class CarveSettings:
     max_iterations: int = DEFAULT_MAX_ITERATIONS
     n_rays: int | None = None
     seed: int = DEFAULT_SEED
+    floors: str | None = None
 
     def __post_init__(self):
         for name, kind in (("symbol", SymbolSettings), ("placement", PlacementSettings),
@@ -374,6 +382,16 @@ class CarveSettings:
             check_positive_int(self.n_rays, "n_rays")
         if check_seed(self.seed) > MAX_SEED:
             raise InputError(f"seed must be an integer in [0, {MAX_SEED}] (32 bits), got {self.seed}")
+        if self.floors is not None:
+            validate_method(self.floors, FLOOR_SHAPES, "floors")
+        if self.floor_shape != "flat" and self.depth == DEPTH_SHALLOWEST:
+            raise InputError("sloped floors go with optimized or uniform depths, not the shallowest-uniform search; "
+                             "use flat floors (--floors flat)")
+
+    @property
+    def floor_shape(self) -> str:
+        """The pocket floors carved: ``floors``, else the target's."""
+        return self.target.target.floors if self.floors is None else self.floors
 
     @property
     def depth_method(self) -> str:
@@ -396,7 +414,7 @@ _KEYWORDS = {
     "optimize_modules": ("", "optimize_modules"), "module_lam": ("", "module_lam"), "min_wall": ("", "min_wall"),
     "min_depth": ("", "min_depth"), "max_iterations": ("", "max_iterations"), "n_rays": ("", "n_rays"),
     "seed": ("", "seed"), "version": ("symbol", "version"), "ecc": ("symbol", "ecc"), "mask": ("symbol", "mask"),
-    "target": ("target", "name"), "conditions": ("target", "conditions"),
+    "target": ("target", "name"), "conditions": ("target", "conditions"), "floors": ("", "floors"),
 }
 
 

@@ -34,6 +34,7 @@ from carve.settings import (
     DEFAULT_SAMPLES,
     DEFAULT_SEED,
     DEPTH_SHALLOWEST,
+    FLOOR_SHAPES,
     MAX_TILT_DEG,
     MIN_WALL_MM,
     CarveSettings,
@@ -122,6 +123,10 @@ def add_carve_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--uniform", type=positive_mm(DEPTH_SHALLOWEST), default=None, metavar="MM|shallowest",
                         help="carve every black module this deep (mm), or at the shallowest one depth that "
                              f"meets the target ('{DEPTH_SHALLOWEST}', a search) (default: per-module depths)")
+    parser.add_argument("--floors", choices=FLOOR_SHAPES, default=None,
+                        help="pocket floors: 'sloped' (steep pits and V grooves below each module's depth, which "
+                             "lamps barely reach) or 'flat' (the paper's square pockets) (default: sloped for the "
+                             "room target, flat for paper and iso-c)")
     parser.add_argument("--no-module-optimization", action="store_true", help="carve the code as encoded")
     parser.add_argument("--samples", type=int, default=d.placement.samples, metavar="N",
                         help=f"samples a module side in the depth loop (default {d.placement.samples})")
@@ -261,6 +266,7 @@ def carve_settings(args: argparse.Namespace, *, material) -> CarveSettings:
             optimize_modules=not args.no_module_optimization,
             n_rays=args.rays,
             seed=args.seed,
+            floors=args.floors,
         )
     except ShadowQRError as exc:  # the settings' one check, its message naming the flag
         name, _, rest = str(exc).partition(" ")
