@@ -9,7 +9,8 @@ modules, ``lambertian-0.87``: the physics of the path renders, as issue 12 measu
   code at the top's apex;
 - ``plate``: a flat 60 x 60 x 10 mm plate, code in its middle;
 
-for each of the ``paper``, ``iso-c`` and ``room`` targets, and checks every carve on path
+for each of the ``paper``, ``iso-c`` and ``room`` targets (``room`` with its sloped floors,
+``room-flat`` the same target with the paper's flat floors), and checks every carve on path
 renders of every view of the built-in ``room`` panel (:func:`protocols.report.conditions_check`;
 the room carves also go through :func:`protocols.report.confirm_on_path`, as ``shadowqr
 carve`` runs them). Printed per carve: black-area and code-area mean depth, views read
@@ -32,7 +33,9 @@ import numpy as np
 __all__ = ["SHAPES", "TARGETS", "run", "plot"]
 
 SHAPES = ("bunny", "demo", "plate")
-TARGETS = ("paper", "iso-c", "room")
+TARGETS = ("paper", "iso-c", "room", "room-flat")
+#: Bench rows that are a target carved with other floors than its own: (target, floors).
+VARIANTS = {"room-flat": ("room", "flat")}
 MATERIAL = "lambertian-0.87"
 PLATE_MM = (60.0, 60.0, 10.0)
 #: The fast default: the plate, a Version-1 code, small sampling.
@@ -70,6 +73,7 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_ro
     from carve.carving import carve
     from carve.conditions import ROOM
     from carve.decoders import DECODERS
+    from carve.settings import CarveSettings, SymbolSettings, TargetSettings
     from carve.qr import encode
     from protocols.report import PATH_ROUNDS, conditions_check, confirm_on_path
 
@@ -81,21 +85,23 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_ro
     names = tuple(DECODERS)
     print(f"V{cfg['version']}-{ECC}, {MODULE_MM} mm modules, {MATERIAL}; views of {ROOM.name}: "
           f"{len(ROOM.cases())} ({ROOM.decoders.describe()})")
-    print(f"{'shape':6s} {'target':6s} {'mean mm':>8s} {'code mm':>8s} {'views':>7s} "
+    print(f"{'shape':6s} {'target':9s} {'mean mm':>8s} {'code mm':>8s} {'views':>7s} "
           + " ".join(f"{n[:8]:>8s}" for n in names) + f" {'carve s':>8s} {'check s':>8s}", flush=True)
     for shape in shapes:
         mesh, placement, where = _shape(shape, modules, MODULE_MM, cfg["samples"])
         print(f"  {shape}: {where}", flush=True)
-        for target in targets:
-            kw = dict(material=MATERIAL, target=target, version=cfg["version"], ecc=ECC, n_rays=cfg["n_rays"],
-                      seed=seed)
+        for label in targets:
+            target, floors = VARIANTS.get(label, (label, None))
+            settings = CarveSettings(symbol=SymbolSettings(version=cfg["version"], ecc=ECC),
+                                     target=TargetSettings(target), material=MATERIAL, n_rays=cfg["n_rays"],
+                                     seed=seed, floors=floors)
             t = time.perf_counter()
-            result = carve(mesh, payload, placement, **kw)
+            result = carve(mesh, payload, placement, settings)
             carve_s = time.perf_counter() - t
             t = time.perf_counter()
             if target == "room":
                 result, views, _photos = confirm_on_path(result, lambda extra, start: carve(
-                    mesh, payload, placement, extra_margins=extra, initial_depths=start, **kw), payload, seed=seed,
+                    mesh, payload, placement, settings, extra_margins=extra, initial_depths=start), payload, seed=seed,
                     rounds=PATH_ROUNDS if path_rounds is None else path_rounds)
             else:
                 views, _photos, _ = conditions_check(dataclasses.replace(result, conditions=ROOM), payload,
@@ -107,11 +113,11 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_ro
                       f"{result.timings_s.get('decode_loop', 0):.1f} s, predicted views read "
                       f"{sum(r.met for r in result.predicted_reads)}/{len(result.predicted_reads)}", flush=True)
             per = {n: sum(bool(v["decoded_by"].get(n)) for v in views) for n in names}
-            row = dict(shape=shape, target=target, mean_depth_mm=result.mean_depth_mm,
+            row = dict(shape=shape, target=label, floors=result.floors, mean_depth_mm=result.mean_depth_mm,
                        mean_depth_code_mm=result.mean_depth_code_mm, views_read=read, views=len(views),
                        by_decoder=per, carve_s=carve_s, check_s=check_s, meets=result.meets_target)
             rows.append(row)
-            print(f"{shape:6s} {target:6s} {row['mean_depth_mm']:8.2f} {row['mean_depth_code_mm']:8.2f} "
+            print(f"{shape:6s} {label:9s} {row['mean_depth_mm']:8.2f} {row['mean_depth_code_mm']:8.2f} "
                   f"{read:3d}/{len(views):<3d} " + " ".join(f"{per[n]:8d}" for n in names)
                   + f" {carve_s:8.1f} {check_s:8.1f}", flush=True)
     return rows

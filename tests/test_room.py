@@ -91,6 +91,8 @@ def test_cli_room_carve_writes_views_and_rows(tmp_path, capsys):
     text = capsys.readouterr().out
     report = json.loads((out / "report.json").read_text())
     assert report["target"] == "room"
+    assert report["floors"] == "sloped"  # the room target's floors; the mean is the pockets' true depth
+    assert report["mean_depth_mm"] > report["mean_rim_depth_mm"] > 0
     assert len(report["views"]) == len(PANEL.cases())
     assert {"lighting", "camera", "tilt_deg", "decoded_by", "met", "validator_margin"} <= set(report["views"][0])
     n = report["conditions"]["views_read"]

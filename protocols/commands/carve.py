@@ -58,6 +58,7 @@ from protocols.commands.options import (
     vector3,
 )
 from protocols.report import build_report, confirm_on_path, final_render, tilt_check
+from sim.files import atomic_write_bytes, atomic_write_json
 
 __all__ = [
     "add_arguments",
@@ -321,142 +322,215 @@ def carve_into(files, mesh, job: CarveJob, bar, *, t0: float, timings: dict) -> 
     ``timings`` holds the seconds of the stages before (loading the mesh); ``t0`` is when
     the command started (``perf_counter``), for the total.
     """
-    import cv2
-
-    from carve.carving import carve, predicted_image
-    from carve.decoders import decode_all
-    from carve.export import export_mesh
-    from sim.files import atomic_write_bytes, atomic_write_json
-    from carve.mesh import mesh_repairs
-    from carve.placement import placement_for, write_placement
-    from sim.color import to_uint8_srgb
-
     timings = dict(timings)
-    s, payload = job.settings, job.payload
-    where = None
-    if job.at is not None:
-        placement = placement_for(mesh, job.at, direction=job.direction, up=job.up, **s.placement.keywords())
+    placement, where = _place(mesh, job, bar, timings)
+    result, rooms = _carve_confirmed(mesh, placement, job, bar, timings)
+    check = _final_check(mesh, result, job, bar)
+    bar.stage("write")
+    _write_files(files, result, job, check, rooms)
+    timings.update(result.timings_s)
+    timings.update(check.seconds)
+    timings["total"] = time.perf_counter() - t0
+    report = _report(mesh, result, job, check, rooms, where, timings)
+    atomic_write_json(files.path(MARKER), report)
+    files.commit()
+    bar.close()
+    met = report["meets_target"] if rooms is not None else result.meets_target and any(check.read.values())
+    if job.json:
+        print(json.dumps(report, indent=2))
     else:
-        bar.stage("region search")
-        t = time.perf_counter()
-        placement, where = auto_placement(mesh, job.modules, **s.placement.keywords(), direction=job.direction,
-                                          up=job.up, seed=s.seed, conditions=job.conditions, min_wall=s.min_wall)
-        timings["region_search"] = time.perf_counter() - t
+        _print_summary(files, result, check, rooms, where, timings)
+    _explain_not_met(f"shadowqr {job.command}", result, check, rooms)  # demo runs this too
+    return 0 if met else 1
+
+
+@dataclass(frozen=True, eq=False)
+class _RoomCheck:
+    """The path-rendered views of a conditioned carve: one row and photo a view."""
+
+    rows: list
+    photos: list
+
+    @property
+    def n_read(self) -> int:
+        return sum(r["met"] for r in self.rows)
+
+    @property
+    def met(self) -> bool:
+        return self.n_read == len(self.rows)
+
+
+@dataclass(frozen=True, eq=False)
+class _FinalCheck:
+    """The final path render, its decodes and (with --tilt-check) the off-axis views."""
+
+    image: object
+    photo: object
+    sc_path: float
+    rms: float
+    decoded: dict
+    read: dict
+    views: list | None
+    tilt: float | None
+    seconds: dict
+
+
+def _place(mesh, job: CarveJob, bar, timings: dict):
+    """The placement (``--at``, else the region search, named) and its description (None with ``--at``)."""
+    from carve.placement import placement_for
+
+    s = job.settings
+    if job.at is not None:
+        return placement_for(mesh, job.at, direction=job.direction, up=job.up, **s.placement.keywords()), None
+    bar.stage("region search")
+    t = time.perf_counter()
+    placement, where = auto_placement(mesh, job.modules, **s.placement.keywords(), direction=job.direction,
+                                      up=job.up, seed=s.seed, conditions=job.conditions, min_wall=s.min_wall)
+    timings["region_search"] = time.perf_counter() - t
+    return placement, where
+
+
+def _carve_confirmed(mesh, placement, job: CarveJob, bar, timings: dict):
+    """The carve; under viewing conditions confirmed on path renders of every view (modules they
+    misread carved again): (result, :class:`_RoomCheck` or None)."""
+    from carve.carving import carve
+
+    s, payload = job.settings, job.payload
 
     def do(placement, **more):
         return carve(mesh, payload, placement, s, symbol=job.symbol, progress=bar.iteration,
                      stage=bar.library_stage, **more)
 
     result = do(placement)
-    room_rows = room_photos = None
-    if result.conditions is not None:
-        # "met" means read on path renders of every view: modules they misread are carved again
-        bar.stage("path views")
-        t = time.perf_counter()
-        result, room_rows, room_photos = confirm_on_path(result, lambda extra, start: do(
-            result.placement, extra_margins=extra, initial_depths=start), payload, seed=s.seed)
-        timings["path_views"] = time.perf_counter() - t
+    if result.conditions is None:
+        return result, None
+    # "met" means read on path renders of every view
+    bar.stage("path views")
+    t = time.perf_counter()
+    result, rows, photos = confirm_on_path(result, lambda extra, start: do(
+        result.placement, extra_margins=extra, initial_depths=start), payload, seed=s.seed)
+    timings["path_views"] = time.perf_counter() - t
+    return result, _RoomCheck(rows=rows, photos=photos)
 
+
+def _final_check(mesh, result, job: CarveJob, bar) -> _FinalCheck:
+    """Path-render the carve along ``d``, decode it with every decoder, and the tilt check if asked."""
+    from carve.decoders import decode_all
+
+    s, payload = job.settings, job.payload
+    seconds = {}
     bar.stage("path render")
     t = time.perf_counter()
     image, sc_path, rms = final_render(result, px_per_module=s.render.px_per_module, spp=s.render.spp,
                                       seed=s.seed)
-    render_s = time.perf_counter() - t
+    seconds["render"] = time.perf_counter() - t
     photo = image.to_uint8()
     bar.stage("decode")
     t = time.perf_counter()
     decoded = decode_all(photo)
-    decode_s = time.perf_counter() - t
-    read = {name: r.text == payload for name, r in decoded.items()}
+    seconds["decode"] = time.perf_counter() - t
     views = None
-    tilt = s.render.tilt_check
-    if tilt is not None:
+    if s.render.tilt_check is not None:
         bar.stage("tilt check")
         t = time.perf_counter()
-        views = tilt_check(mesh, result, tilt, payload=payload, px_per_module=s.render.px_per_module,
+        views = tilt_check(mesh, result, s.render.tilt_check, payload=payload, px_per_module=s.render.px_per_module,
                            spp=s.render.spp, seed=s.seed)
-        tilt_s = time.perf_counter() - t
+        seconds["tilt_check"] = time.perf_counter() - t
+    return _FinalCheck(image=image, photo=photo, sc_path=sc_path, rms=rms, decoded=decoded,
+                       read={name: r.text == payload for name, r in decoded.items()}, views=views,
+                       tilt=s.render.tilt_check, seconds=seconds)
 
-    bar.stage("write")
+
+def _write_png(path, image_bgr_or_gray) -> None:
+    import cv2
+
+    ok, png = cv2.imencode(".png", image_bgr_or_gray)
+    atomic_write_bytes(path, png.tobytes())
+
+
+def _write_files(files, result, job: CarveJob, check: _FinalCheck, rooms: _RoomCheck | None) -> None:
+    """The meshes, the placement and the images of the set (report.json is written last, apart)."""
+    import cv2
+
+    from carve.carving import predicted_image
+    from carve.export import export_mesh
+    from carve.placement import write_placement
+    from sim.color import to_uint8_srgb
+
     inputs = list(job.inputs)
     export_mesh(result.mesh, files.path("carved.stl"), inputs=inputs)
     export_mesh(result.mesh, files.path("carved.3mf"), inputs=inputs)
     write_placement(result.placement, files.path("placement.json"), inputs=inputs)
-    ok, png = cv2.imencode(".png", photo)
-    atomic_write_bytes(files.path("render.png"), png.tobytes())
-    ok, png = cv2.imencode(".png", to_uint8_srgb(predicted_image(result)))
-    atomic_write_bytes(files.path("simulated.png"), png.tobytes())
-    timings.update(result.timings_s)
-    timings.update({"render": render_s, "decode": decode_s})
-    if views is not None:
-        timings["tilt_check"] = tilt_s
-    n_read = None
-    if room_rows is not None:
+    _write_png(files.path("render.png"), check.photo)
+    _write_png(files.path("simulated.png"), to_uint8_srgb(predicted_image(result)))
+    if rooms is not None:
         from protocols.report import contact_sheet
 
-        ok, png = cv2.imencode(".png", cv2.cvtColor(contact_sheet(room_photos, room_rows), cv2.COLOR_RGB2BGR))
-        atomic_write_bytes(files.path("views.png"), png.tobytes())
-        n_read = sum(r["met"] for r in room_rows)
-    timings["total"] = time.perf_counter() - t0
-    report = build_report(result, payload=payload, profile=job.profile, render=image, decoded=decoded,
-                          sc_path=sc_path, rms_path=rms, timings=timings)
+        _write_png(files.path("views.png"), cv2.cvtColor(contact_sheet(rooms.photos, rooms.rows), cv2.COLOR_RGB2BGR))
+
+
+def _report(mesh, result, job: CarveJob, check: _FinalCheck, rooms: _RoomCheck | None, where, timings) -> dict:
+    """report.json's content."""
+    from carve.mesh import mesh_repairs
+
+    report = build_report(result, payload=job.payload, profile=job.profile, render=check.image,
+                          decoded=check.decoded, sc_path=check.sc_path, rms_path=check.rms, timings=timings)
     if where is not None:
         report["placement_chosen"] = where
     report["mesh_repairs"] = list(mesh_repairs(mesh))
-    if views is not None:
-        report["tilt_check"] = views
-    if room_rows is not None:
-        report["conditions"] = {"name": result.conditions.name, "requirement": result.conditions.decoders.describe(),
-                                "views_read": n_read, "views": len(room_rows), "met": n_read == len(room_rows)}
-        report["views"] = room_rows
+    if check.views is not None:
+        report["tilt_check"] = check.views
+    if rooms is not None:
+        panel = result.conditions
+        report["conditions"] = {"name": panel.name, "requirement": panel.decoders.describe(),
+                                "views_read": rooms.n_read, "views": len(rooms.rows), "met": rooms.met}
+        report["views"] = rooms.rows
         # met means confirmed on path renders, whatever the prediction said
-        report["meets_target"] = bool(n_read == len(room_rows))
-    atomic_write_json(files.path(MARKER), report)
-    files.commit()
-    bar.close()
+        report["meets_target"] = bool(rooms.met)
+    return report
 
-    out = files.folder
-    met = result.meets_target and any(read.values())
-    if room_rows is not None:
-        met = n_read == len(room_rows)
-    if job.json:
-        print(json.dumps(report, indent=2))
-    else:
-        if where:
-            print(where)
-        readers = ", ".join(n for n, ok_ in read.items() if ok_) or "none"
-        verdict = result.meets_target if room_rows is None else n_read == len(room_rows)
-        print(f"carved a {result.symbol.version}-{result.symbol.ecc} code ({result.depth.method} depths, "
-              f"target {result.target.name} {'met' if verdict else 'NOT met'}): "
-              f"mean depth {result.mean_depth_mm:.2f} mm (code area {result.mean_depth_code_mm:.2f} mm), "
-              f"max {result.max_depth_mm:.2f} mm, {result.flipped_modules} modules flipped")
-        print(f"SC simulated {result.sc_simulated:.3f}, path {sc_path:.3f}; read by: {readers}")
-        if views is not None:
-            towards = "/".join(f"{v['azimuth_deg']:g}" for v in views)
-            carved = "/".join(str(sum(v["decoded_by"].values())) for v in views)
-            ink = "/".join(str(sum(v["printed_decoded_by"].values())) for v in views)
-            print(f"seen {tilt:g} deg off axis towards {towards} deg: read by {carved} decoders; "
-                  f"the same code in ink by {ink} (bend {result.plane_deviation.bend_modules(tilt):.1f} "
-                  f"modules)")
-        if room_rows is not None:
-            print(f"read in {n_read} of {len(room_rows)} views of {result.conditions.name} (path renders; "
-                  f"{result.conditions.decoders.describe()})")
-        names = " ".join(x for x in files.names if x != "views.png" or room_rows is not None)
-        print(f"wrote {out}/: {names} ({timings['total']:.1f} s)")
-    command = f"shadowqr {job.command}"  # demo runs this too
-    if room_rows is not None and n_read < len(room_rows):
+
+def _print_summary(files, result, check: _FinalCheck, rooms: _RoomCheck | None, where, timings) -> None:
+    """The summary lines on stdout."""
+    if where:
+        print(where)
+    readers = ", ".join(n for n, ok_ in check.read.items() if ok_) or "none"
+    verdict = result.meets_target if rooms is None else rooms.met
+    floors = "" if result.floors == "flat" else f", {result.floors} floors"
+    print(f"carved a {result.symbol.version}-{result.symbol.ecc} code ({result.depth.method} depths{floors}, "
+          f"target {result.target.name} {'met' if verdict else 'NOT met'}): "
+          f"mean depth {result.mean_depth_mm:.2f} mm (code area {result.mean_depth_code_mm:.2f} mm), "
+          f"max {result.max_depth_mm:.2f} mm, {result.flipped_modules} modules flipped")
+    print(f"SC simulated {result.sc_simulated:.3f}, path {check.sc_path:.3f}; read by: {readers}")
+    if check.views is not None:
+        tilt = check.tilt
+        towards = "/".join(f"{v['azimuth_deg']:g}" for v in check.views)
+        carved = "/".join(str(sum(v["decoded_by"].values())) for v in check.views)
+        ink = "/".join(str(sum(v["printed_decoded_by"].values())) for v in check.views)
+        bend = result.plane_deviation.bend_modules(tilt)
+        print(f"seen {tilt:g} deg off axis towards {towards} deg: read by {carved} decoders; "
+              f"the same code in ink by {ink} (bend {bend:.1f} modules)")
+    if rooms is not None:
+        print(f"read in {rooms.n_read} of {len(rooms.rows)} views of {result.conditions.name} (path renders; "
+              f"{result.conditions.decoders.describe()})")
+    names = " ".join(x for x in files.names if x != "views.png" or rooms is not None)
+    print(f"wrote {files.folder}/: {names} ({timings['total']:.1f} s)")
+
+
+def _explain_not_met(command: str, result, check: _FinalCheck, rooms: _RoomCheck | None) -> None:
+    """One line on stderr when the target was not met: which views fail and what helps."""
+    if rooms is not None and not rooms.met:
         failing = [f"{r['lighting']}/{r['camera']}" + (f" tilt {r['tilt_deg']:g}" if r["tilt_deg"] else "")
-                   for r in room_rows if not r["met"]]
+                   for r in rooms.rows if not r["met"]]
         sys.stderr.write(
-            f"{command}: the {result.target.name} target was not met: {len(failing)} of {len(room_rows)} views of "
+            f"{command}: the {result.target.name} target was not met: {len(failing)} of {len(rooms.rows)} views of "
             f"{result.conditions.name} do not read on path renders ({'; '.join(failing[:6])}"
             f"{' ...' if len(failing) > 6 else ''}); what helps: smaller modules (--module-size) or a lower "
             "version, a flatter or thicker region, fewer or lower lamps in --conditions\n")
-    elif room_rows is None and not result.meets_target:
+    elif rooms is None and not result.meets_target:
         sys.stderr.write(f"{command}: the target was not met: " + "; ".join(result.advice()) + "\n")
-    elif room_rows is None and not any(read.values()):
+    elif rooms is None and not any(check.read.values()):
         sys.stderr.write(f"{command}: no decoder read the path render\n")
-    return 0 if met else 1
 
 
 def run(args: argparse.Namespace) -> int:

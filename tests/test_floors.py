@@ -1,0 +1,140 @@
+"""Sloped pocket floors (carve.pockets.SlopedFloors): geometry by properties, the lamp by an oracle."""
+
+import numpy as np
+import pytest
+
+from carve.pockets import FLOOR_SLOPE, SlopedFloors, pocketed_plate, relief_corners, surface_pockets
+from carve.placement import placement_for
+from sim.errors import InputError
+from sim.irradiance import lamp_irradiance
+from sim.rays import engine_for
+
+N = 11
+M = 1.2
+THICK = 12.0
+MAX_D = THICK - 1.0
+
+
+@pytest.fixture(scope="module")
+def plate():
+    mesh = pocketed_plate(24, 24, THICK)
+    return mesh, placement_for(mesh, (12.0, 12.0, THICK), module_size=M, samples=3)
+
+
+def _depths(cells, rim):
+    d = np.zeros((N, N))
+    for rc in cells:
+        d[rc] = rim
+    return d
+
+
+LONE = [(2, 2)]
+GROOVE = [(5, c) for c in range(1, 10)]  # one module wide, 9 long
+BLOB = [(r, c) for r in range(8, 11) for c in range(6, 9)]
+
+
+def test_relief_of_a_lone_module_is_a_pyramid():
+    black = np.zeros((3, 3), bool)
+    black[1, 1] = True
+    rel = relief_corners(black, 4, 2.0, M, reach_mm=10.0)
+    pit = rel[4:9, 4:9]  # the module's 5 x 5 corners
+    assert np.allclose(pit[[0, -1], :], 0.0) and np.allclose(pit[:, [0, -1]], 0.0)
+    assert pit[2, 2] == pytest.approx(2.0 * M * 0.5)  # apex: slope times half a module
+    assert pit[1, 2] == pytest.approx(2.0 * M * 0.25)
+
+
+def test_sloped_floors_stay_watertight_and_remove_what_they_report(plate):
+    mesh, pl = plate
+    depths = _depths(LONE + GROOVE + BLOB + [(0, 9), (1, 10)], 0.8)  # a diagonal contact too
+    func = np.zeros((N, N), bool)
+    func[8:11, 6:9] = True  # the blob keeps whole (a finder centre)
+    floors = SlopedFloors(cells=~func)
+    max_d = np.full((N, N), MAX_D)
+    carved = surface_pockets(mesh, pl, depths, floors=floors, max_depths=max_d)
+    flat = surface_pockets(mesh, pl, depths)
+    assert carved.is_watertight and carved.is_volume and carved.body_count == 1
+    mean, most = floors.mean_relief(depths, M, max_d)
+    removed = mesh.volume - carved.volume
+    assert removed == pytest.approx(((depths + mean) * (depths > 0)).sum() * M * M, rel=1e-6, abs=1e-3)
+    assert removed > (mesh.volume - flat.volume) * 1.5  # the floors sink well below the rims
+    assert np.all(depths + most <= MAX_D + 1e-9)
+    # a pit of its own: the lone module's mean sinking is a third of its apex (a pyramid)
+    apex = FLOOR_SLOPE * M / 2
+    assert most[2, 2] == pytest.approx(apex)
+    assert mean[2, 2] == pytest.approx(apex / 3, rel=0.03)
+    # the whole blob sinks deeper than a lone module (it is capped by the thickness)
+    assert most[9, 7] == pytest.approx(MAX_D - 0.8)
+
+
+def test_the_deepest_point_is_inside_the_part(plate):
+    mesh, pl = plate
+    depths = _depths(BLOB, 3.0)
+    floors = SlopedFloors(cells=np.zeros((N, N), bool))
+    carved = surface_pockets(mesh, pl, depths, floors=floors, max_depths=np.full((N, N), MAX_D))
+    assert carved.bounds[0, 2] == pytest.approx(0.0)  # the plate's bottom is untouched
+    z = carved.vertices[:, 2]
+    lowest_pocket = THICK - z[(z > 1e-6) & (z < THICK - 1e-6)].min()
+    assert lowest_pocket == pytest.approx(MAX_D, abs=1e-6)
+
+
+def test_a_lamp_along_a_v_groove_lights_its_faces_at_a_grazing_angle(plate):
+    """Direct light on a V groove's face, the lamp along the groove: ``sin(e) cos(alpha)``
+    with ``tan(alpha)`` the slope (the face normal has no component along the groove)."""
+    mesh, pl = plate
+    depths = _depths(GROOVE, 0.5)
+    floors = SlopedFloors(cells=np.zeros((N, N), bool))
+    carved = surface_pockets(mesh, pl, depths, floors=floors, max_depths=np.full((N, N), MAX_D))
+    # points in the middle of the groove, a quarter module off its centre line, seen from above
+    y = 12.0 + (N / 2 - 5 - 0.5) * M
+    xs = 12.0 + (np.linspace(-1.0, 1.0, 9) * M)
+    origins = np.column_stack([xs, np.full_like(xs, y + 0.25 * M), np.full_like(xs, THICK + 5)])
+    hits = engine_for(carved).first_hit(origins, np.tile([0.0, 0.0, -1.0], (len(xs), 1)))
+    assert hits.hit.all()
+    normals = np.where((hits.normals @ [0, 0, -1.0])[:, None] > 0, -hits.normals, hits.normals)
+    elev = np.radians(60.0)
+    lamp = np.array([np.cos(elev), 0.0, np.sin(elev)])  # along the groove (x)
+    _sky, lit = lamp_irradiance(carved, hits.points, normals, lamp[None], albedo=0.5, bounces=0, n_rays=16)
+    alpha = np.arctan(FLOOR_SLOPE)
+    np.testing.assert_allclose(lit[0], np.sin(elev) * np.cos(alpha), rtol=1e-6)
+    # a flat floor there would take sin(e): the slope cuts the lamp to an eighth
+    assert np.sin(elev) * np.cos(alpha) < np.sin(elev) / 7
+
+
+def test_bad_floors_are_refused():
+    with pytest.raises(InputError, match="slope"):
+        SlopedFloors(cells=np.ones((2, 2), bool), slope=0.0)
+    with pytest.raises(InputError, match="subdivisions"):
+        SlopedFloors(cells=np.ones((2, 2), bool), subdivisions=1)
+    with pytest.raises(InputError, match="cells"):
+        SlopedFloors(cells=np.ones((2, 2), bool)).relief(np.ones((3, 3)), M)
+
+
+def test_cli_sloped_floors_with_the_shallowest_search_is_one_line_and_exit_2(tmp_path, capsys):
+    from carve.export import export_mesh
+    from protocols.cli import EXIT_BAD_INPUT, main
+
+    plate = tmp_path / "plate.stl"
+    export_mesh(pocketed_plate(40, 40, 6), plate)
+    code = main(["carve", str(plate), "--data", "HI", "--out", str(tmp_path / "out"), "--at", "20,20,6",
+                 "--target", "paper", "--uniform", "shallowest", "--floors", "sloped"])
+    assert code == EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--floors flat" in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_paper_carve_with_sloped_floors_reports_its_true_depth(plate, tmp_path):
+    from carve.carving import carve
+    from carve.settings import CarveSettings, SymbolSettings
+
+    mesh, pl = plate
+    s = CarveSettings(symbol=SymbolSettings(version=1), material="lambertian-0.87", depth=0.6, floors="sloped",
+                      n_rays=8, optimize_modules=False)
+    pl = placement_for(mesh, (12.0, 12.0, THICK), module_size=0.5, samples=3)
+    result = carve(mesh, "HI", pl, s)
+    assert result.floors == "sloped"
+    rim = float(result.depths[result.carved].mean())
+    assert rim == pytest.approx(0.6)
+    removed_mean = result.removed_volume_mm3 / (result.carved.sum() * 0.5 * 0.5)
+    assert result.mean_depth_mm == pytest.approx(removed_mean, rel=0.02)
+    assert result.mean_depth_mm > rim + 0.4 and result.max_depth_mm > result.mean_depth_mm
