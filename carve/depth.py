@@ -81,6 +81,7 @@ __all__ = [
     "REPAIR_GROWTH",
     "SC_DARK_SHARE",
     "DARK_RECAST_FACTOR",
+    "DARK_RECAST_GRAY",
     "Illumination",
     "illumination_for",
     "simulate_irradiance",
@@ -114,6 +115,11 @@ LAMP_RAY_SHARE = 4
 #: to black where 1/64 already gives 8-bit 133 (pla-white-measured): black specks in the
 #: prediction, and modules judged darker than they are.
 DARK_RECAST_FACTOR = 16
+#: ... but only where one ray's worth of sky would change the gray by more than this (linear):
+#: a flat response curve (pla-white-measured: 1/64 of the sky is 8-bit 133) needs the recast,
+#: a linear one (lambertian-0.87: 1/96 of the sky is 0.009) does not, and sloped floors' pits,
+#: where many samples see no sky through 96 rays, would pay 16 times their rays for nothing.
+DARK_RECAST_GRAY = 0.02
 #: Sloped floors start the loop at this share of the flat pocket's depth (they sink below it).
 SLOPED_START_SHARE = 0.4
 #: A module's bracket this narrow (mm) is converged (or one layer, if larger).
@@ -505,11 +511,13 @@ def _resolved_irradiance(carved, points, normals, material: Material, *, n_rays:
                          estimate: np.ndarray | None = None) -> np.ndarray:
     """:func:`sim.irradiance` at ``points`` (or the sky's ``estimate`` made there already); where
     no ray escaped, again with :data:`DARK_RECAST_FACTOR` times the rays (an estimate of 0 from
-    a few rays is no measure)."""
+    a few rays is no measure) and the material's curve tells one ray from none
+    (:data:`DARK_RECAST_GRAY`)."""
     kw = {"albedo": material.albedo, "bounces": material.bounces, "seed": seed}
     E = irradiance(carved, points, normals, n_rays=n_rays, **kw) if estimate is None else np.array(estimate)
     dark = np.flatnonzero(E <= 0.0)
-    if len(dark):
+    one_ray = float(np.clip(material.gray(1.0 / n_rays), 0.0, 1.0) - np.clip(material.gray(0.0), 0.0, 1.0))
+    if len(dark) and one_ray > DARK_RECAST_GRAY:
         E[dark] = irradiance(carved, points[dark], normals[dark], n_rays=n_rays * DARK_RECAST_FACTOR, **kw)
     return E
 
