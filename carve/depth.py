@@ -106,6 +106,11 @@ __all__ = [
 #: casts half the rays (14.2 M against 29.1 M). With bounced light the depths moved by up
 #: to 2 mm (the optimizer follows small changes of the white level), so it is off there.
 REUSE_UNCARVED = True
+#: The loop's bounced light ends its paths by Russian roulette (:data:`sim.irradiance.ROULETTE_FROM`):
+#: the same mean irradiance, and paths trapped in the pits of sloped floors no longer run all
+#: their 49 bounces (one evaluation of a V4 code with sloped floors under the room panel, loaded
+#: machine: 23.4 s -> 8.5 s; flat floors 6.0 s -> 4.0 s).
+LOOP_ROULETTE = True
 #: The lamps' bounced light is traced on this many times fewer paths than the sky's: a lamp
 #: adds a third of the sky or less, and its direct light (shadow rays) is exact.
 LAMP_RAY_SHARE = 4
@@ -453,7 +458,8 @@ def simulate_irradiance(
         sky = _resolved_irradiance(carved, points, normals, material, n_rays=n_rays, seed=seed)
         return sky.reshape(n, n, s, s), np.zeros((0, n, n, s, s))
     sky, lamps = lamp_irradiance(carved, points, normals, dirs, albedo=material.albedo, bounces=material.bounces,
-                                 n_rays=n_rays, seed=seed, lamp_rays=max(1, n_rays // LAMP_RAY_SHARE))
+                                 n_rays=n_rays, seed=seed, lamp_rays=max(1, n_rays // LAMP_RAY_SHARE),
+                                 roulette=LOOP_ROULETTE)
     sky = _resolved_irradiance(carved, points, normals, material, n_rays=n_rays, seed=seed, estimate=sky)
     return sky.reshape(n, n, s, s), lamps.reshape(len(dirs), n, n, s, s)
 
@@ -513,7 +519,7 @@ def _resolved_irradiance(carved, points, normals, material: Material, *, n_rays:
     no ray escaped, again with :data:`DARK_RECAST_FACTOR` times the rays (an estimate of 0 from
     a few rays is no measure) and the material's curve tells one ray from none
     (:data:`DARK_RECAST_GRAY`)."""
-    kw = {"albedo": material.albedo, "bounces": material.bounces, "seed": seed}
+    kw = {"albedo": material.albedo, "bounces": material.bounces, "seed": seed, "roulette": LOOP_ROULETTE}
     E = irradiance(carved, points, normals, n_rays=n_rays, **kw) if estimate is None else np.array(estimate)
     dark = np.flatnonzero(E <= 0.0)
     one_ray = float(np.clip(material.gray(1.0 / n_rays), 0.0, 1.0) - np.clip(material.gray(0.0), 0.0, 1.0))

@@ -461,8 +461,8 @@ def surface_pockets(
 
 
 #: Depth (mm) a sloped floor sinks for every mm away from an uncarved module: 7.5 puts its
-#: faces 82 degrees off the code's plane, where a lamp 15 degrees off the normal lights them
-#: at a fifth of a flat floor's irradiance.
+#: faces 82 degrees off the code's plane: a lamp 15 degrees off the normal gives a pit's faces
+#: a sixth of a flat floor's irradiance on average, a groove's an eighth shining along it.
 FLOOR_SLOPE = 7.5
 #: Floor grid cells a module side of a sloped floor.
 FLOOR_SUBDIVISIONS = 6

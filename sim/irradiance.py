@@ -44,6 +44,7 @@ __all__ = [
     "DEFAULT_SEED",
     "CONVERGED_TOLERANCE",
     "CONVERGED_MAX_BOUNCES",
+    "ROULETTE_FROM",
     "RAYS_PER_TASK",
     "ambient_occlusion",
     "irradiance",
@@ -60,6 +61,11 @@ DEFAULT_SEED = 0
 CONVERGED_TOLERANCE = 1e-3
 #: Hard cap on the bounces of ``bounces=None`` (albedo near 1).
 CONVERGED_MAX_BOUNCES = 1000
+#: With ``roulette``, paths still inside the mesh after this many bounces go on with the
+#: probability ``albedo`` and are no longer weakened by it (Russian roulette: the same mean,
+#: some more noise); a path trapped in a deep pit then ends after ``1 / (1 - albedo)`` more
+#: bounces on average (8 at 0.87) instead of all 49 of :func:`converged_bounces`.
+ROULETTE_FROM = 3
 #: Rays per work item handed to a thread (memory per item about 60 bytes a ray).
 RAYS_PER_TASK = 1 << 18
 
@@ -178,6 +184,7 @@ def irradiance(
     bounces: int | None = None,
     n_rays: int = DEFAULT_N_RAYS,
     seed: int = DEFAULT_SEED,
+    roulette: bool = False,
 ) -> np.ndarray:
     """Irradiance relative to open sky, with diffuse inter-reflection on the mesh.
 
@@ -203,6 +210,9 @@ def irradiance(
         Paths per point; the first segment of each is a fixed stratified direction.
     seed : int, >= 0
         Chooses the fixed direction sets of every bounce.
+    roulette : bool
+        End paths by Russian roulette after :data:`ROULETTE_FROM` bounces: the same mean,
+        a little more noise, far fewer rays in deep pits.
 
     Returns
     -------
@@ -215,14 +225,28 @@ def irradiance(
     depth_max = converged_bounces(albedo) if bounces is None else bounces
     if depth_max == 0 or albedo == 0.0:
         return ambient_occlusion(mesh, pts, nrm, n_rays=n_rays, seed=seed)
-    sky, _lamps = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)))
+    sky, _lamps = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)), roulette)
     return sky
 
 
-def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int, lamps: np.ndarray):
+def _survives(path_id: np.ndarray, depth: int, seed: int, p: float) -> np.ndarray:
+    """Which paths go on at ``depth`` under Russian roulette with survival ``p``: a hash of
+    the path's id, the depth and the seed, so a result does not depend on how points are split."""
+    with np.errstate(over="ignore"):
+        x = path_id.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+        x ^= np.uint64((depth * 0xBF58476D1CE4E5B9 + seed * 0x94D049BB133111EB) & 0xFFFFFFFFFFFFFFFF)
+        x ^= x >> np.uint64(31)
+        x *= np.uint64(0xBF58476D1CE4E5B9)
+        x ^= x >> np.uint64(29)
+    return (x >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53)) < p
+
+
+def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int, lamps: np.ndarray,
+           roulette: bool = False):
     """Paths of :func:`irradiance` from every point; with ``lamps`` (m, 3) unit directions
     towards directional lights, also each lamp's light reflected at every path vertex
     (a shadow ray a vertex and lamp: next-event estimation). Returns (sky (n,), lamps (m, n)).
+    With ``roulette``, Russian roulette from :data:`ROULETTE_FROM` bounces on.
     """
     engine = engine_for(mesh)
     local32 = cosine_directions(n_rays, seed).astype(np.float32)
@@ -237,6 +261,7 @@ def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int
 
     def task(s: slice) -> tuple[np.ndarray, np.ndarray]:
         # float32 in the engine's shifted frame throughout: what embree sees anyway
+        first_id = s.start * n_rays  # a path's id: its point's index times n_rays plus its ray
         pos, dirs = _first_rays(engine, pts[s], nrm[s], local32)
         tri, tfar = engine.intersect_block(pos, dirs)
         value = (tri < 0).astype(np.float64)
@@ -272,12 +297,17 @@ def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int
             escaped = tri < 0
             # a path escapes once, and its value is still 0 then
             value[live[escaped]] = throughput
-            keep = np.flatnonzero(~escaped)
+            stays = ~escaped
+            roulette_now = roulette and depth >= ROULETTE_FROM
+            if roulette_now:
+                stays &= _survives(first_id + live, depth, seed, albedo)
+            keep = np.flatnonzero(stays)
             live, ray, tri = np.take(live, keep), np.take(ray, keep), np.take(tri, keep)
             pos = np.take(pos, keep, axis=0)
             dirs = np.take(dirs, keep, axis=0)
             pos += np.take(tfar, keep)[:, None] * dirs
-            throughput *= albedo
+            if not roulette_now:
+                throughput *= albedo
         return value.reshape(-1, n_rays).mean(axis=1), lamp_value.reshape(m, len(value) // n_rays, n_rays).mean(axis=2)
 
     parts = parallel_map(task, _chunks(len(pts), n_rays), engine.threads)
@@ -309,6 +339,7 @@ def lamp_irradiance(
     n_rays: int = DEFAULT_N_RAYS,
     seed: int = DEFAULT_SEED,
     lamp_rays: int | None = None,
+    roulette: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Irradiance under the sky and under each of ``m`` directional lamps, on one set of paths.
 
@@ -338,6 +369,8 @@ def lamp_irradiance(
         Paths a point for the lamps' bounced light, when fewer than ``n_rays`` will do
         (the sky is then traced on its own ``n_rays`` paths, the lamps on the first
         ``lamp_rays`` of another set); None: the lamps share the sky's paths.
+    roulette : bool
+        Russian roulette on the paths, as :func:`irradiance`.
 
     Returns
     -------
@@ -365,8 +398,8 @@ def lamp_irradiance(
     if depth_max == 0 or albedo == 0.0:
         return ambient_occlusion(mesh, pts, nrm, n_rays=n_rays, seed=seed), direct
     if lamp_rays is None or check_positive_int(lamp_rays, "lamp_rays") >= n_rays:
-        sky, bounced = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, lamps)
+        sky, bounced = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, lamps, roulette)
     else:
-        sky = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)))[0]
-        bounced = _trace(mesh, pts, nrm, albedo, depth_max, int(lamp_rays), seed + 1, lamps)[1]
+        sky = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)), roulette)[0]
+        bounced = _trace(mesh, pts, nrm, albedo, depth_max, int(lamp_rays), seed + 1, lamps, roulette)[1]
     return sky, direct + bounced

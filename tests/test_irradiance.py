@@ -183,3 +183,26 @@ def test_pocket_near_origin_of_large_tilted_plate():
         plate.apply_transform(rotation)
         values.append(irradiance(plate, points, normals, albedo=0.87, n_rays=256))
     assert np.max(np.abs(values[1] - values[0])) <= TRANSLATED_PATH_FLIPS / 256
+
+
+def test_russian_roulette_keeps_the_integrating_sphere_mean(integrating_sphere):
+    """Roulette (the depth loop's) ends paths early but leaves every path's expected value as it
+    was: the sphere's converged irradiance still holds. A surviving path's value is at most 1,
+    so the same variance bound applies."""
+    wall, points, normals, f = integrating_sphere
+    expected = sphere_irradiance(f, SPHERE_ALBEDO, None)
+    tol = SPHERE_SIGMAS * math.sqrt(expected * (1.0 - expected) / SPHERE_RAYS) + FACETING_TOL
+    e = irradiance(wall, points, normals, albedo=SPHERE_ALBEDO, n_rays=SPHERE_RAYS, roulette=True)
+    assert np.max(np.abs(e - expected)) <= tol
+    # repeatable, and the same whichever points are traced together
+    again = irradiance(wall, points[:5], normals[:5], albedo=SPHERE_ALBEDO, n_rays=SPHERE_RAYS, roulette=True)
+    np.testing.assert_array_equal(again, e[:5])
+
+
+def test_russian_roulette_in_pockets_matches_the_full_paths():
+    plate, points = square_pockets()
+    normals = np.repeat(UP, len(points), axis=0)
+    full = irradiance(plate, points, normals, albedo=0.87, n_rays=4096, seed=2)
+    rr = irradiance(plate, points, normals, albedo=0.87, n_rays=4096, seed=2, roulette=True)
+    tol = SPHERE_SIGMAS * np.sqrt(full * (1.0 - full) / 4096)
+    assert np.all(np.abs(rr - full) <= tol + 0.005)

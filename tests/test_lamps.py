@@ -82,10 +82,12 @@ def test_bounced_lamp_light_grows_with_bounces():
     assert 0.0 < values[1] <= values[2] <= values[3]
 
 
-def test_integrating_sphere_lamp_through_port():
+@pytest.mark.parametrize("roulette", [False, True], ids=["full-paths", "russian-roulette"])
+def test_integrating_sphere_lamp_through_port(roulette):
     """A lamp straight above a sphere with a port: the light entering, P = k A_port (projected),
     is spread by every reflection uniformly over the sphere, so a wall point out of the beam
-    gets E = rho (P / A) / (1 - rho (1 - f)), A the whole sphere's area, f the port's share."""
+    gets E = rho (P / A) / (1 - rho (1 - f)), A the whole sphere's area, f the port's share.
+    The same with the depth loop's Russian roulette on the bounced paths."""
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=SPHERE_RADIUS_MM)
     keep = sphere.triangles_center[:, 2] < SPHERE_RADIUS_MM / 2.0
     wall = trimesh.Trimesh(sphere.vertices, sphere.faces[keep], process=False)
@@ -99,5 +101,6 @@ def test_integrating_sphere_lamp_through_port():
     faces = np.random.default_rng(3).choice(band, 12, replace=False)
     pts, nrm = wall.triangles_center[faces], -wall.face_normals[faces]
     _, lamps = lamp_irradiance(wall, pts, nrm, [0.0, 0.0, 1.0], albedo=SPHERE_ALBEDO, bounces=None,
-                               n_rays=SPHERE_RAYS)
+                               n_rays=SPHERE_RAYS, roulette=roulette)
     assert float(lamps[0].mean()) == pytest.approx(expected, abs=SPHERE_TOL)
+
