@@ -12,6 +12,7 @@ import trimesh
 from carve.carving import carve
 from carve.conditions import Conditions, DecoderRequirement, conditions_to_toml
 from carve.placement import placement_for
+from carve.settings import CarveSettings, SymbolSettings, TargetSettings
 from protocols.cli import main
 from protocols.report import conditions_check, confirm_on_path
 from sim.conditions import CameraModel, Lamp, Lighting, View
@@ -19,7 +20,7 @@ from sim.path import mitsuba_available
 
 PAYLOAD = "shadowqr"
 #: Small and quick: Version 1, 3 x 3 samples a module, 32 ray directions.
-FAST = dict(version=1, n_rays=32, material="lambertian-0.87")
+FAST = dict(symbol=SymbolSettings(version=1), n_rays=32, material="lambertian-0.87")
 SAMPLES = 3
 #: Re-carves after the path check (the CLI does one; two let the small code settle).
 PATH_ROUNDS = 2
@@ -63,12 +64,12 @@ def test_room_carve_reads_under_a_60_degree_lamp_where_paper_does_not(shape):
     mesh = shape()
     top = float(mesh.bounds[1, 2])
     placement = placement_for(mesh, (0.0, 0.0, top), module_size=1.2, samples=SAMPLES)
-    paper = carve(mesh, PAYLOAD, placement, target="paper", **FAST)
-    first = carve(mesh, PAYLOAD, placement, target="room", conditions=PANEL, **FAST)
+    paper = carve(mesh, PAYLOAD, placement, CarveSettings(target=TargetSettings("paper"), **FAST))
+    room_settings = CarveSettings(target=TargetSettings("room", PANEL), **FAST)
+    first = carve(mesh, PAYLOAD, placement, room_settings)
 
     def recarve(extra, start):
-        return carve(mesh, PAYLOAD, placement, target="room", conditions=PANEL, extra_margins=extra,
-                     initial_depths=start, **FAST)
+        return carve(mesh, PAYLOAD, placement, room_settings, extra_margins=extra, initial_depths=start)
 
     room, rows, photos = confirm_on_path(first, recarve, PAYLOAD, rounds=PATH_ROUNDS)
     assert room.mesh.is_watertight and room.mesh.body_count == 1
