@@ -135,7 +135,7 @@ class CarveResult:
     predicted_reads : tuple of carve.room.CaseRead
         How each case of the conditions read on photographs of the prediction.
     floors : {'flat', 'sloped'}
-        The pocket floors carved (:data:`carve.pockets.FLOOR_SHAPES`).
+        The pocket floors carved (:data:`carve.targets.FLOOR_SHAPES`).
     """
 
     symbol: QRSymbol

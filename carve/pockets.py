@@ -13,7 +13,7 @@ import trimesh
 
 from carve.mesh import from_manifold, manifold_or_none, to_manifold
 from carve.placement import check_module_size
-from carve.settings import FLOOR_SHAPES  # defined with every carve setting
+from carve.targets import FLOOR_SHAPES
 from sim.errors import InputError, MeshError
 
 __all__ = [
@@ -504,8 +504,22 @@ class SlopedFloors:
 
     def relief(self, depths, module_size: float, max_depths=None) -> np.ndarray:
         """(n, n, k + 1, k + 1) float, mm: how far below its rim each module's floor grid sinks
-        (``k`` subdivisions), no deeper than ``max_depths`` (n, n) mm below the surface."""
+        (``k`` subdivisions), no deeper than ``max_depths`` (n, n) mm below the surface.
+
+        The last result is kept: the depth loop asks for the same depths twice (the pockets,
+        then the report of their mean depth)."""
         depths = np.asarray(depths, dtype=np.float64)
+        key = (depths.tobytes(), depths.shape, float(module_size),
+               None if max_depths is None else np.asarray(max_depths, dtype=np.float64).tobytes())
+        last = getattr(self, "_last", None)
+        if last is not None and last[0] == key:
+            return last[1]
+        out = self._relief(depths, module_size, max_depths)
+        out.flags.writeable = False
+        object.__setattr__(self, "_last", (key, out))
+        return out
+
+    def _relief(self, depths: np.ndarray, module_size: float, max_depths) -> np.ndarray:
         n, k = depths.shape[0], int(self.subdivisions)
         if self.cells.shape != depths.shape:
             raise InputError(f"floor cells must be {depths.shape}, got {self.cells.shape}")
@@ -514,11 +528,11 @@ class SlopedFloors:
             np.asarray(max_depths, dtype=np.float64) - depths, 0.0, None)
         reach = float(np.max(np.where(black & np.isfinite(cap), cap, 0.0), initial=0.0))
         reach = reach if reach > 0 else self.slope * module_size * n
-        whole = relief_corners(black, k, self.slope, module_size, reach)
-        pits = relief_corners(black, k, self.slope, module_size, reach, cells=True)
+        grids = {cells: relief_corners(black, k, self.slope, module_size, reach, cells=cells)
+                 for cells in (False, True) if (black & (self.cells == cells)).any()}
         out = np.zeros((n, n, k + 1, k + 1))
         for r, c in zip(*np.nonzero(black)):
-            grid = pits if self.cells[r, c] else whole
+            grid = grids[bool(self.cells[r, c])]
             out[r, c] = np.minimum(grid[r * k : r * k + k + 1, c * k : c * k + k + 1], cap[r, c])
         return out
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from carve.conditions import DEFAULT_CONDITIONS, Conditions, get_conditions
-from carve.targets import CONDITIONED_TARGETS, DEFAULT_TARGET, Target, get_target
+from carve.targets import CONDITIONED_TARGETS, DEFAULT_TARGET, FLOOR_SHAPES, Target, get_target
 from sim.conditions import MAX_TILT_DEG
 from sim.errors import InputError, PlacementError
 from sim.material import DEFAULT_MATERIAL, Material, get_material
@@ -133,9 +133,6 @@ DEPTH_SHALLOWEST = "shallowest"
 DEPTH_UNIFORM = "uniform"
 DEPTH_METHODS = (DEPTH_OPTIMIZED, DEPTH_SHALLOWEST, DEPTH_UNIFORM)
 DEFAULT_DEPTH = DEPTH_OPTIMIZED
-#: Pocket floors: ``flat`` (the paper's square pockets) and ``sloped``
-#: (:class:`carve.pockets.SlopedFloors`).
-FLOOR_SHAPES = ("flat", "sloped")
 
 # --- the final render (the check that is decoded) -----------------------------------------
 
@@ -332,7 +329,7 @@ class CarveSettings:
     seed : int in [0, :data:`MAX_SEED`]
         Of every random choice.
     floors : {'flat', 'sloped'} or None
-        Pocket floors (:data:`carve.pockets.FLOOR_SHAPES`); None: the target's (sloped for
+        Pocket floors (:data:`carve.targets.FLOOR_SHAPES`); None: the target's (sloped for
         ``room``, flat for ``paper`` and ``iso-c``: :attr:`floor_shape`).
     """
 

@@ -50,6 +50,7 @@ __all__ = [
     "DEFAULT_TARGET",
     "READ_TARGET",
     "ENCODINGS",
+    "FLOOR_SHAPES",
     "TARGETS",
     "CONDITIONED_TARGETS",
     "Target",
@@ -73,6 +74,9 @@ ROOM_DATA_DROP = 0.14
 ROOM_MIN_SC = 0.22
 #: How a target reads gray: ``srgb`` = sRGB-encoded (camera gray), ``linear`` = reflectance.
 ENCODINGS = ("srgb", "linear")
+#: Pocket floors: ``flat`` (the paper's square pockets) and ``sloped``
+#: (:class:`carve.pockets.SlopedFloors`); each target names its own.
+FLOOR_SHAPES = ("flat", "sloped")
 
 
 @dataclass(frozen=True)
@@ -95,7 +99,7 @@ class Target:
         Least modulation of every module, on the right side of GT; None: no such rule.
     description : str
     floors : {'flat', 'sloped'}
-        The pocket floors carved for it unless asked otherwise (:data:`carve.pockets.FLOOR_SHAPES`).
+        The pocket floors carved for it unless asked otherwise (:data:`FLOOR_SHAPES`).
     """
 
     name: str
@@ -109,7 +113,7 @@ class Target:
 
     def __post_init__(self) -> None:
         validate_method(self.encoding, ENCODINGS, "target encoding")
-        validate_method(self.floors, ("flat", "sloped"), "target floors")  # carve.settings.FLOOR_SHAPES
+        validate_method(self.floors, FLOOR_SHAPES, "target floors")
         for field_name in ("function_drop", "data_drop", "min_modulation"):
             value = getattr(self, field_name)
             if value is not None and not (np.isfinite(value) and value >= 0):

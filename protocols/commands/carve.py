@@ -58,7 +58,7 @@ from protocols.commands.options import (
     vector3,
 )
 from protocols.report import build_report, confirm_on_path, final_render, tilt_check
-from sim.files import atomic_write_bytes, atomic_write_json
+from sim.files import atomic_write_bytes, atomic_write_json, png_bytes
 
 __all__ = [
     "add_arguments",
@@ -441,17 +441,8 @@ def _final_check(mesh, result, job: CarveJob, bar) -> _FinalCheck:
                        tilt=s.render.tilt_check, seconds=seconds)
 
 
-def _write_png(path, image_bgr_or_gray) -> None:
-    import cv2
-
-    ok, png = cv2.imencode(".png", image_bgr_or_gray)
-    atomic_write_bytes(path, png.tobytes())
-
-
 def _write_files(files, result, job: CarveJob, check: _FinalCheck, rooms: _RoomCheck | None) -> None:
     """The meshes, the placement and the images of the set (report.json is written last, apart)."""
-    import cv2
-
     from carve.carving import predicted_image
     from carve.export import export_mesh
     from carve.placement import write_placement
@@ -461,12 +452,12 @@ def _write_files(files, result, job: CarveJob, check: _FinalCheck, rooms: _RoomC
     export_mesh(result.mesh, files.path("carved.stl"), inputs=inputs)
     export_mesh(result.mesh, files.path("carved.3mf"), inputs=inputs)
     write_placement(result.placement, files.path("placement.json"), inputs=inputs)
-    _write_png(files.path("render.png"), check.photo)
-    _write_png(files.path("simulated.png"), to_uint8_srgb(predicted_image(result)))
+    atomic_write_bytes(files.path("render.png"), png_bytes(check.photo))
+    atomic_write_bytes(files.path("simulated.png"), png_bytes(to_uint8_srgb(predicted_image(result))))
     if rooms is not None:
         from protocols.report import contact_sheet
 
-        _write_png(files.path("views.png"), cv2.cvtColor(contact_sheet(rooms.photos, rooms.rows), cv2.COLOR_RGB2BGR))
+        atomic_write_bytes(files.path("views.png"), png_bytes(contact_sheet(rooms.photos, rooms.rows)))
 
 
 def _report(mesh, result, job: CarveJob, check: _FinalCheck, rooms: _RoomCheck | None, where, timings) -> dict:
