@@ -43,7 +43,7 @@ from carve.modules import DEFAULT_RESERVE, ModuleResult, NeighbourhoodModel, opt
 from carve.placement import Placement
 from carve.pockets import SlopedFloors, floors_for, grid_corner_depths
 from carve.qr import QRSymbol, encode
-from carve.room import conditions_illumination, refine_for_conditions
+from carve.room import REPAIR_SHARE, conditions_illumination, refine_for_conditions
 from carve.settings import (
     DEFAULT_ECC,
     DEPTH_OPTIMIZED,
@@ -453,7 +453,7 @@ def _optimized_depths(job: _DepthJob) -> tuple[DepthResult, tuple, dict]:
     illumination = conditions_illumination(job.placement, panel)
     offset = None if job.extra_margins is None else np.asarray(job.extra_margins, dtype=np.float64)
     first = optimize_depths(*args, **job.common(), **loop, illumination=illumination, goal_offset=offset,
-                            initial=job.initial_depths)
+                            initial=job.initial_depths, repair_share=REPAIR_SHARE)
     depths_s = time.perf_counter() - t
     t = time.perf_counter()
     payload = job.payload if isinstance(job.payload, str) else job.payload.decode()

@@ -78,6 +78,7 @@ __all__ = [
     "LAYER_EPS_MM",
     "CAMERA_BLUR_MODULES",
     "REPAIR_ITERATIONS",
+    "REPAIR_FROM",
     "REPAIR_GROWTH",
     "SC_DARK_SHARE",
     "DARK_RECAST_FACTOR",
@@ -143,6 +144,9 @@ MAX_STEP_DOWN = 0.5
 SC_DARK_SHARE = 0.10
 #: The last iterations of the loop only deepen failing modules (no shrinking).
 REPAIR_ITERATIONS = 4
+#: With ``repair_share`` (the loop under viewing conditions), so do all iterations from
+#: this one on once no more than that share of the black modules fails.
+REPAIR_FROM = 3
 #: Least factor by which a failing module deepens in those iterations.
 REPAIR_GROWTH = 1.15
 #: Depths within this of a whole layer count as on it.
@@ -724,6 +728,7 @@ def optimize_depths(
     goal_offset: np.ndarray | None = None,
     reuse_uncarved: bool | None = None,
     floors: SlopedFloors | None = None,
+    repair_share: float = 0.0,
 ) -> DepthResult:
     """The shallowest per-module depths that make the carved code meet ``target``.
 
@@ -760,6 +765,11 @@ def optimize_depths(
         Trace the samples of uncarved modules once, in the first iteration, and reuse
         their irradiance after (default :data:`REUSE_UNCARVED`); for ambient occlusion
         (``material.bounces == 0``) under the sky alone only.
+    repair_share : float in [0, 1]
+        From iteration :data:`REPAIR_FROM` on, once no more than this share of the black
+        modules fails, only failing modules move, deeper (0: only in the last
+        :data:`REPAIR_ITERATIONS`). Trades a little depth for the loop's tail, where it
+        fixed a module or two an iteration long after the mean depth settled.
 
     Returns
     -------
@@ -773,6 +783,8 @@ def optimize_depths(
     func = np.asarray(function_mask, dtype=bool)
     n = surface.modules
     _check_loop(black, func, n, max_iterations, min_depth)
+    if not (np.isfinite(repair_share) and 0.0 <= repair_share <= 1.0):
+        raise InputError(f"repair_share must be in [0, 1], got {repair_share!r}")
     if corner_depths is None:
         corner_depths = grid_corner_depths(mesh, surface.placement, n)
     limits = _DepthLimits.of(surface, black, layer_height, min_depth)
@@ -789,6 +801,7 @@ def optimize_depths(
 
     br = _Brackets.empty(n)
     n_dark = max(1, int(math.ceil(SC_DARK_SHARE * n * n)))
+    n_black = int(black.sum())
     best: DepthState | None = None
     fallback: DepthState | None = None
     history: list[DepthIteration] = []
@@ -807,7 +820,8 @@ def optimize_depths(
         if progress is not None:
             progress(it)
         best, fallback = _keep_best(best, fallback, state, it, black)
-        repair = index >= max_iterations - REPAIR_ITERATIONS - 1
+        repair = index >= max_iterations - REPAIR_ITERATIONS - 1 or (
+            index >= REPAIR_FROM and it.n_failing <= repair_share * n_black)
         new, passing, failing, closed = _step(state, depth, br, black, material, t, module_size, limits, n_dark,
                                               repair)
         settled = passing & (closed | (depth <= limits.lowest + 1e-9))

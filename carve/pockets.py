@@ -460,10 +460,14 @@ def surface_pockets(
     return from_manifold(carved)
 
 
-#: Depth (mm) a sloped floor sinks for every mm away from an uncarved module: 7.5 puts its
-#: faces 82 degrees off the code's plane: a lamp 15 degrees off the normal gives a pit's faces
-#: a sixth of a flat floor's irradiance on average, a groove's an eighth shining along it.
-FLOOR_SLOPE = 7.5
+#: Depth (mm) a sloped floor sinks for every mm away from an uncarved module: 5 puts its
+#: faces 79 degrees off the code's plane, so a camera 10 degrees off axis (the ``room``
+#: panel's) still sees every face; a lamp 15 degrees off the normal gives a pit's faces a
+#: fifth of a flat floor's irradiance on average, a groove's a fifth shining along it.
+#: (7.5, 82 degrees, gives a sixth and an eighth, but hides from such a camera the faces
+#: turned away from it: the bunny's room carve read 18 of 24 views at 2.22 mm, 5 the same
+#: 18 at 1.95 mm.)
+FLOOR_SLOPE = 5.0
 #: Floor grid cells a module side of a sloped floor.
 FLOOR_SUBDIVISIONS = 6
 

@@ -36,6 +36,7 @@ from sim.errors import InputError
 
 __all__ = [
     "DECODE_ROUNDS",
+    "REPAIR_SHARE",
     "DECODE_STEP",
     "MISREAD_MARGIN",
     "DEEPEN",
@@ -57,6 +58,11 @@ __all__ = [
     "refine_for_conditions",
 ]
 
+#: The depth loop under a panel's lightings (each iteration traces them all) deepens only
+#: its failing modules once no more than this share of the black ones fails
+#: (:func:`carve.depth.optimize_depths` ``repair_share``): the bunny's room carve took 16
+#: iterations, the last 10 for the last 5% of its modules.
+REPAIR_SHARE = 0.1
 #: Rounds of decoding the predicted views and deepening what they misread, at most.
 DECODE_ROUNDS = 3
 #: Margin (target units) below the goal asked for a module that a path render misread.
@@ -142,8 +148,10 @@ def _camera(placement, modules: int, mesh, px: float, view):
                        azimuth_deg=view.azimuth_deg)
 
 
-#: A hit whose face normal is this close (|cos|) to perpendicular to ``d`` is on a pocket wall.
-WALL_COS = 0.5
+#: A hit whose face normal is this close (|cos|) to perpendicular to ``d`` is on a pocket
+#: wall, whose irradiance is traced. Anything less steep (a flat or sloped floor, the
+#: surface) is a height field over the grid: its gray is read from the samples there.
+WALL_COS = 0.05
 #: Supersampling (rays a pixel side) of predicted photos.
 PHOTO_SUPERSAMPLE = 1
 

@@ -72,6 +72,15 @@ READ_TARGET = "room"
 ROOM_FUNCTION_DROP = 0.20
 ROOM_DATA_DROP = 0.14
 ROOM_MIN_SC = 0.22
+#: The ``room`` target judges a black module not by its centre-weighted mean but by the
+#: gray that 80% of its samples are darker than (data modules) or by its lightest sample
+#: (function patterns): decoders binarize every pixel, so a pocket dark at its centre whose
+#: edges glow reads as a dot, a finder ring as a thin line and a finder's centre as too
+#: small a blob, and the pattern finders miss them. (The bunny's room carve, lambertian-0.87:
+#: the mean rule read 12 of 24 views at 2.02 mm; 0.8 and 0.8 18 at 1.95 mm; 0.8 and 1 20 at
+#: 2.23 mm; 1 and 1 17 at 2.85 mm.)
+ROOM_DATA_QUANTILE = 0.8
+ROOM_FUNCTION_QUANTILE = 1.0
 #: How a target reads gray: ``srgb`` = sRGB-encoded (camera gray), ``linear`` = reflectance.
 ENCODINGS = ("srgb", "linear")
 #: Pocket floors: ``flat`` (the paper's square pockets) and ``sloped``
@@ -100,6 +109,11 @@ class Target:
     description : str
     floors : {'flat', 'sloped'}
         The pocket floors carved for it unless asked otherwise (:data:`FLOOR_SHAPES`).
+    data_quantile : float in (0, 1] or None
+        What of a black data module ``data_drop`` judges: None, its Gaussian-weighted mean
+        (the paper's); ``q``, the ``q``-quantile of its samples (1: its lightest sample).
+    function_quantile : float in (0, 1] or None
+        The same for black function-pattern modules and ``function_drop``.
     """
 
     name: str
@@ -110,9 +124,15 @@ class Target:
     min_modulation: float | None
     description: str = ""
     floors: str = "flat"
+    data_quantile: float | None = None
+    function_quantile: float | None = None
 
     def __post_init__(self) -> None:
         validate_method(self.encoding, ENCODINGS, "target encoding")
+        for field_name in ("data_quantile", "function_quantile"):
+            q = getattr(self, field_name)
+            if q is not None and not (np.isfinite(q) and 0 < q <= 1):
+                raise InputError(f"target {field_name} must be None or in (0, 1], got {q!r}")
         validate_method(self.floors, FLOOR_SHAPES, "target floors")
         for field_name in ("function_drop", "data_drop", "min_modulation"):
             value = getattr(self, field_name)
@@ -155,11 +175,14 @@ TARGETS: Mapping[str, Target] = {
         description=(
             "Readable in a room: the paper's rules with margins for sensor noise and JPEG (black function "
             f"modules <= white - {ROOM_FUNCTION_DROP:g}, data modules <= white - {ROOM_DATA_DROP:g}, "
-            f"SC >= {ROOM_MIN_SC:g}, camera-encoded gray) under every lighting and camera of the viewing "
-            "conditions (the worst, not the average), then views decoded in the loop and confirmed on path renders; "
-            "sloped pocket floors."
+            f"SC >= {ROOM_MIN_SC:g}, camera-encoded gray), a black data module judged by the gray "
+            f"{ROOM_DATA_QUANTILE:.0%} of its samples are darker than and a function module by its lightest "
+            "sample, under every lighting and camera of the viewing conditions (the worst, not the average), "
+            "then views decoded in the loop and confirmed on path renders; sloped pocket floors."
         ),
         floors="sloped",
+        data_quantile=ROOM_DATA_QUANTILE,
+        function_quantile=ROOM_FUNCTION_QUANTILE,
     ),
 }
 #: Targets judged under viewing conditions (lamps, cameras) rather than the uniform sky alone.
@@ -208,13 +231,15 @@ class TargetCheck:
     values : (n, n, s, s) float, target units
         The sample values judged (sRGB-encoded or linear, as the target says).
     module_means : (n, n) float, target units
-        Gaussian-weighted module means R.
+        The value each module is judged on: its Gaussian-weighted mean R, or for a black
+        module of a target with a ``data_quantile`` / ``function_quantile`` that quantile
+        of its samples.
     white : float, target units
         White level: mean of the ``SC_FRACTION`` lightest values.
     sc : float, target units
         Symbol contrast of the values.
     threshold : float, target units
-        Global threshold GT (midpoint of the lightest and darkest module mean).
+        Global threshold GT (midpoint of the lightest and darkest Gaussian-weighted module mean).
     modulation : (n, n) float
         MOD of every module.
     goal : (n, n) float, target units
@@ -350,6 +375,10 @@ def evaluate_target(
         )
     values = to_target_units(g, t)
     means = module_means_from_samples(values)
+    gt = float(0.5 * (means.max() + means.min()))
+    for q, kind in ((t.data_quantile, ~func), (t.function_quantile, func)):
+        if q is not None:
+            means = np.where(black & kind, np.quantile(values, q, axis=(2, 3)), means)
     flat = values.ravel()
     k = max(1, int(round(SC_FRACTION * flat.size)))
     white = float(np.partition(flat, flat.size - k)[flat.size - k :].mean())
@@ -357,7 +386,6 @@ def evaluate_target(
     g_flat = np.clip(g, 0.0, 1.0).ravel()
     white_lin = float(np.partition(g_flat, g_flat.size - k)[g_flat.size - k :].mean())
     sc = symbol_contrast(to_target_units(blurred_samples(g, sc_blur_samples, white_lin), t))
-    gt = float(0.5 * (means.max() + means.min()))
     mod = 2.0 * np.abs(means - gt) / sc if sc > 0 else np.zeros_like(means)
 
     goal = np.full(means.shape, np.inf)

@@ -160,3 +160,24 @@ def test_shallowest_uniform_depth_out_of_reach_returns_the_deepest_trial(plate_c
     assert not found.meets_target and not found.converged
     assert np.allclose(found.depths[matrix], found.max_depths[matrix])
     assert found.at_max.any()
+
+
+def test_repair_share_out_of_range_is_refused(plate_case):
+    plate, surface, matrix, func = plate_case
+    with pytest.raises(InputError, match="repair_share"):
+        optimize_depths(plate, surface, matrix, func, material=get_material("lambertian-0.87"), n_rays=N_RAYS,
+                        max_iterations=2, repair_share=1.5)
+
+
+def test_with_repair_share_the_loop_stops_shrinking_once_few_modules_fail(plate_case):
+    """From REPAIR_FROM on, with every module allowed to count as few, no passing module gets
+    shallower and the carve still meets the target."""
+    from carve.depth import REPAIR_FROM
+
+    plate, surface, matrix, func = plate_case
+    seen = []
+    result = optimize_depths(plate, surface, matrix, func, material=get_material("lambertian-0.87"),
+                             n_rays=N_RAYS, repair_share=1.0, progress=seen.append)
+    assert result.meets_target
+    means = [it.mean_depth_mm for it in seen]
+    assert all(b >= a - 1e-9 for a, b in zip(means[REPAIR_FROM:], means[REPAIR_FROM + 1:]))

@@ -62,8 +62,10 @@ def test_sloped_floors_stay_watertight_and_remove_what_they_report(plate):
     apex = FLOOR_SLOPE * M / 2
     assert most[2, 2] == pytest.approx(apex)
     assert mean[2, 2] == pytest.approx(apex / 3, rel=0.03)
-    # the whole blob sinks deeper than a lone module (it is capped by the thickness)
-    assert most[9, 7] == pytest.approx(MAX_D - 0.8)
+    # the whole blob sinks deeper than a lone module: at its centre, 1.5 modules from the
+    # white around it, as far as the thickness lets it
+    assert most[9, 7] == pytest.approx(min(FLOOR_SLOPE * 1.5 * M, MAX_D - 0.8))
+    assert most[9, 7] > most[2, 2]
 
 
 def test_the_deepest_point_is_inside_the_part(plate):
@@ -96,8 +98,8 @@ def test_a_lamp_along_a_v_groove_lights_its_faces_at_a_grazing_angle(plate):
     _sky, lit = lamp_irradiance(carved, hits.points, normals, lamp[None], albedo=0.5, bounces=0, n_rays=16)
     alpha = np.arctan(FLOOR_SLOPE)
     np.testing.assert_allclose(lit[0], np.sin(elev) * np.cos(alpha), rtol=1e-6)
-    # a flat floor there would take sin(e): the slope cuts the lamp to an eighth
-    assert np.sin(elev) * np.cos(alpha) < np.sin(elev) / 7
+    # a flat floor there would take sin(e): the slope (5) cuts the lamp to a fifth
+    assert np.sin(elev) * np.cos(alpha) < np.sin(elev) / 5
 
 
 def test_bad_floors_are_refused():

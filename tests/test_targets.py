@@ -146,3 +146,39 @@ def test_negative_blur_is_refused():
     matrix, func = _masks()
     with pytest.raises(InputError, match="sc_blur_samples"):
         evaluate_target(_grid(0.5), matrix, func, "paper", sc_blur_samples=-1.0)
+
+
+def test_room_judges_a_black_module_by_its_lighter_samples_not_its_centre():
+    """A pocket dark at its centre whose edges glow meets the paper's mean rule but not room's:
+    a binarizer sees it as a dot. Uniformly dark at the same mean, it meets both."""
+    matrix, func = _masks()
+    white_enc = 0.9
+    glow = _grid(float(srgb_decode(white_enc)))
+    even = glow.copy()
+    module = (1, 1)  # a data module
+    ring = np.ones((S, S), bool)
+    ring[S // 2, S // 2] = False
+    block = np.full((S, S), float(srgb_decode(0.2)))
+    block[ring] = float(srgb_decode(white_enc - 0.05))  # edges 0.05 below white
+    glow[module] = block
+    for m in ((0, 0), (2, 2)):
+        glow[m] = even[m] = float(srgb_decode(0.2))
+    weights_mean = evaluate_target(glow, matrix, func, "paper").module_means[module]
+    even[module] = float(srgb_decode(weights_mean))
+    room = TARGETS["room"]
+    assert room.data_quantile is not None and room.function_quantile == 1.0
+    for target in ("paper", Target("mean", "srgb", room.function_drop, room.data_drop, room.min_sc, None)):
+        assert evaluate_target(glow, matrix, func, target).module_ok[module]
+    glowing = evaluate_target(glow, matrix, func, "room")
+    assert not glowing.module_ok[module]
+    assert glowing.module_means[module] == pytest.approx(white_enc - 0.05, abs=1e-9)
+    assert evaluate_target(even, matrix, func, "room").module_ok[module]
+    # the threshold stays the midpoint of the module means
+    assert glowing.threshold == pytest.approx(evaluate_target(glow, matrix, func, "paper").threshold)
+
+
+@pytest.mark.parametrize("field", ["data_quantile", "function_quantile"])
+@pytest.mark.parametrize("q", [0.0, 1.5, float("nan")])
+def test_a_quantile_outside_0_1_is_refused(field, q):
+    with pytest.raises(InputError, match=field):
+        Target("x", "srgb", 0.2, 0.1, 0.2, None, **{field: q})
