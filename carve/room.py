@@ -63,8 +63,13 @@ __all__ = [
 #: (:func:`carve.depth.optimize_depths` ``repair_share``): the bunny's room carve took 16
 #: iterations, the last 10 for the last 5% of its modules.
 REPAIR_SHARE = 0.1
-#: Rounds of decoding the predicted views and deepening what they misread, at most.
-DECODE_ROUNDS = 3
+#: Rounds of decoding the predicted views and deepening what they misread, at most. None by
+#: default: the prediction reads fewer views than the path renders do (the bunny's room
+#: carve: 10 of 24 where path renders read 20; it misses none they read), so its rounds
+#: deepened modules for views that read already (three rounds and a re-carve: 3.40 mm for 19
+#: of 24 views, against 2.23 mm for 20 without). The views are still read once, and
+#: reported as predicted.
+DECODE_ROUNDS = 0
 #: Margin (target units) below the goal asked for a module that a path render misread.
 DECODE_STEP = 0.04
 #: Factor by which a module the predicted views misread deepens each round.

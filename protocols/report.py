@@ -233,8 +233,10 @@ CONDITIONS_LAMP_SPP = 16
 #: Gaussian blur (camera pixels) applied to the path renders of :func:`conditions_check`
 #: before the camera model, to even out Monte Carlo noise (not a camera's blur).
 CONDITIONS_DENOISE_PX = 0.5
-#: Carves again, at most, with the modules that path renders misread given more margin.
-PATH_ROUNDS = 1
+#: Carves again, at most, with the modules that path renders misread given more margin. None
+#: by default: on the bunny a re-carve cost 2-3 minutes and 1 mm of depth and read no more
+#: views (:data:`carve.room.DECODE_ROUNDS`); ``bench_room --path-rounds`` tries more.
+PATH_ROUNDS = 0
 #: Side (px) of one view's tile on the contact sheet.
 SHEET_TILE_PX = 240
 
@@ -378,7 +380,7 @@ def confirm_on_path(result, recarve, payload: str, *, seed: int = 0, rounds: int
         again = recarve(extra, result.depths)
         rows2, photos2, misread = conditions_check(again, payload, seed=seed)
         n = sum(r["met"] for r in rows2)
-        if n >= best[0]:
+        if n > best[0]:  # a tie keeps the shallower, earlier carve
             best = (n, again, rows2, photos2)
         result = again
     return best[1], best[2], best[3]

@@ -130,3 +130,28 @@ def test_worst_check_holds_only_where_every_check_holds():
     offset = np.zeros((5, 5))
     offset[matrix] = 1.0
     assert not evaluate_target(gray, matrix, func, "room", goal_offset=offset).meets
+
+
+def test_predicted_views_trace_only_the_vertical_walls_of_sloped_pockets():
+    """Sloped floors are a height field over the grid: a camera reads their gray from the samples;
+    only the prisms' vertical walls, which a tilted camera sees, have their light traced."""
+    from carve.pockets import FLOOR_SLOPE, floors_for, surface_pockets
+    from carve.qr import encode
+    from carve.room import WALL_COS, view_fields
+    from carve.surface import project_grid
+    from sim.material import get_material
+
+    mesh = _plate()
+    symbol = encode(PAYLOAD, version=1)
+    placement = placement_for(mesh, (0.0, 0.0, 4.0), module_size=1.2, samples=SAMPLES)
+    surface = project_grid(mesh, placement, symbol.size)
+    depths = np.where(symbol.matrix, 0.6, 0.0)
+    carved = surface_pockets(mesh, placement, depths, floors=floors_for("sloped", symbol.function_mask))
+    material = get_material("lambertian-0.87")
+    kw = dict(n_rays=4, seed=0)
+    straight = view_fields(carved, placement, symbol.size, SAMPLES, 6, View(), material, np.zeros((0, 3)), **kw)
+    tilted = view_fields(carved, placement, symbol.size, SAMPLES, 6, View(10.0, 45.0), material, np.zeros((0, 3)), **kw)
+    assert straight.hit.any() and not straight.wall.any()
+    assert tilted.wall.any() and tilted.wall.mean() < 0.1
+    # a floor's face (FLOOR_SLOPE) is no wall
+    assert len(tilted.wall_sky) == int(tilted.wall.sum()) and WALL_COS < np.cos(np.arctan(FLOOR_SLOPE))
