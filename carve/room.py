@@ -12,11 +12,13 @@ conditions (:class:`carve.conditions.Conditions`):
    prediction (:func:`predicted_photo`: camera rays onto the carved mesh, the predicted
    gray of the samples there under the case's lighting, then the camera model:
    resampling, blur, noise, sRGB, JPEG) and decoded by the real decoders
-   (:func:`read_case`). Modules a failing case reads on the wrong side of its threshold,
-   or near it (:func:`misread_modules`), get a larger margin below their goal, and the
-   depths are optimized again from where they are (:func:`refine_for_conditions`).
+   (:func:`read_case`). With :data:`DECODE_ROUNDS` (none by default: the prediction reads
+   fewer views than path renders do), modules a failing case reads on the wrong side of its
+   threshold, or near it (:func:`misread_modules`), deepen and the carve is simulated again
+   (:func:`refine_for_conditions`).
 3. The caller confirms on ``path`` renders of every case (:func:`protocols.report.conditions_check`),
-   and may hand the modules those renders misread back to step 2 (``extra``).
+   and may carve again with the modules those renders misread given more margin (``extra``;
+   :data:`protocols.report.PATH_ROUNDS`, none by default).
 
 A case that cannot be read is a result, not an exception.
 """
