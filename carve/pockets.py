@@ -283,6 +283,18 @@ def _pinches(depths: np.ndarray) -> list[tuple[int, int, float]]:
     return out
 
 
+def _uncarved_reach(black: np.ndarray) -> int:
+    """Modules (index offset) within which every corner of ``black`` finds its nearest uncarved
+    module: a corner of a module ``D`` modules (chessboard) from the nearest uncarved one is at
+    most ``D sqrt 2`` from it, and a module ``R`` off is at least ``R - 1`` away."""
+    from scipy.ndimage import distance_transform_cdt
+
+    if not black.any():
+        return 1
+    far = int(distance_transform_cdt(np.pad(black, 1, constant_values=False), metric="chessboard").max())
+    return int(np.ceil(np.sqrt(2.0) * far)) + 1
+
+
 def relief_corners(black: np.ndarray, sub: int, slope: float, module_size: float, reach_mm: float,
                    cells: bool = False) -> np.ndarray:
     """(n sub + 1, n sub + 1) float, mm: how far below its rim a sloped floor sinks at each
@@ -297,7 +309,7 @@ def relief_corners(black: np.ndarray, sub: int, slope: float, module_size: float
     black = np.asarray(black, dtype=bool)
     n = black.shape[0]
     k = int(sub)
-    reach = int(np.ceil(reach_mm / max(slope * module_size, 1e-9))) + 1
+    reach = min(int(np.ceil(reach_mm / max(slope * module_size, 1e-9))) + 1, _uncarved_reach(black))
     white = np.pad(~black, reach, constant_values=True)
     t = np.arange(n * k + 1) / k  # corner coordinates, modules
     y, x = np.meshgrid(t, t, indexing="ij")
