@@ -140,3 +140,19 @@ def test_a_paper_carve_with_sloped_floors_reports_its_true_depth(plate, tmp_path
     removed_mean = result.removed_volume_mm3 / (result.carved.sum() * 0.5 * 0.5)
     assert result.mean_depth_mm == pytest.approx(removed_mean, rel=0.02)
     assert result.mean_depth_mm > rim + 0.4 and result.max_depth_mm > result.mean_depth_mm
+
+
+def test_relief_is_slope_times_the_distance_to_the_nearest_uncarved_module():
+    """Oracle: brute force over every uncarved module and the quiet zone around the symbol."""
+    rng = np.random.default_rng(3)
+    n, k, slope = 9, 2, 5.0
+    black = rng.random((n, n)) < 0.8
+    black[1:7, 1:7] = True  # a wide blob: corners far from any uncarved module
+    got = relief_corners(black, k, slope, M, reach_mm=1e3)
+    t = np.arange(n * k + 1) / k
+    white = [(r, c) for r in range(-1, n + 1) for c in range(-1, n + 1)
+             if not (0 <= r < n and 0 <= c < n) or not black[r, c]]
+    for i, y in enumerate(t):
+        for j, x in enumerate(t):
+            d = min(np.hypot(max(c - x, 0.0, x - c - 1), max(r - y, 0.0, y - r - 1)) for r, c in white)
+            assert got[i, j] == pytest.approx(slope * M * d, abs=1e-9)
