@@ -179,5 +179,6 @@ def test_with_repair_share_the_loop_stops_shrinking_once_few_modules_fail(plate_
     result = optimize_depths(plate, surface, matrix, func, material=get_material("lambertian-0.87"),
                              n_rays=N_RAYS, repair_share=1.0, progress=seen.append)
     assert result.meets_target
+    assert len(seen) > REPAIR_FROM + 1  # the loop went past REPAIR_FROM: the test is not vacuous
     means = [it.mean_depth_mm for it in seen]
     assert all(b >= a - 1e-9 for a, b in zip(means[REPAIR_FROM:], means[REPAIR_FROM + 1:]))
