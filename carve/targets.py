@@ -241,7 +241,7 @@ class TargetCheck:
     threshold : float, target units
         Global threshold GT (midpoint of the lightest and darkest Gaussian-weighted module mean).
     modulation : (n, n) float
-        MOD of every module.
+        MOD of every module (of its Gaussian-weighted mean).
     goal : (n, n) float, target units
         Largest mean a black module may have (nan for white modules).
     floor : (n, n) float, target units
@@ -376,9 +376,10 @@ def evaluate_target(
     values = to_target_units(g, t)
     means = module_means_from_samples(values)
     gt = float(0.5 * (means.max() + means.min()))
+    judged = means
     for q, kind in ((t.data_quantile, ~func), (t.function_quantile, func)):
         if q is not None:
-            means = np.where(black & kind, np.quantile(values, q, axis=(2, 3)), means)
+            judged = np.where(black & kind, np.quantile(values, q, axis=(2, 3)), judged)
     flat = values.ravel()
     k = max(1, int(round(SC_FRACTION * flat.size)))
     white = float(np.partition(flat, flat.size - k)[flat.size - k :].mean())
@@ -405,11 +406,11 @@ def evaluate_target(
         goal = goal - offset
     goal = np.where(black, goal, np.nan)
     floor = np.where(black, np.nan, floor)
-    module_ok = np.where(black, means <= goal, means >= floor)
+    module_ok = np.where(black, judged <= goal, judged >= floor)
     return TargetCheck(
         target=t,
         values=_frozen(values),
-        module_means=_frozen(means),
+        module_means=_frozen(judged),
         white=white,
         sc=float(sc),
         threshold=gt,

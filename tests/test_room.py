@@ -22,7 +22,7 @@ PAYLOAD = "shadowqr"
 #: Small and quick: Version 1, 3 x 3 samples a module, 32 ray directions.
 FAST = dict(symbol=SymbolSettings(version=1), n_rays=32, material="lambertian-0.87")
 SAMPLES = 3
-#: Re-carves after the path check (the CLI does one; two let the small code settle).
+#: Re-carves after the path check (the CLI does none by default; two let the small code settle).
 PATH_ROUNDS = 2
 LAMP_60 = Lighting("lamp-60", lamps=(Lamp(60.0, 0.0, 1.0 / 3.0),))
 #: The sky and one lamp at 60 degrees along the image right, a camera at 8 px a module.

@@ -173,8 +173,10 @@ def test_room_judges_a_black_module_by_its_lighter_samples_not_its_centre():
     assert not glowing.module_ok[module]
     assert glowing.module_means[module] == pytest.approx(white_enc - 0.05, abs=1e-9)
     assert evaluate_target(even, matrix, func, "room").module_ok[module]
-    # the threshold stays the midpoint of the module means
-    assert glowing.threshold == pytest.approx(evaluate_target(glow, matrix, func, "paper").threshold)
+    # the threshold and the modulation stay those of the Gaussian-weighted module means
+    paper = evaluate_target(glow, matrix, func, "paper")
+    assert glowing.threshold == pytest.approx(paper.threshold)
+    np.testing.assert_allclose(glowing.modulation * glowing.sc, paper.modulation * paper.sc)
 
 
 @pytest.mark.parametrize("field", ["data_quantile", "function_quantile"])
