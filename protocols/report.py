@@ -230,9 +230,10 @@ def tilt_check(
 #: and of each lamp-only one (a lamp adds a third of the sky or less, so its noise is smaller).
 CONDITIONS_SKY_SPP = 32
 CONDITIONS_LAMP_SPP = 16
-#: Gaussian blur (camera pixels) applied to the path renders of :func:`conditions_check`
-#: before the camera model, to even out Monte Carlo noise (not a camera's blur).
-CONDITIONS_DENOISE_PX = 0.5
+#: Smoothing (pixels of the render) of the path-traced irradiance of :func:`conditions_check`
+#: before the response curve, within each surface the pixels see
+#: (:func:`sim.denoise.smooth_on_surfaces`), to even out Monte Carlo noise (not a camera's blur).
+CONDITIONS_DENOISE_PX = 2.0
 #: Carves again, at most, with the modules that path renders misread given more margin. None
 #: by default: on the bunny a re-carve cost 2-3 minutes and 1 mm of depth and read no more
 #: views (:data:`carve.room.DECODE_ROUNDS`); ``bench_room --path-rounds`` tries more.
@@ -253,6 +254,7 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
     sky : (H, W) float, E under the sky
     lamps : (m, H, W) float, E under each lamp at unit irradiance
     """
+    from sim.denoise import smooth_on_surfaces, surface_guide
     from sim.path import path_radiance
     from sim.render import DirectionalLight
 
@@ -269,7 +271,10 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
     alpha, sky = field(1.0, None, sky_spp, seed)
     lamps = [field(0.0, DirectionalLight(tuple(d), irradiance=1.0), lamp_spp, seed + 1 + j)[1]
              for j, d in enumerate(np.asarray(directions).reshape(-1, 3))]
-    return alpha, sky, np.array(lamps).reshape(-1, *sky.shape)
+    lamps = np.array(lamps).reshape(-1, *sky.shape)
+    guide = surface_guide(result.mesh, camera)
+    sky, lamps = (smooth_on_surfaces(f, guide, sigma_px=CONDITIONS_DENOISE_PX, weight=alpha) for f in (sky, lamps))
+    return alpha, sky, lamps
 
 
 def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = CONDITIONS_SKY_SPP,
@@ -327,11 +332,6 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
         E = exposed_irradiance(sky, lamps[list(illumination.lamp_index[j])], case.lighting)
         gray = alpha * np.clip(result.material.gray(E), 0.0, 1.0)
         scale = case.camera.px_per_module / px
-        denoise = CONDITIONS_DENOISE_PX / scale
-        if denoise > 0:
-            from scipy.ndimage import gaussian_filter
-
-            gray = gaussian_filter(gray, denoise, mode="nearest")
         photo = photograph(gray, case.camera, scale=scale, seed=seed + 7 * i + 3)
         decoded = read_case(photo, payload, panel, all_decoders=True)
         met = panel.decoders.met_by(x for x, ok in decoded.items() if ok)
