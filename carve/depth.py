@@ -63,6 +63,8 @@ __all__ = [
     "AO_N_RAYS",
     "REUSE_UNCARVED",
     "uncarved_irradiance",
+    "REUSE_RADIUS_MODULES",
+    "reusable_irradiance",
     "BOUNCE_N_RAYS",
     "LAMP_RAY_SHARE",
     "default_rays",
@@ -107,6 +109,10 @@ __all__ = [
 #: casts half the rays (14.2 M against 29.1 M). With bounced light the depths moved by up
 #: to 2 mm (the optimizer follows small changes of the white level), so it is off there.
 REUSE_UNCARVED = True
+#: :func:`optimize_depths` traces again only the samples of modules within this many modules
+#: (chessboard distance) of one whose depth changed since the last iteration, and keeps the
+#: others' irradiance (:func:`reusable_irradiance`); None traces every sample every iteration.
+REUSE_RADIUS_MODULES: int | None = 4
 #: The loop's bounced light ends its paths by Russian roulette (:data:`sim.irradiance.ROULETTE_FROM`):
 #: the same mean irradiance, and paths trapped in the pits of sloped floors no longer run all
 #: their 49 bounces (one evaluation of a V4 code with sloped floors under the room panel, loaded
@@ -170,6 +176,29 @@ def uncarved_irradiance(irradiance, carved) -> np.ndarray:
     E = np.array(irradiance, dtype=np.float64)
     E[np.asarray(carved, dtype=bool)] = np.nan
     return E
+
+
+def reusable_irradiance(traced, depths, new_depths, radius: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """What of ``traced`` (a :class:`DepthState`'s (sky, lamps)) the next carve keeps: nan at the
+    samples of every module within ``radius`` modules (chessboard distance) of one whose depth
+    changes from ``depths`` to ``new_depths``; None: nan everywhere (trace all again).
+
+    A pocket's depth shapes the floors and corners of its neighbours (sloped floors) and
+    the light they bounce to each other; beyond :data:`REUSE_RADIUS_MODULES` the change
+    reaches a sample only as light sent up onto the surface and back, well under the
+    loop's sampling noise.
+    """
+    sky, lamps = (np.array(a, dtype=np.float64) for a in traced)
+    if radius is None:
+        return np.full_like(sky, np.nan), np.full_like(lamps, np.nan)
+    from scipy.ndimage import maximum_filter
+
+    changed = ~np.isclose(np.asarray(new_depths, dtype=np.float64), np.asarray(depths, dtype=np.float64),
+                          rtol=0.0, atol=1e-9)
+    stale = maximum_filter(changed.astype(np.uint8), size=2 * int(radius) + 1, mode="constant") > 0
+    sky[stale] = np.nan
+    lamps[:, stale] = np.nan
+    return sky, lamps
 
 
 def snap_to_layers(depths, layer_height: float | None) -> np.ndarray:
@@ -278,6 +307,9 @@ class DepthState:
         Mean depth of each module's floor below its rim (sloped floors); None: flat floors.
     deepest : (n, n) float, mm, optional
         The deepest point of each module's pocket (sloped floors); None: ``depths``.
+    traced : (sky, lamps), optional
+        The irradiance traced: (n, n, s, s) under the sky and (m, n, n, s, s) under each lamp
+        of the illumination at unit irradiance (m = 0 under the sky alone).
     """
 
     depths: np.ndarray
@@ -289,6 +321,7 @@ class DepthState:
     lit_gray: tuple = ()
     relief: np.ndarray | None = None
     deepest: np.ndarray | None = None
+    traced: tuple = ()
 
     @property
     def pocket_depths(self) -> np.ndarray:
@@ -445,10 +478,14 @@ def simulate_irradiance(
     *,
     n_rays: int = AO_N_RAYS,
     seed: int = DEFAULT_SEED,
+    known: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Irradiance at the symbol's samples under the sky and under each lamp (unit irradiance).
 
     As :func:`simulate_gray`, with :func:`sim.irradiance.lamp_irradiance` on the same paths.
+    ``known``: (sky, lamps) as returned here, nan at the samples to trace; the others are
+    taken as given (:func:`optimize_depths` passes those no change of depth can reach:
+    :data:`REUSE_RADIUS_MODULES`). A traced sample gets the value a full pass would give it.
 
     Returns
     -------
@@ -458,13 +495,26 @@ def simulate_irradiance(
     n, s = surface.modules, surface.samples
     points, normals = _hit_samples(carved, surface)
     dirs = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    sky = np.full(len(points), np.nan)
+    lamps = np.full((len(dirs), len(points)), np.nan)
+    if known is not None:
+        sky = np.array(known[0], dtype=np.float64).reshape(-1)
+        lamps = np.array(known[1], dtype=np.float64).reshape(len(dirs), sky.size)
+        if sky.shape != (len(points),) or lamps.shape != (len(dirs), len(points)):
+            raise InputError(f"known irradiance must be ({n}, {n}, {s}, {s}) and ({len(dirs)}, {n}, {n}, {s}, {s}), "
+                             f"got {np.shape(known[0])} and {np.shape(known[1])}")
+    todo = np.flatnonzero(~np.isfinite(sky))
     if len(dirs) == 0:
-        sky = _resolved_irradiance(carved, points, normals, material, n_rays=n_rays, seed=seed)
+        sky[todo] = _resolved_irradiance(carved, points[todo], normals[todo], material, n_rays=n_rays, seed=seed,
+                                         point_ids=todo)
         return sky.reshape(n, n, s, s), np.zeros((0, n, n, s, s))
-    sky, lamps = lamp_irradiance(carved, points, normals, dirs, albedo=material.albedo, bounces=material.bounces,
-                                 n_rays=n_rays, seed=seed, lamp_rays=max(1, n_rays // LAMP_RAY_SHARE),
-                                 roulette=LOOP_ROULETTE)
-    sky = _resolved_irradiance(carved, points, normals, material, n_rays=n_rays, seed=seed, estimate=sky)
+    if len(todo):
+        E, L = lamp_irradiance(carved, points[todo], normals[todo], dirs, albedo=material.albedo,
+                               bounces=material.bounces, n_rays=n_rays, seed=seed,
+                               lamp_rays=max(1, n_rays // LAMP_RAY_SHARE), roulette=LOOP_ROULETTE, point_ids=todo)
+        sky[todo] = _resolved_irradiance(carved, points[todo], normals[todo], material, n_rays=n_rays, seed=seed,
+                                         estimate=E, point_ids=todo)
+        lamps[:, todo] = L
     return sky.reshape(n, n, s, s), lamps.reshape(len(dirs), n, n, s, s)
 
 
@@ -501,34 +551,29 @@ def simulate_gray(
     irradiance : (n, n, s, s) float, relative to open sky (a sample whose rays all met the
         mesh is traced again with more rays: :data:`DARK_RECAST_FACTOR`)
     """
+    # every sample's rays are its own (a fixed direction set turned into its frame, roulette
+    # drawn by the sample's index), so tracing a subset gives those samples the values a full pass would
     n, s = surface.modules, surface.samples
-    points, normals = _hit_samples(carved, surface)
-    if known_irradiance is None:
-        E = _resolved_irradiance(carved, points, normals, material, n_rays=n_rays, seed=seed)
-    else:
-        # every sample's rays are its own (a fixed direction set turned into its frame), so
-        # tracing a subset gives those samples the values a full pass would
-        E = np.array(known_irradiance, dtype=np.float64).reshape(-1)
-        if E.shape != (len(points),):
-            raise InputError(f"known_irradiance must be ({n}, {n}, {s}, {s}), got {np.shape(known_irradiance)}")
-        todo = np.flatnonzero(~np.isfinite(E))
-        E[todo] = _resolved_irradiance(carved, points[todo], normals[todo], material, n_rays=n_rays, seed=seed)
-    gray = np.clip(material.gray(E), 0.0, 1.0)
-    return gray.reshape(n, n, s, s), E.reshape(n, n, s, s)
+    known = None if known_irradiance is None else (known_irradiance, np.zeros((0, n, n, s, s)))
+    E, _lamps = simulate_irradiance(carved, surface, material, np.zeros((0, 3)), n_rays=n_rays, seed=seed,
+                                    known=known)
+    return np.clip(material.gray(E), 0.0, 1.0), E
 
 
 def _resolved_irradiance(carved, points, normals, material: Material, *, n_rays: int, seed: int,
-                         estimate: np.ndarray | None = None) -> np.ndarray:
+                         estimate: np.ndarray | None = None, point_ids: np.ndarray | None = None) -> np.ndarray:
     """:func:`sim.irradiance` at ``points`` (or the sky's ``estimate`` made there already); where
     no ray escaped, again with :data:`DARK_RECAST_FACTOR` times the rays (an estimate of 0 from
     a few rays is no measure) and the material's curve tells one ray from none
     (:data:`DARK_RECAST_GRAY`)."""
     kw = {"albedo": material.albedo, "bounces": material.bounces, "seed": seed, "roulette": LOOP_ROULETTE}
-    E = irradiance(carved, points, normals, n_rays=n_rays, **kw) if estimate is None else np.array(estimate)
+    ids = np.arange(len(points)) if point_ids is None else np.asarray(point_ids)
+    E = irradiance(carved, points, normals, n_rays=n_rays, point_ids=ids, **kw) if estimate is None else np.array(estimate)
     dark = np.flatnonzero(E <= 0.0)
     one_ray = float(np.clip(material.gray(1.0 / n_rays), 0.0, 1.0) - np.clip(material.gray(0.0), 0.0, 1.0))
     if len(dark) and one_ray > DARK_RECAST_GRAY:
-        E[dark] = irradiance(carved, points[dark], normals[dark], n_rays=n_rays * DARK_RECAST_FACTOR, **kw)
+        E[dark] = irradiance(carved, points[dark], normals[dark], n_rays=n_rays * DARK_RECAST_FACTOR,
+                             point_ids=ids[dark], **kw)
     return E
 
 
@@ -571,9 +616,10 @@ def evaluate_depths(
         blur) and keep the worst (:func:`carve.targets.worst_check`); None: the sky alone.
     goal_offset : (n, n) float, optional
         Extra margin below the target's goal per black module (target units).
-    known_irradiance : (n, n, s, s) float, optional
-        Sky irradiance known at some samples (nan elsewhere), not traced again
-        (:func:`simulate_gray`); used without ``illumination`` only.
+    known_irradiance : (n, n, s, s) float, or (sky, lamps) with ``illumination``, optional
+        Irradiance known at some samples (nan elsewhere), not traced again: the sky's
+        (:func:`simulate_gray`), or, with ``illumination``, the sky's and each lamp's as
+        :func:`simulate_irradiance` takes them (a :class:`DepthState`'s ``traced``).
     floors : carve.pockets.SlopedFloors, optional
         Sloped pocket floors below each module's depth (None: flat), down to the module's
         maximal depth (:func:`module_max_depths`).
@@ -595,13 +641,16 @@ def evaluate_depths(
         relief, deepest = _frozen(np.where(depths > 0, mean, 0.0)), _frozen(np.where(depths > 0, depths + most, 0.0))
     if illumination is None:
         gray, E = simulate_gray(carved, surface, material, n_rays=n_rays, seed=seed, known_irradiance=known_irradiance)
+        traced = (_frozen(E), np.zeros((0, *E.shape)))
         check = evaluate_target(
             gray, matrix, function_mask, target, sc_blur_samples=float(camera_blur_modules) * surface.samples,
             goal_offset=goal_offset,
         )
         lit: tuple = ()
     else:
-        sky, lamps = simulate_irradiance(carved, surface, material, illumination.directions, n_rays=n_rays, seed=seed)
+        sky, lamps = simulate_irradiance(carved, surface, material, illumination.directions, n_rays=n_rays, seed=seed,
+                                         known=known_irradiance)
+        traced = (_frozen(sky), _frozen(lamps))
         gray = np.clip(material.gray(sky), 0.0, 1.0)
         fields, lit, checks = [], [], []
         for L, rows in zip(illumination.lightings, illumination.lamp_index):
@@ -628,6 +677,7 @@ def evaluate_depths(
         lit_gray=lit,
         relief=relief,
         deepest=deepest,
+        traced=traced,
     )
 
 
@@ -806,15 +856,15 @@ def optimize_depths(
     fallback: DepthState | None = None
     history: list[DepthIteration] = []
     converged = False
-    known = None
+    known = uncarved = None
     reuse = (REUSE_UNCARVED if reuse_uncarved is None else bool(reuse_uncarved)) and material.bounces == 0
     for index in range(max_iterations):
         state = evaluate_depths(
             mesh, surface, depth, black, func, material, t, corner_depths=corner_depths, n_rays=n_rays, seed=seed,
             illumination=illumination, goal_offset=goal_offset, known_irradiance=known, floors=floors,
         )
-        if known is None and reuse and illumination is None:
-            known = uncarved_irradiance(state.irradiance, black)
+        if uncarved is None and reuse and illumination is None:
+            uncarved = uncarved_irradiance(state.irradiance, black)
         it = _iteration(index, state, black)
         history.append(it)
         if progress is not None:
@@ -829,6 +879,11 @@ def optimize_depths(
         if np.allclose(new, depth, atol=1e-9, rtol=0.0) or (state.check.meets and np.all((settled | stuck)[black])):
             converged = True
             break
+        known = reusable_irradiance(state.traced, depth, new, REUSE_RADIUS_MODULES)
+        if uncarved is not None:
+            known = np.where(np.isfinite(known[0]), known[0], uncarved)
+        elif illumination is None:
+            known = known[0]
         depth = new
 
     chosen = best if best is not None else fallback

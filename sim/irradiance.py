@@ -185,6 +185,7 @@ def irradiance(
     n_rays: int = DEFAULT_N_RAYS,
     seed: int = DEFAULT_SEED,
     roulette: bool = False,
+    point_ids: np.ndarray | None = None,
 ) -> np.ndarray:
     """Irradiance relative to open sky, with diffuse inter-reflection on the mesh.
 
@@ -213,6 +214,10 @@ def irradiance(
     roulette : bool
         End paths by Russian roulette after :data:`ROULETTE_FROM` bounces: the same mean,
         a little more noise, far fewer rays in deep pits.
+    point_ids : (n,) int >= 0, optional
+        Each point's id in the roulette's draws (default its index): a caller that traces
+        a subset of its points passes their indices in the whole set, and gets the values
+        a pass over the whole set would give them.
 
     Returns
     -------
@@ -225,8 +230,15 @@ def irradiance(
     depth_max = converged_bounces(albedo) if bounces is None else bounces
     if depth_max == 0 or albedo == 0.0:
         return ambient_occlusion(mesh, pts, nrm, n_rays=n_rays, seed=seed)
-    sky, _lamps = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)), roulette)
+    sky, _lamps = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)), roulette, point_ids)
     return sky
+
+
+def _point_ids(point_ids, n: int) -> np.ndarray:
+    ids = np.asarray(point_ids)
+    if ids.shape != (n,) or not np.issubdtype(ids.dtype, np.integer) or (n and ids.min() < 0):
+        raise InputError(f"point_ids must be {n} integers >= 0, one a point, got shape {ids.shape}")
+    return ids.astype(np.int64)
 
 
 def _survives(path_id: np.ndarray, depth: int, seed: int, p: float) -> np.ndarray:
@@ -242,12 +254,14 @@ def _survives(path_id: np.ndarray, depth: int, seed: int, p: float) -> np.ndarra
 
 
 def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int, lamps: np.ndarray,
-           roulette: bool = False):
+           roulette: bool = False, point_ids: np.ndarray | None = None):
     """Paths of :func:`irradiance` from every point; with ``lamps`` (m, 3) unit directions
     towards directional lights, also each lamp's light reflected at every path vertex
     (a shadow ray a vertex and lamp: next-event estimation). Returns (sky (n,), lamps (m, n)).
-    With ``roulette``, Russian roulette from :data:`ROULETTE_FROM` bounces on.
+    With ``roulette``, Russian roulette from :data:`ROULETTE_FROM` bounces on, drawn by each
+    path's id: its point's id (``point_ids``, default its index) times ``n_rays`` plus its ray.
     """
+    ids = np.arange(len(pts), dtype=np.int64) if point_ids is None else _point_ids(point_ids, len(pts))
     engine = engine_for(mesh)
     local32 = cosine_directions(n_rays, seed).astype(np.float32)
     m = len(lamps)
@@ -261,7 +275,7 @@ def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int
 
     def task(s: slice) -> tuple[np.ndarray, np.ndarray]:
         # float32 in the engine's shifted frame throughout: what embree sees anyway
-        first_id = s.start * n_rays  # a path's id: its point's index times n_rays plus its ray
+        path_base = np.repeat(ids[s] * n_rays, n_rays)  # a path's id is this plus its ray
         pos, dirs = _first_rays(engine, pts[s], nrm[s], local32)
         tri, tfar = engine.intersect_block(pos, dirs)
         value = (tri < 0).astype(np.float64)
@@ -300,7 +314,7 @@ def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int
             stays = ~escaped
             roulette_now = roulette and depth >= ROULETTE_FROM
             if roulette_now:
-                stays &= _survives(first_id + live, depth, seed, albedo)
+                stays &= _survives(np.take(path_base, live) + ray, depth, seed, albedo)
             keep = np.flatnonzero(stays)
             live, ray, tri = np.take(live, keep), np.take(ray, keep), np.take(tri, keep)
             pos = np.take(pos, keep, axis=0)
@@ -340,6 +354,7 @@ def lamp_irradiance(
     seed: int = DEFAULT_SEED,
     lamp_rays: int | None = None,
     roulette: bool = False,
+    point_ids: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Irradiance under the sky and under each of ``m`` directional lamps, on one set of paths.
 
@@ -371,6 +386,8 @@ def lamp_irradiance(
         ``lamp_rays`` of another set); None: the lamps share the sky's paths.
     roulette : bool
         Russian roulette on the paths, as :func:`irradiance`.
+    point_ids : (n,) int >= 0, optional
+        As :func:`irradiance`.
 
     Returns
     -------
@@ -398,8 +415,8 @@ def lamp_irradiance(
     if depth_max == 0 or albedo == 0.0:
         return ambient_occlusion(mesh, pts, nrm, n_rays=n_rays, seed=seed), direct
     if lamp_rays is None or check_positive_int(lamp_rays, "lamp_rays") >= n_rays:
-        sky, bounced = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, lamps, roulette)
+        sky, bounced = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, lamps, roulette, point_ids)
     else:
-        sky = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)), roulette)[0]
-        bounced = _trace(mesh, pts, nrm, albedo, depth_max, int(lamp_rays), seed + 1, lamps, roulette)[1]
+        sky = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)), roulette, point_ids)[0]
+        bounced = _trace(mesh, pts, nrm, albedo, depth_max, int(lamp_rays), seed + 1, lamps, roulette, point_ids)[1]
     return sky, direct + bounced

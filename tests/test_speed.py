@@ -15,7 +15,7 @@ import carve.depth as depth_module
 from carve.carving import carve
 from carve.decoders import decode_all
 from carve.placement import placement_for
-from carve.pockets import pocketed_plate
+from carve.pockets import Pocket, pocketed_plate
 from carve.settings import CarveSettings, SymbolSettings
 from protocols.report import final_render
 from sim import ambient_occlusion
@@ -33,6 +33,10 @@ DEPTH_RTOL = 0.03
 #: Reusing the uncarved modules' samples saves at least this share of the carve's occlusion rays
 #: (a V1 code is 40-50% black; module optimization casts rays of its own).
 MIN_RAYS_SAVED = 0.2
+#: The reuse radius tried here: half the default (:data:`carve.depth.REUSE_RADIUS_MODULES`), so
+#: that a Version-1 code saves rays at all (at the default, every change reaches most of its
+#: 21 x 21 modules) and the check is the harder one. At 1 module the depths move by up to 4%.
+RADIUS = 2
 
 
 def _plate():
@@ -73,21 +77,63 @@ def test_reusing_uncarved_samples_keeps_depths_and_decodes(make, monkeypatch):
     assert _readers(fast) == readers
 
 
-def test_bounced_light_is_traced_in_full_every_iteration(monkeypatch):
-    # the pockets send light up onto the white modules: no reuse with bounces
-    monkeypatch.setattr(depth_module, "REUSE_UNCARVED", True)
-    plate = _plate()
-    placement = placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES)
-    seen = []
-    original = depth_module.evaluate_depths
+def _carve_bounced(mesh, radius, monkeypatch):
+    monkeypatch.setattr(depth_module, "REUSE_RADIUS_MODULES", radius)
+    placement = placement_for(mesh, (float(mesh.centroid[0]), float(mesh.centroid[1]), float(mesh.bounds[1, 2])),
+                              samples=SAMPLES)
+    before = ray_tally().snapshot()["occluded"] + ray_tally().snapshot()["intersect"]
+    result = carve(mesh, PAYLOAD, placement, FAST.replace(material="lambertian-0.87"))
+    return result, ray_tally().snapshot()["occluded"] + ray_tally().snapshot()["intersect"] - before
 
-    def spy(*args, **kwargs):
-        seen.append(kwargs.get("known_irradiance"))
-        return original(*args, **kwargs)
 
-    monkeypatch.setattr(depth_module, "evaluate_depths", spy)
-    carve(plate, PAYLOAD, placement, FAST.replace(material="lambertian-0.87", max_iterations=2))
-    assert seen and all(k is None for k in seen)
+@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (scalar_rgb) is not installed")
+@pytest.mark.parametrize("make", [_plate, _cap], ids=["plate", "cap"])
+def test_tracing_only_near_changed_modules_keeps_depths_and_decodes(make, monkeypatch):
+    # bounced light: a sample is traced again when a module near it changed depth
+    mesh = make()
+    full, full_rays = _carve_bounced(mesh, None, monkeypatch)
+    fast, fast_rays = _carve_bounced(mesh, RADIUS, monkeypatch)
+    assert fast.meets_target == full.meets_target
+    assert np.array_equal(fast.carved, full.carved)
+    carved = full.carved
+    assert np.allclose(fast.depths[carved], full.depths[carved], rtol=DEPTH_RTOL, atol=0.0)
+    assert fast_rays < full_rays
+    readers = _readers(full)
+    assert readers, "no decoder read the full computation's path render"
+    assert _readers(fast) == readers
+
+
+def test_reusable_irradiance_forgets_the_samples_near_a_changed_module():
+    n, s = 9, 2
+    sky = np.random.default_rng(0).random((n, n, s, s))
+    lamps = np.stack([sky, 2 * sky])
+    depths = np.full((n, n), 1.0)
+    new = depths.copy()
+    new[4, 4] = 1.5
+    kept_sky, kept_lamps = depth_module.reusable_irradiance((sky, lamps), depths, new, 2)
+    stale = np.zeros((n, n), bool)
+    stale[2:7, 2:7] = True  # within 2 modules (chessboard) of (4, 4)
+    assert np.isnan(kept_sky[stale]).all() and np.isnan(kept_lamps[:, stale]).all()
+    np.testing.assert_array_equal(kept_sky[~stale], sky[~stale])
+    np.testing.assert_array_equal(kept_lamps[:, ~stale], lamps[:, ~stale])
+    nothing, _ = depth_module.reusable_irradiance((sky, lamps), depths, depths, 2)
+    np.testing.assert_array_equal(nothing, sky)
+    everything, _ = depth_module.reusable_irradiance((sky, lamps), depths, depths, None)
+    assert np.isnan(everything).all()
+
+
+def test_a_subset_of_samples_gets_the_values_a_full_pass_gives_it():
+    # roulette draws by each sample's id, so tracing a subset changes none of its values
+    from sim import irradiance
+
+    plate = pocketed_plate(20.0, 20.0, 8.0, [Pocket(8.0, 8.0, 2.0, 2.0, 3.0)])
+    xy = np.random.default_rng(1).uniform(7.5, 10.5, (40, 2))
+    points = np.column_stack([xy, np.where((abs(xy - 9.0) < 1.0).all(axis=1), 5.0, 8.0)])
+    normals = np.tile([0.0, 0.0, 1.0], (40, 1))
+    kw = dict(albedo=0.87, n_rays=16, seed=3, roulette=True)
+    full = irradiance(plate, points, normals, **kw)
+    some = np.array([3, 17, 18, 39])
+    np.testing.assert_array_equal(irradiance(plate, points[some], normals[some], point_ids=some, **kw), full[some])
 
 
 def test_ray_tally_counts_what_the_engine_traces():
@@ -101,3 +147,4 @@ def test_ray_tally_counts_what_the_engine_traces():
     after = ray_tally().snapshot()
     assert after["occluded"] - before["occluded"] == 2 * 16
     assert after["intersect"] - before["intersect"] == 2
+
