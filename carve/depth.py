@@ -112,6 +112,9 @@ REUSE_UNCARVED = True
 #: :func:`optimize_depths` traces again only the samples of modules within this many modules
 #: (chessboard distance) of one whose depth changed since the last iteration, and keeps the
 #: others' irradiance (:func:`reusable_irradiance`); None traces every sample every iteration.
+#: The bench's bunny room carve (lambertian-0.87, bounced light): at 4 the same depths to the
+#: last digit as tracing all, depth loop 63 s -> 47 s; at 2, the same mean but 43 of 466
+#: modules moved by over 3% (tests/test_speed.py: within 3% at 2 on small codes, not at 1).
 REUSE_RADIUS_MODULES: int | None = 4
 #: The loop's bounced light ends its paths by Russian roulette (:data:`sim.irradiance.ROULETTE_FROM`):
 #: the same mean irradiance, and paths trapped in the pits of sloped floors no longer run all
