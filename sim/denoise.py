@@ -19,8 +19,8 @@ Examples
 >>> normals = np.zeros((1, 4, 3)); normals[..., 2] = 1.0
 >>> guide = SurfaceGuide(points, normals, np.ones((1, 4), bool))
 >>> E = np.array([[1.0, 0.8, 0.1, 0.3]])
->>> np.round(smooth_on_surfaces(E, guide, sigma_px=10.0, plane_mm=0.05), 3)
-array([[0.9, 0.9, 0.2, 0.2]])
+>>> np.round(smooth_on_surfaces(E, guide, sigma_px=10.0, plane_mm=0.05), 3).tolist()
+[[0.9, 0.9, 0.2, 0.2]]
 """
 
 from __future__ import annotations
