@@ -157,13 +157,14 @@ def final_render(
         symbol_contrast,
         symbol_pixels,
     )
+    from sim.denoise import PATH_DENOISE_PX
     from sim.render import render
 
     if blur_sigma_px is None:
         blur_sigma_px = CAMERA_BLUR_MODULES * px_per_module
     camera, origin = camera_along(result, px_per_module=px_per_module, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg)
     image = render(result.mesh, camera, engine=engine, material=result.material, spp=spp, n_rays=spp, seed=seed,
-                   background=0.0, blur_sigma_px=blur_sigma_px, noise_sigma=noise_sigma)
+                   background=0.0, blur_sigma_px=blur_sigma_px, noise_sigma=noise_sigma, denoise_px=PATH_DENOISE_PX)
     n = result.symbol.size
     values = to_target_units(image.gray, result.target)
     sc_path = float(symbol_contrast(symbol_pixels(values, origin, px_per_module, (n, n))))
@@ -230,10 +231,6 @@ def tilt_check(
 #: and of each lamp-only one (a lamp adds a third of the sky or less, so its noise is smaller).
 CONDITIONS_SKY_SPP = 32
 CONDITIONS_LAMP_SPP = 16
-#: Smoothing (pixels of the render) of the path-traced irradiance of :func:`conditions_check`
-#: before the response curve, within each surface the pixels see
-#: (:func:`sim.denoise.smooth_on_surfaces`), to even out Monte Carlo noise (not a camera's blur).
-CONDITIONS_DENOISE_PX = 2.0
 #: Carves again, at most, with the modules that path renders misread given more margin. None
 #: by default: on the bunny a re-carve cost 2-3 minutes and 1 mm of depth and read no more
 #: views (:data:`carve.room.DECODE_ROUNDS`); ``bench_room --path-rounds`` tries more.
@@ -254,7 +251,7 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
     sky : (H, W) float, E under the sky
     lamps : (m, H, W) float, E under each lamp at unit irradiance
     """
-    from sim.denoise import smooth_on_surfaces, surface_guide
+    from sim.denoise import PATH_DENOISE_PX, smooth_on_surfaces, surface_guide
     from sim.path import path_radiance
     from sim.render import DirectionalLight
 
@@ -273,7 +270,7 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
              for j, d in enumerate(np.asarray(directions).reshape(-1, 3))]
     lamps = np.array(lamps).reshape(-1, *sky.shape)
     guide = surface_guide(result.mesh, camera)
-    sky, lamps = (smooth_on_surfaces(f, guide, sigma_px=CONDITIONS_DENOISE_PX, weight=alpha) for f in (sky, lamps))
+    sky, lamps = (smooth_on_surfaces(f, guide, sigma_px=PATH_DENOISE_PX, weight=alpha) for f in (sky, lamps))
     return alpha, sky, lamps
 
 

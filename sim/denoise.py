@@ -36,7 +36,14 @@ from sim.errors import InputError
 if TYPE_CHECKING:  # pragma: no cover
     import trimesh
 
-__all__ = ["SurfaceGuide", "surface_guide", "smooth_on_surfaces", "PLANE_MM"]
+__all__ = ["SurfaceGuide", "surface_guide", "smooth_on_surfaces", "PLANE_MM", "PATH_DENOISE_PX"]
+
+#: Smoothing (sigma, render pixels) of the path renders that stand in for photographs
+#: (:func:`protocols.report.final_render`, :func:`protocols.report.conditions_check`). Their
+#: 16-64 samples a pixel against 256-128 (the bench's bunny and demo carves under the room
+#: panel, 24 views each): per-pixel curves read 18 and 11 views where the truth reads 21 and
+#: 22; smoothing at 1.2 px, 21 and 16; at 2 px, 20 and 21.
+PATH_DENOISE_PX = 2.0
 
 #: Distance (mm) off a pixel's tangent plane at which a neighbour's weight falls to
 #: exp(-1/2): a few hundredths of a millimetre, well under any pocket's depth or a print layer.

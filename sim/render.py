@@ -198,8 +198,10 @@ def shade_ao(
     spp: int,
     background: float,
     seed: int,
+    denoise_px: float = 0.0,
 ) -> ShadedImage:
-    """The ``ao`` engine (see the module docstring); ``spp`` is not used."""
+    """The ``ao`` engine (see the module docstring); ``spp`` and ``denoise_px`` are not used
+    (its supersamples average gray over each pixel)."""
     from skimage.transform import downscale_local_mean  # scikit-image costs 0.5 s to import
 
     s = supersample
@@ -246,6 +248,7 @@ def shade_path(
     spp: int,
     background: float,
     seed: int,
+    denoise_px: float = 0.0,
 ) -> ShadedImage:
     """The ``path`` engine (see the module docstring); ``supersample`` and ``n_rays`` are not
     used (Mitsuba's ``spp`` samples spread over each pixel's area)."""
@@ -257,6 +260,10 @@ def shade_path(
     # radiance is premultiplied by coverage; E relative to the open sky is radiance / albedo
     E = np.zeros_like(alpha)
     E[covered] = np.maximum(result.radiance[covered], 0.0) / (material.albedo * alpha[covered])
+    if denoise_px > 0:
+        from sim.denoise import smooth_on_surfaces, surface_guide
+
+        E = smooth_on_surfaces(E, surface_guide(mesh, camera), sigma_px=denoise_px, weight=alpha)
     gray = np.full_like(alpha, float(background))
     gray[covered] = alpha[covered] * material.gray(E[covered]) + (1.0 - alpha[covered]) * background
     return ShadedImage(gray=gray, coverage=alpha)
@@ -292,6 +299,7 @@ def render(
     background: float = 0.0,
     seed: int = 0,
     spp: int = DEFAULT_SPP,
+    denoise_px: float = 0.0,
 ) -> Render:
     """Render a gray image of ``mesh`` seen by ``camera``.
 
@@ -325,6 +333,11 @@ def render(
         Seed of the direction sets (ao), of Mitsuba's sampler (path) and of the noise.
     spp : int >= 1
         Samples per pixel (path engine).
+    denoise_px : float >= 0
+        Path engine: the irradiance smoothed over this many pixels (sigma) within each
+        surface the pixels see, before the material's curve (:func:`sim.denoise.smooth_on_surfaces`;
+        :data:`sim.denoise.PATH_DENOISE_PX` evens out the Monte Carlo noise of a few dozen
+        samples); 0: none. Not a camera's blur.
 
     Returns
     -------
@@ -349,6 +362,7 @@ def render(
     ambient = _nonneg(ambient, "ambient")
     noise_sigma = _nonneg(noise_sigma, "noise_sigma")
     blur_sigma_px = _nonneg(blur_sigma_px, "blur_sigma_px")
+    denoise_px = _nonneg(denoise_px, "denoise_px")
     background = _nonneg(background, "background")
     if background > 1:
         raise InputError(f"background must be a gray in [0, 1], got {background!r}")
@@ -359,7 +373,7 @@ def render(
 
     shaded = RENDER_ENGINES[engine](
         mesh, camera, material=mat, ambient=ambient, light=light, bounces=bounces,
-        supersample=supersample, n_rays=n_rays, spp=spp, background=background, seed=seed,
+        supersample=supersample, n_rays=n_rays, spp=spp, background=background, seed=seed, denoise_px=denoise_px,
     )
     gray = shaded.gray
     if blur_sigma_px > 0:
@@ -376,6 +390,7 @@ def render(
         "supersample": supersample if engine == "ao" else None,
         "noise_sigma": noise_sigma,
         "blur_sigma_px": blur_sigma_px,
+        "denoise_px": denoise_px if engine == "path" else None,
         "background": background,
         "seed": seed,
     }

@@ -30,6 +30,7 @@ from protocols.commands.options import (
     vector3,
 )
 from sim.camera import Camera
+from sim.denoise import PATH_DENOISE_PX
 from sim.errors import InputError
 from sim.render import (
     BOUNCES_FROM_MATERIAL,
@@ -129,6 +130,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"hemisphere rays per sample, ao engine (default {RENDER_N_RAYS})")
     sensor.add_argument("--spp", type=int, default=DEFAULT_SPP, metavar="N",
                         help=f"samples per pixel, path engine (default {DEFAULT_SPP})")
+    sensor.add_argument("--denoise", type=float, default=PATH_DENOISE_PX, metavar="PX",
+                        help="path engine: its Monte Carlo noise smoothed within each surface before the profile's "
+                             f"curve, sigma in pixels (default {PATH_DENOISE_PX:g}; 0: none)")
     add_seed(sensor)
     add_json(parser, "a summary")
 
@@ -210,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
     result = render(
         mesh, camera, engine=args.engine, material=material, ambient=args.ambient, light=light,
         supersample=args.supersample, n_rays=args.rays, bounces=args.bounces, noise_sigma=args.noise,
-        blur_sigma_px=args.blur, background=args.background, seed=args.seed, spp=args.spp,
+        blur_sigma_px=args.blur, background=args.background, seed=args.seed, spp=args.spp, denoise_px=args.denoise,
     )
     atomic_write_bytes(out, png_bytes(result.to_uint8()))
     summary = stamp({
