@@ -20,7 +20,7 @@ For each material, three carves meeting the same target:
 The paper's numbers (mean depth, bunny): 8.16, 5.44 and 1.86 mm. ``mean_depth_mm`` averages
 over the black modules' area, ``mean_depth_code_mm`` over the whole code (white modules 0).
 Times are wall seconds on this machine (uniform rows: the whole search); the optimized row
-adds the final ``path`` render (8 px a module, 64 spp, sRGB) and its decoding, as
+adds the final ``path`` render (8 px a module, 32 spp, sRGB) and its decoding, as
 ``shadowqr carve`` runs them.
 
 The default runs ``pla-white-measured`` with the ``paper`` target; ``--full`` adds
@@ -67,7 +67,7 @@ PAYLOAD = "https://example.org/shadowqr/carved-not-printed/v4"  # 50 bytes: Vers
 SETTINGS = CarveSettings(symbol=SymbolSettings(version=4, ecc="M"))
 VERSION, ECC = SETTINGS.symbol.version, SETTINGS.symbol.ecc
 MODULE_MM = SETTINGS.placement.module_size
-#: The final check's render (carve.settings.RenderSettings defaults: 8 px a module, 64 spp).
+#: The final check's render (carve.settings.RenderSettings defaults: 8 px a module, 32 spp).
 RENDER = SETTINGS.render
 MATERIALS_DEFAULT = (("pla-white-measured", "paper"),)
 MATERIALS_FULL = (("pla-white-measured", "paper"), ("lambertian-0.87", "paper"))

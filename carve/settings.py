@@ -140,8 +140,11 @@ DEFAULT_DEPTH = DEPTH_OPTIMIZED
 RENDER_PX_PER_MODULE = 8
 #: Most pixels a module of the final render (a Version 40 code is then 11,000 pixels a side).
 MAX_PX_PER_MODULE = 64
-#: Samples per pixel of the final path render.
-RENDER_SPP = 64
+#: Samples per pixel of the final path render. Its irradiance is smoothed within each surface
+#: before the curve (:data:`sim.denoise.PATH_DENOISE_PX`), so 32 read as 64 did: the bench's bunny
+#: (paper target, pla-white-measured and lambertian-0.87) is read by all five decoders at 64, 32
+#: and 16, its SC 0.203 / 0.204 / 0.205 and 0.209 / 0.209 / 0.210; the render takes 2.1 s, not 3.6.
+RENDER_SPP = 32
 
 
 def check_module_size(size, name: str = "module_size") -> float:
