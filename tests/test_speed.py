@@ -47,13 +47,16 @@ def _cap():
     return trimesh.creation.icosphere(subdivisions=5, radius=35.0)
 
 
-def _carve(mesh, reuse: bool, monkeypatch):
-    monkeypatch.setattr(depth_module, "REUSE_UNCARVED", reuse)
+def _carve(mesh, material: str, monkeypatch, **constants):
+    """The carve of ``PAYLOAD`` on top of ``mesh`` with ``carve.depth``'s ``constants`` set, and
+    the rays it cast."""
+    for name, value in constants.items():
+        monkeypatch.setattr(depth_module, name, value)
     placement = placement_for(mesh, (float(mesh.centroid[0]), float(mesh.centroid[1]), float(mesh.bounds[1, 2])),
                               samples=SAMPLES)
-    before = ray_tally().snapshot()["occluded"]
-    result = carve(mesh, PAYLOAD, placement, FAST.replace(material="pla-white-measured"))
-    return result, ray_tally().snapshot()["occluded"] - before
+    before = sum(ray_tally().snapshot().values())
+    result = carve(mesh, PAYLOAD, placement, FAST.replace(material=material))
+    return result, sum(ray_tally().snapshot().values()) - before
 
 
 def _readers(result) -> set[str]:
@@ -61,46 +64,37 @@ def _readers(result) -> set[str]:
     return {name for name, r in decode_all(image.to_uint8()).items() if r.text == PAYLOAD}
 
 
-@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (scalar_rgb) is not installed")
-@pytest.mark.parametrize("make", [_plate, _cap], ids=["plate", "cap"])
-def test_reusing_uncarved_samples_keeps_depths_and_decodes(make, monkeypatch):
-    mesh = make()
-    full, full_rays = _carve(mesh, False, monkeypatch)
-    fast, fast_rays = _carve(mesh, True, monkeypatch)
+def _same_carve(full, fast) -> None:
+    """``fast`` carved the depths of ``full`` within ``DEPTH_RTOL``, and the same decoders read both."""
     assert fast.meets_target == full.meets_target
     assert np.array_equal(fast.carved, full.carved)
     carved = full.carved
     assert np.allclose(fast.depths[carved], full.depths[carved], rtol=DEPTH_RTOL, atol=0.0)
-    assert fast_rays <= (1.0 - MIN_RAYS_SAVED) * full_rays
     readers = _readers(full)
     assert readers, "no decoder read the full computation's path render"
     assert _readers(fast) == readers
 
 
-def _carve_bounced(mesh, radius, monkeypatch):
-    monkeypatch.setattr(depth_module, "REUSE_RADIUS_MODULES", radius)
-    placement = placement_for(mesh, (float(mesh.centroid[0]), float(mesh.centroid[1]), float(mesh.bounds[1, 2])),
-                              samples=SAMPLES)
-    before = ray_tally().snapshot()["occluded"] + ray_tally().snapshot()["intersect"]
-    result = carve(mesh, PAYLOAD, placement, FAST.replace(material="lambertian-0.87"))
-    return result, ray_tally().snapshot()["occluded"] + ray_tally().snapshot()["intersect"] - before
-
-
-@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (scalar_rgb) is not installed")
-@pytest.mark.parametrize("make", [_plate, _cap], ids=["plate", "cap"])
-def test_tracing_only_near_changed_modules_keeps_depths_and_decodes(make, monkeypatch):
+#: Each shortcut: the material it serves, the ``carve.depth`` constant that turns it off and on,
+#: and the least share of the rays it must save.
+SHORTCUTS = {
+    # ambient occlusion: the uncarved modules' samples are traced once
+    "uncarved-once": ("pla-white-measured", "REUSE_UNCARVED", False, True, MIN_RAYS_SAVED),
     # bounced light: a sample is traced again when a module near it changed depth
+    "near-changes": ("lambertian-0.87", "REUSE_RADIUS_MODULES", None, RADIUS, 0.0),
+}
+
+
+@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (scalar_rgb) is not installed")
+@pytest.mark.parametrize("make", [_plate, _cap], ids=["plate", "cap"])
+@pytest.mark.parametrize("shortcut", list(SHORTCUTS))
+def test_a_shortcut_keeps_the_depths_and_the_decodes(make, shortcut, monkeypatch):
+    material, constant, off, on, saved = SHORTCUTS[shortcut]
     mesh = make()
-    full, full_rays = _carve_bounced(mesh, None, monkeypatch)
-    fast, fast_rays = _carve_bounced(mesh, RADIUS, monkeypatch)
-    assert fast.meets_target == full.meets_target
-    assert np.array_equal(fast.carved, full.carved)
-    carved = full.carved
-    assert np.allclose(fast.depths[carved], full.depths[carved], rtol=DEPTH_RTOL, atol=0.0)
-    assert fast_rays < full_rays
-    readers = _readers(full)
-    assert readers, "no decoder read the full computation's path render"
-    assert _readers(fast) == readers
+    full, full_rays = _carve(mesh, material, monkeypatch, **{constant: off})
+    fast, fast_rays = _carve(mesh, material, monkeypatch, **{constant: on})
+    assert fast_rays < (1.0 - saved) * full_rays
+    _same_carve(full, fast)
 
 
 def test_reusable_irradiance_forgets_the_samples_near_a_changed_module():
