@@ -501,11 +501,11 @@ def simulate_irradiance(
     sky = np.full(len(points), np.nan)
     lamps = np.full((len(dirs), len(points)), np.nan)
     if known is not None:
-        sky = np.array(known[0], dtype=np.float64).reshape(-1)
-        lamps = np.array(known[1], dtype=np.float64).reshape(len(dirs), sky.size)
-        if sky.shape != (len(points),) or lamps.shape != (len(dirs), len(points)):
+        sky, lamps = (np.array(a, dtype=np.float64) for a in known)
+        if sky.size != len(points) or lamps.size != len(dirs) * len(points):
             raise InputError(f"known irradiance must be ({n}, {n}, {s}, {s}) and ({len(dirs)}, {n}, {n}, {s}, {s}), "
-                             f"got {np.shape(known[0])} and {np.shape(known[1])}")
+                             f"got {sky.shape} and {lamps.shape}")
+        sky, lamps = sky.reshape(-1), lamps.reshape(len(dirs), len(points))
     todo = np.flatnonzero(~np.isfinite(sky))
     if len(dirs) == 0:
         sky[todo] = _resolved_irradiance(carved, points[todo], normals[todo], material, n_rays=n_rays, seed=seed,

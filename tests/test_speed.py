@@ -142,3 +142,17 @@ def test_ray_tally_counts_what_the_engine_traces():
     assert after["occluded"] - before["occluded"] == 2 * 16
     assert after["intersect"] - before["intersect"] == 2
 
+
+
+def test_known_irradiance_of_the_wrong_shape_is_refused():
+    from carve.depth import simulate_irradiance
+    from carve.surface import project_grid
+    from sim.errors import InputError
+    from sim.material import get_material
+
+    plate = _plate()
+    surface = project_grid(plate, placement_for(plate, (20.0, 20.0, 8.0), samples=SAMPLES), 21)
+    lamp = np.array([[0.0, 0.5, 0.8]])
+    with pytest.raises(InputError, match="known irradiance must be"):
+        simulate_irradiance(plate, surface, get_material("lambertian-0.87"), lamp, n_rays=4,
+                            known=(np.zeros((21, 21, SAMPLES, SAMPLES)), np.zeros((2, 21, 21, SAMPLES, SAMPLES))))
