@@ -64,6 +64,7 @@ __all__ = [
     "REUSE_UNCARVED",
     "uncarved_irradiance",
     "REUSE_RADIUS_MODULES",
+    "QUANTILE_FUNCTION_START",
     "reusable_irradiance",
     "BOUNCE_N_RAYS",
     "LAMP_RAY_SHARE",
@@ -137,6 +138,13 @@ DARK_RECAST_FACTOR = 16
 DARK_RECAST_GRAY = 0.02
 #: Sloped floors start the loop at this share of the flat pocket's depth (they sink below it).
 SLOPED_START_SHARE = 0.4
+#: ... and, under a target that judges function patterns by their lighter samples
+#: (``function_quantile``, the ``room`` target), its function-pattern modules at this many times
+#: that share: the bench's bunny room carve ended its function modules' rims at 9.8 times their
+#: start (data modules 2.5), climbing for 9 iterations. Started 8 times deeper, the bunny carved
+#: 2.21 mm in 41.5 s, not 48 s, and the demo's block 2.19 mm in 44.5 s, not 53.5 s (views read:
+#: 22 and 18 of 24 against 20-21 and 17).
+QUANTILE_FUNCTION_START = 8.0
 #: A module's bracket this narrow (mm) is converged (or one layer, if larger).
 DEPTH_TOLERANCE_MM = 0.05
 #: Aim this far (target units) inside the module's goal, against the coupling of neighbours.
@@ -845,7 +853,8 @@ def optimize_depths(
     if initial is None:
         depth = _initial_depths(material, t, func, module_size)
         if floors is not None:
-            depth = depth * SLOPED_START_SHARE
+            deeper = func & (t.function_quantile is not None)
+            depth = depth * np.where(deeper, SLOPED_START_SHARE * QUANTILE_FUNCTION_START, SLOPED_START_SHARE)
     else:
         depth = np.asarray(initial, dtype=np.float64)
         if depth.shape != (n, n):
