@@ -143,7 +143,7 @@ class Render:
     seconds : float
         Wall time.
     settings : dict
-        The remaining settings (ambient, light, supersample, noise, blur, background, seed).
+        The remaining settings (ambient, light, supersample, noise, blur, denoise, background, seed).
     """
 
     gray: np.ndarray
