@@ -542,15 +542,37 @@ class SlopedFloors:
         black = depths > 0
         cap = np.full(depths.shape, np.inf) if max_depths is None else np.clip(
             np.asarray(max_depths, dtype=np.float64) - depths, 0.0, None)
-        reach = float(np.max(np.where(black & np.isfinite(cap), cap, 0.0), initial=0.0))
-        reach = reach if reach > 0 else self.slope * module_size * n
+        out = np.zeros((n, n, k + 1, k + 1))
+        for cells, grid in self._grids(black, module_size, max_depths).items():
+            # each module's (k + 1) x (k + 1) corners; neighbours share their edge corners
+            windows = np.lib.stride_tricks.sliding_window_view(grid, (k + 1, k + 1))[::k, ::k]
+            mine = black & (self.cells == cells)
+            out[mine] = np.minimum(windows[mine], cap[mine][:, None, None])
+        return out
+
+    def _grids(self, black: np.ndarray, module_size: float, max_depths) -> dict:
+        """:func:`relief_corners` of the carved modules, with and without ``cells``, before
+        the caps. They depend on which modules are carved, not on how deep: searched as
+        far as the deepest cap could reach (``max_depths``, not what a depth leaves of it,
+        which gives the same floors once capped), they are kept while the loop changes only
+        depths (two calls of 0.2 s an iteration on a V4 code)."""
+        n, k = black.shape[0], int(self.subdivisions)
+        if max_depths is None:
+            reach = self.slope * module_size * n
+        else:
+            deepest = np.asarray(max_depths, dtype=np.float64)
+            reach = float(np.max(np.where(black & np.isfinite(deepest), deepest, 0.0), initial=0.0))
+            reach = reach if reach > 0 else self.slope * module_size * n
+        key = (black.tobytes(), black.shape, float(module_size), reach)
+        kept = getattr(self, "_kept_grids", None)
+        if kept is not None and kept[0] == key:
+            return kept[1]
         grids = {cells: relief_corners(black, k, self.slope, module_size, reach, cells=cells)
                  for cells in (False, True) if (black & (self.cells == cells)).any()}
-        out = np.zeros((n, n, k + 1, k + 1))
-        for r, c in zip(*np.nonzero(black)):
-            grid = grids[bool(self.cells[r, c])]
-            out[r, c] = np.minimum(grid[r * k : r * k + k + 1, c * k : c * k + k + 1], cap[r, c])
-        return out
+        for grid in grids.values():
+            grid.flags.writeable = False
+        object.__setattr__(self, "_kept_grids", (key, grids))
+        return grids
 
     def mean_relief(self, depths, module_size: float, max_depths=None) -> tuple[np.ndarray, np.ndarray]:
         """(n, n) float, mm, twice: the mean and the largest sinking of each module's floor

@@ -156,3 +156,27 @@ def test_relief_is_slope_times_the_distance_to_the_nearest_uncarved_module():
         for j, x in enumerate(t):
             d = min(np.hypot(max(c - x, 0.0, x - c - 1), max(r - y, 0.0, y - r - 1)) for r, c in white)
             assert got[i, j] == pytest.approx(slope * M * d, abs=1e-9)
+
+
+def test_relief_kept_across_depth_changes_equals_a_fresh_search():
+    """The loop changes depths, rarely the carved mask: the kept corner grids must give the
+    floors that a search from scratch gives, module by module, capped by what each depth
+    leaves of its maximal depth."""
+    rng = np.random.default_rng(5)
+    n, k = 9, 3
+    cells = rng.random((n, n)) < 0.6
+    floors = SlopedFloors(cells=cells, subdivisions=k)
+    max_d = rng.uniform(2.0, 6.0, (n, n))
+    black = rng.random((n, n)) < 0.7
+    black[2:6, 2:6] = True
+    for step in range(4):
+        if step == 3:
+            black = black.copy()
+            black[0, :] = ~black[0, :]  # the mask changes: new grids
+        depths = np.where(black, rng.uniform(0.2, 1.8, (n, n)), 0.0)
+        got = floors.relief(depths, M, max_d)
+        grids = {c: relief_corners(black, k, floors.slope, M, reach_mm=1e3, cells=c) for c in (False, True)}
+        for r, c in zip(*np.nonzero(black)):
+            window = grids[bool(cells[r, c])][r * k: r * k + k + 1, c * k: c * k + k + 1]
+            np.testing.assert_allclose(got[r, c], np.minimum(window, max_d[r, c] - depths[r, c]), atol=1e-12)
+        assert not got[~black].any()
