@@ -4,9 +4,14 @@ This is the physically based stand-in for a photograph: a matte (Lambertian) mat
 the given albedo under a uniform environment of radiance ``ambient`` (the open sky), plus
 an optional directional light, with light bouncing between the surfaces of the mesh.
 
-Mitsuba is imported lazily, in its ``scalar_rgb`` variant (its LLVM variants fail on these
-machines); :class:`~sim.errors.BackendUnavailable` says how to install it when it is
-missing. Mitsuba works in float32.
+Mitsuba is imported lazily (:func:`load_mitsuba`), in its vectorized ``llvm_ad_rgb`` variant
+where an LLVM library Dr.Jit can compile with is installed (LLVM >= :data:`LLVM_MIN_MAJOR`:
+Debian's ``libllvm19``, which ``scripts/setup.sh`` installs; 2.2 x faster than ``scalar_rgb``
+on the bench's plate, the same noise), else in ``scalar_rgb``. Older LLVMs (Debian 12's
+default, 15) abort the whole process inside Dr.Jit ("Cannot select: fmaximum"), so they are
+never tried; ``SHADOWQR_MITSUBA_VARIANT=scalar_rgb`` forces the scalar one.
+:class:`~sim.errors.BackendUnavailable` says how to install Mitsuba when it is missing.
+Mitsuba works in float32.
 
 Scene choices that matter (DESIGN.md):
 
@@ -29,7 +34,10 @@ light of relative irradiance ``I`` is a Mitsuba ``directional`` emitter of irrad
 
 from __future__ import annotations
 
+import glob
 import math
+import os
+import re
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -46,6 +54,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = [
     "MITSUBA_VARIANT",
+    "LLVM_MIN_MAJOR",
+    "mitsuba_variant",
     "RR_DEPTH",
     "PATH_SAMPLER",
     "MAX_PATH_SEED",
@@ -57,8 +67,15 @@ __all__ = [
     "path_radiance",
 ]
 
-#: The Mitsuba variant used; its LLVM variants fail on these machines.
+#: The Mitsuba variant used where no usable LLVM library is installed.
 MITSUBA_VARIANT = "scalar_rgb"
+#: The vectorized variant used where one is (:func:`mitsuba_variant`).
+LLVM_VARIANT = "llvm_ad_rgb"
+#: Oldest LLVM major version Dr.Jit 1.5 compiles Mitsuba's kernels with here (15 aborts).
+LLVM_MIN_MAJOR = 19
+#: Where shared LLVM libraries are looked for (Debian's and LLVM's own layouts).
+LLVM_GLOBS = ("/usr/lib/*/libLLVM-*.so*", "/usr/lib/llvm-*/lib/libLLVM*.so*", "/usr/local/lib/libLLVM*.so*",
+              "/usr/lib64/libLLVM*.so*")
 #: Path depth from which Russian roulette starts when bounces is None (Mitsuba's default).
 RR_DEPTH = 5
 #: Largest seed Mitsuba's sampler takes (an unsigned 32-bit integer).
@@ -67,14 +84,43 @@ MAX_PATH_SEED = 2**32 - 1
 PATH_SAMPLER = "independent"
 
 
+def _llvm_library() -> str | None:
+    """The newest shared LLVM library of major version >= :data:`LLVM_MIN_MAJOR`, or None."""
+    found = []
+    for pattern in LLVM_GLOBS:
+        for path in glob.glob(pattern):
+            m = re.search(r"LLVM-?(\d+)", os.path.basename(path)) or re.search(r"llvm-(\d+)", path)
+            if m and int(m.group(1)) >= LLVM_MIN_MAJOR and os.path.isfile(path):
+                found.append((int(m.group(1)), path))
+    return max(found)[1] if found else None
+
+
+def mitsuba_variant() -> str:
+    """The variant :func:`load_mitsuba` sets: ``SHADOWQR_MITSUBA_VARIANT`` if given, else
+    :data:`LLVM_VARIANT` where ``DRJIT_LIBLLVM_PATH`` names a library or :func:`_llvm_library`
+    finds one (it then sets ``DRJIT_LIBLLVM_PATH``, before Dr.Jit loads), else
+    :data:`MITSUBA_VARIANT`."""
+    asked = os.environ.get("SHADOWQR_MITSUBA_VARIANT")
+    if asked:
+        return asked
+    if os.environ.get("DRJIT_LIBLLVM_PATH"):
+        return LLVM_VARIANT
+    library = _llvm_library()
+    if library is None:
+        return MITSUBA_VARIANT
+    os.environ["DRJIT_LIBLLVM_PATH"] = library
+    return LLVM_VARIANT
+
+
 def load_mitsuba():
-    """Import Mitsuba 3 and set its ``scalar_rgb`` variant; return the module.
+    """Import Mitsuba 3 and set its variant (:func:`mitsuba_variant`); return the module.
 
     Raises
     ------
     BackendUnavailable
-        Mitsuba is not installed or lacks the ``scalar_rgb`` variant.
+        Mitsuba is not installed or lacks the variant.
     """
+    variant = mitsuba_variant()
     try:
         import mitsuba as mi
     except ImportError as exc:
@@ -83,11 +129,11 @@ def load_mitsuba():
             "(or render with engine='ao')"
         ) from exc
     try:
-        if mi.variant() != MITSUBA_VARIANT:
-            mi.set_variant(MITSUBA_VARIANT)
+        if mi.variant() != variant:
+            mi.set_variant(variant)
     except Exception as exc:  # mitsuba raises ImportError/AttributeError for missing variants
         raise BackendUnavailable(
-            f"Mitsuba has no {MITSUBA_VARIANT!r} variant here ({exc}); reinstall it with "
+            f"Mitsuba has no {variant!r} variant here ({exc}); reinstall it with "
             "`pip install --force-reinstall mitsuba` (or render with engine='ao')"
         ) from exc
     return mi

@@ -37,7 +37,7 @@ from sim.color import to_uint8_srgb
 from sim.errors import InputError
 from sim.irradiance import irradiance, lamp_irradiance
 from sim.material import DEFAULT_MATERIAL, Material, get_material
-from sim.path import path_radiance
+from sim.path import load_mitsuba, path_radiance
 from sim.rays import engine_for
 from sim.checks import check_mesh, check_positive_int, check_seed, validate_method
 
@@ -143,7 +143,8 @@ class Render:
     seconds : float
         Wall time.
     settings : dict
-        The remaining settings (ambient, light, supersample, noise, blur, denoise, background, seed).
+        The remaining settings (ambient, light, supersample, noise, blur, denoise, background, seed,
+        and for the path engine the Mitsuba variant that rendered it).
     """
 
     gray: np.ndarray
@@ -391,6 +392,7 @@ def render(
         "noise_sigma": noise_sigma,
         "blur_sigma_px": blur_sigma_px,
         "denoise_px": denoise_px if engine == "path" else None,
+        "mitsuba_variant": load_mitsuba().variant() if engine == "path" else None,
         "background": background,
         "seed": seed,
     }

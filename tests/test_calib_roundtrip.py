@@ -26,7 +26,7 @@ from sim.measures import SAMPLES_PER_MODULE, measure_image, measure_samples
 from sim.path import mitsuba_available
 from sim.render import render
 
-pytestmark = pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (scalar_rgb) is not installed")
+pytestmark = pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 is not installed")
 
 #: Render: width in pixels (about 7.5 px per mm on the 59 mm plate) and samples per pixel.
 RENDER_WIDTH = 472

@@ -174,7 +174,7 @@ def sheet_run(tmp_path_factory):
     from sim.render import render
 
     if not mitsuba_available():
-        pytest.skip("Mitsuba 3 (scalar_rgb) is not installed")
+        pytest.skip("Mitsuba 3 is not installed")
     folder = tmp_path_factory.mktemp("sheet")
     with contextlib.redirect_stdout(io.StringIO()):
         assert main(["plate", "--out", str(folder)]) == 0

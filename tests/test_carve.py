@@ -22,6 +22,7 @@ from carve.pockets import pocketed_plate
 from carve.settings import CarveSettings, SymbolSettings
 from carve.surface import project_grid
 from sim.denoise import PATH_DENOISE_PX
+from sim.path import mitsuba_variant
 from protocols.cli import main
 from carve.decoders import decode_all
 from protocols.report import final_render
@@ -83,6 +84,7 @@ def test_flat_plate_cli_writes_everything_and_decodes(plate_file, tmp_path, caps
     assert report["payload"] == PAYLOAD and report["version"] == 1 and report["target"] == "iso-c"
     # how render.png was made: its Monte Carlo noise smoothed within each surface
     assert report["render"]["engine"] == "path" and report["render"]["denoise_px"] == PATH_DENOISE_PX > 0
+    assert report["render"]["mitsuba_variant"] == mitsuba_variant()
     carved = load_mesh(out / "carved.stl")
     assert carved.is_watertight and carved.body_count == 1
     mesh_in = load_mesh(plate_file)

@@ -149,7 +149,7 @@ def test_a_complete_carve_replaces_the_old_set(plate_mesh, old_set, tmp_path, ca
     read_placement(out / "placement.json")  # the reader takes the stamped file
 
 
-@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (scalar_rgb) is not installed")
+@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 is not installed")
 def test_an_interrupted_path_render_is_an_interruption_not_an_image():
     # Mitsuba catches SIGINT, winds down and returns: before, a 99.9 % black image came back
     # whenever SIGINT did not reach Python's default handler
@@ -169,7 +169,7 @@ def test_an_interrupted_path_render_is_an_interruption_not_an_image():
         signal.signal(signal.SIGINT, previous)
 
 
-@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (scalar_rgb) is not installed")
+@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 is not installed")
 def test_render_interrupted_writes_nothing_and_exits_130(tmp_path, capsys):
     mesh = tmp_path / "m.stl"
     pocketed_plate(10.0, 10.0, 3.0, [Pocket(4.0, 4.0, 2.0, 2.0, 2.0)]).export(mesh)

@@ -32,7 +32,7 @@ from sim.path import max_depth_for, mitsuba_available, mitsuba_scene, path_radia
 from sim.rays import engine_for
 from sim.render import DirectionalLight, render
 
-pytestmark = pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (scalar_rgb) is not installed")
+pytestmark = pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 is not installed")
 
 ALBEDO = 0.87
 #: z-score of every sampling tolerance here.

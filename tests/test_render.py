@@ -25,7 +25,7 @@ Z = 4.0
 #: (2304 pixels: the standard error of a sample standard deviation is 1.5 %).
 NOISE_SD_RTOL = 0.06
 
-needs_mitsuba = pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (scalar_rgb) is not installed")
+needs_mitsuba = pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 is not installed")
 
 PLATE = pocketed_plate(4.0, 4.0, 1.0)
 #: Views inside the flat plate's top face.

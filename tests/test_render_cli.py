@@ -53,7 +53,7 @@ def test_default_camera_fits_the_mesh():
     assert np.all((uv[:, 0] > -0.5) & (uv[:, 0] < 29.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < 19.5))
 
 
-@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (scalar_rgb) is not installed")
+@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 is not installed")
 def test_render_path_engine_with_light_and_tilt(plate_file, tmp_path):
     out = tmp_path / "path.png"
     code = main([

@@ -85,7 +85,7 @@ SHORTCUTS = {
 }
 
 
-@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 (scalar_rgb) is not installed")
+@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 is not installed")
 @pytest.mark.parametrize("make", [_plate, _cap], ids=["plate", "cap"])
 @pytest.mark.parametrize("shortcut", list(SHORTCUTS))
 def test_a_shortcut_keeps_the_depths_and_the_decodes(make, shortcut, monkeypatch):
