@@ -14,8 +14,9 @@ for each of the ``paper``, ``iso-c`` and ``room`` targets (``room`` with its slo
 renders of every view of the built-in ``room`` panel (:func:`protocols.report.conditions_check`;
 the room carves also go through :func:`protocols.report.confirm_on_path`, as ``shadowqr
 carve`` runs them). Printed per carve: black-area and code-area mean depth, views read
-(the panel's requirement: 3 of 5 decoders, zxing-cpp among them), views read by each
-decoder, and wall time (carve, and for room its path confirmation). ``--plot FILE`` draws
+(the panel's requirement: 3 of 5 decoders, zxing-cpp among them), frames read (each view
+also photographed from 3, 6 and 9% farther, :data:`protocols.report.FRAME_SCALES`: how firmly
+it reads), views read by each decoder, and wall time (carve, and for room its path confirmation). ``--plot FILE`` draws
 black-area mean depth against views read, one curve per shape.
 
 Without ``--full`` (``python -m bench``): the plate only, with a Version-1 code, 3 x 3
@@ -85,7 +86,7 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_ro
     names = tuple(DECODERS)
     print(f"V{cfg['version']}-{ECC}, {MODULE_MM} mm modules, {MATERIAL}; views of {ROOM.name}: "
           f"{len(ROOM.cases())} ({ROOM.decoders.describe()})")
-    print(f"{'shape':6s} {'target':9s} {'mean mm':>8s} {'code mm':>8s} {'views':>7s} "
+    print(f"{'shape':6s} {'target':9s} {'mean mm':>8s} {'code mm':>8s} {'views':>7s} {'frames':>7s} "
           + " ".join(f"{n[:8]:>8s}" for n in names) + f" {'carve s':>8s} {'check s':>8s}", flush=True)
     for shape in shapes:
         mesh, placement, where = _shape(shape, modules, MODULE_MM, cfg["samples"])
@@ -102,23 +103,24 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_ro
             if target == "room":
                 result, views, _photos = confirm_on_path(result, lambda extra, start: carve(
                     mesh, payload, placement, settings, extra_margins=extra, initial_depths=start), payload, seed=seed,
-                    rounds=PATH_ROUNDS if path_rounds is None else path_rounds)
+                    rounds=PATH_ROUNDS if path_rounds is None else path_rounds, frames=True)
             else:
                 views, _photos, _ = conditions_check(dataclasses.replace(result, conditions=ROOM), payload,
-                                                     seed=seed, measure=False)
+                                                     seed=seed, measure=False, frames=True)
             check_s = time.perf_counter() - t
             read = sum(v["met"] for v in views)
+            frames = f"{sum(v['frames_met'] for v in views)}/{sum(v['frames'] for v in views)}"
             if target == "room":
                 print(f"    room: depth loop {result.timings_s.get('depths', 0):.1f} s, decode loop "
                       f"{result.timings_s.get('decode_loop', 0):.1f} s, predicted views read "
                       f"{sum(r.met for r in result.predicted_reads)}/{len(result.predicted_reads)}", flush=True)
             per = {n: sum(bool(v["decoded_by"].get(n)) for v in views) for n in names}
             row = dict(shape=shape, target=label, floors=result.floors, mean_depth_mm=result.mean_depth_mm,
-                       mean_depth_code_mm=result.mean_depth_code_mm, views_read=read, views=len(views),
+                       mean_depth_code_mm=result.mean_depth_code_mm, views_read=read, views=len(views), frames_met=frames,
                        by_decoder=per, carve_s=carve_s, check_s=check_s, meets=result.meets_target)
             rows.append(row)
             print(f"{shape:6s} {label:9s} {row['mean_depth_mm']:8.2f} {row['mean_depth_code_mm']:8.2f} "
-                  f"{read:3d}/{len(views):<3d} " + " ".join(f"{per[n]:8d}" for n in names)
+                  f"{read:3d}/{len(views):<3d} {frames:>7s} " + " ".join(f"{per[n]:8d}" for n in names)
                   + f" {carve_s:8.1f} {check_s:8.1f}", flush=True)
     return rows
 

@@ -20,7 +20,7 @@ from sim.versions import SCHEMA_VERSION, stamp
 
 __all__ = [
     "SCHEMA_VERSION", "RENDER_SPP", "RENDER_BLUR_PX", "TILT_AZIMUTHS_DEG", "final_render", "tilt_check", "build_report",
-    "CONDITIONS_SKY_SPP", "CONDITIONS_LAMP_SPP", "PATH_ROUNDS", "conditions_check", "confirm_on_path", "contact_sheet",
+    "CONDITIONS_SKY_SPP", "CONDITIONS_LAMP_SPP", "PATH_ROUNDS", "FRAME_SCALES", "conditions_check", "confirm_on_path", "contact_sheet",
 ]
 
 #: Gaussian blur (px, at 8 px a module) of the final render before decoding and measuring: a
@@ -237,6 +237,12 @@ CONDITIONS_LAMP_SPP = 16
 #: by default: on the bunny a re-carve cost 2-3 minutes and 1 mm of depth and read no more
 #: views (:data:`carve.room.DECODE_ROUNDS`); ``bench_room --path-rounds`` tries more.
 PATH_ROUNDS = 0
+#: The same camera a little farther (pixels a module times these): extra frames of every case
+#: that :func:`conditions_check` decodes with ``frames=True``. A single frame's verdict is a
+#: knife edge for the raw sensor: in the bench's bunny (room carve) zxing-cpp missed the six
+#: raw views 10 degrees off axis, whose 18 farther frames then met the requirement 15 times;
+#: the six raw views straight on all met it, their farther frames 11 times in 18.
+FRAME_SCALES = (0.97, 0.94, 0.91)
 #: Side (px) of one view's tile on the contact sheet.
 SHEET_TILE_PX = 240
 
@@ -277,14 +283,17 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
 
 
 def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = CONDITIONS_SKY_SPP,
-                     lamp_spp: int = CONDITIONS_LAMP_SPP, measure: bool = True):
+                     lamp_spp: int = CONDITIONS_LAMP_SPP, measure: bool = True, frames: bool = False):
     """Confirm a conditioned carve on ``path`` renders of every case of its conditions.
 
     Per view of the panel, one path render under the sky and one under each lamp alone,
     at the panel's largest pixels a module; every lighting is their sum, exposed for the
     open surface; every camera takes its photograph of it (resampled to its pixels a
     module, blur, noise, sRGB, JPEG: :func:`sim.conditions.photograph`), which every
-    decoder of the panel reads and the validator measures.
+    decoder of the panel reads and the validator measures. With ``frames`` every camera also
+    photographs each case from a little farther (:data:`FRAME_SCALES`), and the row counts the
+    frames, its own included, whose decoders meet the panel's requirement: how firmly the view
+    reads, where the single frame's ``met`` can flip with a pixel's worth of distance.
 
     Returns
     -------
@@ -292,7 +301,8 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
         One a case: ``lighting``, ``lighting_text``, ``camera``, ``tilt_deg``,
         ``view_azimuth_deg``, ``decoded_by`` (decoder -> bool), ``met`` (the panel's
         requirement) and ``validator_margin`` (least signed reflectance margin of the
-        modules, 2 (R - GT) / SC towards their side; None when not measured or not located).
+        modules, 2 (R - GT) / SC towards their side; None when not measured or not located);
+        with ``frames`` also ``frames`` and ``frames_met`` (how many of them meet the requirement).
     photos : list of (H, W) uint8
         The photographs, in ``rows`` order.
     misread : (n, n) bool
@@ -343,6 +353,13 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
             margin = None if v.min_reflectance_margin is None else float(v.min_reflectance_margin)
         if not met:
             misread |= misread_modules(module_values(photo, camera, centre, photo.shape[1] / camera.width_px), black)
+        row_frames = {}
+        if frames:
+            met_in = [met] + [
+                panel.decoders.met_by(x for x, ok in read_case(
+                    photograph(gray, case.camera, scale=scale * f, seed=seed + 7 * i + 3), payload, panel).items() if ok)
+                for f in FRAME_SCALES]
+            row_frames = {"frames": len(met_in), "frames_met": int(sum(met_in))}
         rows.append({
             "lighting": case.lighting.name,
             "lighting_text": case.lighting.describe(),
@@ -352,12 +369,13 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
             "decoded_by": decoded,
             "met": bool(met),
             "validator_margin": margin,
+            **row_frames,
         })
         photos.append(photo)
     return rows, photos, misread
 
 
-def confirm_on_path(result, recarve, payload: str, *, seed: int = 0, rounds: int = PATH_ROUNDS):
+def confirm_on_path(result, recarve, payload: str, *, seed: int = 0, rounds: int = PATH_ROUNDS, frames: bool = False):
     """Path renders of every view of the carve's conditions; when some do not read, carve
     again with the modules they misread given more margin (``recarve(extra, start)``),
     up to ``rounds`` times, and keep the carve that reads in the most views.
@@ -369,7 +387,7 @@ def confirm_on_path(result, recarve, payload: str, *, seed: int = 0, rounds: int
     """
     from carve.room import DECODE_STEP
 
-    rows, photos, misread = conditions_check(result, payload, seed=seed)
+    rows, photos, misread = conditions_check(result, payload, seed=seed, frames=frames)
     best = (sum(r["met"] for r in rows), result, rows, photos)
     extra = np.zeros(result.matrix.shape)
     for _ in range(rounds):
@@ -377,7 +395,7 @@ def confirm_on_path(result, recarve, payload: str, *, seed: int = 0, rounds: int
             break
         extra = extra + np.where(misread, 2 * DECODE_STEP, 0.0)
         again = recarve(extra, result.depths)
-        rows2, photos2, misread = conditions_check(again, payload, seed=seed)
+        rows2, photos2, misread = conditions_check(again, payload, seed=seed, frames=frames)
         n = sum(r["met"] for r in rows2)
         if n > best[0]:  # a tie keeps the shallower, earlier carve
             best = (n, again, rows2, photos2)

@@ -14,7 +14,7 @@ from carve.conditions import Conditions, DecoderRequirement, conditions_to_toml
 from carve.placement import placement_for
 from carve.settings import CarveSettings, SymbolSettings, TargetSettings
 from protocols.cli import main
-from protocols.report import conditions_check, confirm_on_path
+from protocols.report import FRAME_SCALES, conditions_check, confirm_on_path
 from sim.conditions import CameraModel, Lamp, Lighting, View
 from sim.path import mitsuba_available
 
@@ -71,10 +71,12 @@ def test_room_carve_reads_under_a_60_degree_lamp_where_paper_does_not(shape):
     def recarve(extra, start):
         return carve(mesh, PAYLOAD, placement, room_settings, extra_margins=extra, initial_depths=start)
 
-    room, rows, photos = confirm_on_path(first, recarve, PAYLOAD, rounds=PATH_ROUNDS)
+    room, rows, photos = confirm_on_path(first, recarve, PAYLOAD, rounds=PATH_ROUNDS, frames=True)
     assert room.mesh.is_watertight and room.mesh.body_count == 1
     assert not _lamp_row(paper)["met"]
     assert all(r["met"] for r in rows), [(r["lighting"], r["decoded_by"]) for r in rows]
+    # and from a little farther too: the frames of each view read as its own does
+    assert all(r["frames"] == 1 + len(FRAME_SCALES) and r["frames_met"] == r["frames"] for r in rows), rows
     assert len(photos) == len(PANEL.cases())
 
 
@@ -98,6 +100,10 @@ def test_cli_room_carve_writes_views_and_rows(tmp_path, capsys):
     assert {"lighting", "camera", "tilt_deg", "decoded_by", "met", "validator_margin"} <= set(report["views"][0])
     n = report["conditions"]["views_read"]
     assert f"read in {n} of {len(PANEL.cases())} views of lamp-60" in text
+    frames = report["conditions"]["frames"]
+    assert frames == len(PANEL.cases()) * (1 + len(FRAME_SCALES))
+    assert sum(v["frames_met"] for v in report["views"]) == report["conditions"]["frames_read"] <= frames
+    assert f"{report['conditions']['frames_read']} of {frames} frames" in text
     assert (out / "views.png").is_file()
     assert code == (0 if n == len(PANEL.cases()) else 1)
 

@@ -359,6 +359,11 @@ class _RoomCheck:
     def met(self) -> bool:
         return self.n_read == len(self.rows)
 
+    @property
+    def frames(self) -> tuple[int, int]:
+        """Frames read and frames taken (each view also from a little farther)."""
+        return sum(r.get("frames_met", r["met"]) for r in self.rows), sum(r.get("frames", 1) for r in self.rows)
+
 
 @dataclass(frozen=True, eq=False)
 class _FinalCheck:
@@ -408,7 +413,7 @@ def _carve_confirmed(mesh, placement, job: CarveJob, bar, timings: dict):
     bar.stage("path views")
     t = time.perf_counter()
     result, rows, photos = confirm_on_path(result, lambda extra, start: do(
-        result.placement, extra_margins=extra, initial_depths=start), payload, seed=s.seed)
+        result.placement, extra_margins=extra, initial_depths=start), payload, seed=s.seed, frames=True)
     timings["path_views"] = time.perf_counter() - t
     return result, _RoomCheck(rows=rows, photos=photos)
 
@@ -474,7 +479,8 @@ def _report(mesh, result, job: CarveJob, check: _FinalCheck, rooms: _RoomCheck |
     if rooms is not None:
         panel = result.conditions
         report["conditions"] = {"name": panel.name, "requirement": panel.decoders.describe(),
-                                "views_read": rooms.n_read, "views": len(rooms.rows), "met": rooms.met}
+                                "views_read": rooms.n_read, "views": len(rooms.rows), "met": rooms.met,
+                                "frames_read": rooms.frames[0], "frames": rooms.frames[1]}
         report["views"] = rooms.rows
         # met means confirmed on path renders, whatever the prediction said
         report["meets_target"] = bool(rooms.met)
@@ -503,7 +509,8 @@ def _print_summary(files, result, check: _FinalCheck, rooms: _RoomCheck | None, 
               f"the same code in ink by {ink} (bend {bend:.1f} modules)")
     if rooms is not None:
         print(f"read in {rooms.n_read} of {len(rooms.rows)} views of {result.conditions.name} (path renders; "
-              f"{result.conditions.decoders.describe()})")
+              f"{result.conditions.decoders.describe()}; {rooms.frames[0]} of {rooms.frames[1]} frames with the "
+              "camera up to 9% farther)")
     names = " ".join(x for x in files.names if x != "views.png" or rooms is not None)
     print(f"wrote {files.folder}/: {names} ({timings['total']:.1f} s)")
 
