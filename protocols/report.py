@@ -231,8 +231,11 @@ def tilt_check(
 
 #: Samples per pixel of the sky-only path render of each view in :func:`conditions_check`,
 #: and of each lamp-only one (a lamp adds a third of the sky or less, so its noise is smaller).
+#: Lamps at 8 instead of 16 spp read as firmly (the bench's bunny, room carve, check seeds 0-2:
+#: 81 / 86 / 85 frames of 96 against 80 / 85 / 86; the demo block 84 against 82, the plate
+#: 86 against 87) in 27% less time; the sky at 16 read 3-6 frames fewer on the bunny.
 CONDITIONS_SKY_SPP = 32
-CONDITIONS_LAMP_SPP = 16
+CONDITIONS_LAMP_SPP = 8
 #: Carves again, at most, with the modules that path renders misread given more margin. None
 #: by default: on the bunny a re-carve cost 2-3 minutes and 1 mm of depth and read no more
 #: views (:data:`carve.room.DECODE_ROUNDS`); ``bench_room --path-rounds`` tries more.
