@@ -16,7 +16,8 @@ the room carves also go through :func:`protocols.report.confirm_on_path`, as ``s
 carve`` runs them). Printed per carve: black-area and code-area mean depth, views read
 (the panel's requirement: 3 of 5 decoders, zxing-cpp among them), frames read (each view
 also photographed from 3, 6 and 9% farther, :data:`protocols.report.FRAME_SCALES`: how firmly
-it reads), views read by each decoder, and wall time (carve, and for room its path confirmation). ``--plot FILE`` draws
+it reads), views read by each decoder, and wall time (carve, and for room its path
+confirmation). ``--plot FILE`` draws
 black-area mean depth against views read, one curve per shape.
 
 Without ``--full`` (``python -m bench``): the plate only, with a Version-1 code, 3 x 3
@@ -103,10 +104,10 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_ro
             if target == "room":
                 result, views, _photos = confirm_on_path(result, lambda extra, start: carve(
                     mesh, payload, placement, settings, extra_margins=extra, initial_depths=start), payload, seed=seed,
-                    rounds=PATH_ROUNDS if path_rounds is None else path_rounds, frames=True)
+                    rounds=PATH_ROUNDS if path_rounds is None else path_rounds)
             else:
                 views, _photos, _ = conditions_check(dataclasses.replace(result, conditions=ROOM), payload,
-                                                     seed=seed, measure=False, frames=True)
+                                                     seed=seed, measure=False)
             check_s = time.perf_counter() - t
             read = sum(v["met"] for v in views)
             frames = f"{sum(v['frames_met'] for v in views)}/{sum(v['frames'] for v in views)}"

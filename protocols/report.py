@@ -241,7 +241,7 @@ CONDITIONS_LAMP_SPP = 8
 #: views (:data:`carve.room.DECODE_ROUNDS`); ``bench_room --path-rounds`` tries more.
 PATH_ROUNDS = 0
 #: The same camera a little farther (pixels a module times these): extra frames of every case
-#: that :func:`conditions_check` decodes with ``frames=True``. A single frame's verdict is a
+#: that :func:`conditions_check` decodes (unless ``frames=False``). A single frame's verdict is a
 #: knife edge for the raw sensor: in the bench's bunny (room carve) zxing-cpp missed the six
 #: raw views 10 degrees off axis, whose 18 farther frames then met the requirement 15 times;
 #: the six raw views straight on all met it, their farther frames 11 times in 18.
@@ -286,17 +286,18 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
 
 
 def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = CONDITIONS_SKY_SPP,
-                     lamp_spp: int = CONDITIONS_LAMP_SPP, measure: bool = True, frames: bool = False):
+                     lamp_spp: int = CONDITIONS_LAMP_SPP, measure: bool = True, frames: bool = True):
     """Confirm a conditioned carve on ``path`` renders of every case of its conditions.
 
     Per view of the panel, one path render under the sky and one under each lamp alone,
     at the panel's largest pixels a module; every lighting is their sum, exposed for the
     open surface; every camera takes its photograph of it (resampled to its pixels a
     module, blur, noise, sRGB, JPEG: :func:`sim.conditions.photograph`), which every
-    decoder of the panel reads and the validator measures. With ``frames`` every camera also
-    photographs each case from a little farther (:data:`FRAME_SCALES`), and the row counts the
-    frames, its own included, whose decoders meet the panel's requirement: how firmly the view
-    reads, where the single frame's ``met`` can flip with a pixel's worth of distance.
+    decoder of the panel reads and the validator measures. With ``frames`` (the default)
+    every camera also photographs each case from a little farther (:data:`FRAME_SCALES`), and
+    the row counts the frames, its own included, whose decoders meet the panel's requirement:
+    how firmly the view reads, where the single frame's ``met`` can flip with a pixel's worth
+    of distance.
 
     Returns
     -------
@@ -378,7 +379,7 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
     return rows, photos, misread
 
 
-def confirm_on_path(result, recarve, payload: str, *, seed: int = 0, rounds: int = PATH_ROUNDS, frames: bool = False):
+def confirm_on_path(result, recarve, payload: str, *, seed: int = 0, rounds: int = PATH_ROUNDS):
     """Path renders of every view of the carve's conditions; when some do not read, carve
     again with the modules they misread given more margin (``recarve(extra, start)``),
     up to ``rounds`` times, and keep the carve that reads in the most views.
@@ -390,7 +391,7 @@ def confirm_on_path(result, recarve, payload: str, *, seed: int = 0, rounds: int
     """
     from carve.room import DECODE_STEP
 
-    rows, photos, misread = conditions_check(result, payload, seed=seed, frames=frames)
+    rows, photos, misread = conditions_check(result, payload, seed=seed)
     best = (sum(r["met"] for r in rows), result, rows, photos)
     extra = np.zeros(result.matrix.shape)
     for _ in range(rounds):
@@ -398,7 +399,7 @@ def confirm_on_path(result, recarve, payload: str, *, seed: int = 0, rounds: int
             break
         extra = extra + np.where(misread, 2 * DECODE_STEP, 0.0)
         again = recarve(extra, result.depths)
-        rows2, photos2, misread = conditions_check(again, payload, seed=seed, frames=frames)
+        rows2, photos2, misread = conditions_check(again, payload, seed=seed)
         n = sum(r["met"] for r in rows2)
         if n > best[0]:  # a tie keeps the shallower, earlier carve
             best = (n, again, rows2, photos2)

@@ -71,7 +71,7 @@ def test_room_carve_reads_under_a_60_degree_lamp_where_paper_does_not(shape):
     def recarve(extra, start):
         return carve(mesh, PAYLOAD, placement, room_settings, extra_margins=extra, initial_depths=start)
 
-    room, rows, photos = confirm_on_path(first, recarve, PAYLOAD, rounds=PATH_ROUNDS, frames=True)
+    room, rows, photos = confirm_on_path(first, recarve, PAYLOAD, rounds=PATH_ROUNDS)
     assert room.mesh.is_watertight and room.mesh.body_count == 1
     assert not _lamp_row(paper)["met"]
     assert all(r["met"] for r in rows), [(r["lighting"], r["decoded_by"]) for r in rows]

@@ -362,7 +362,7 @@ class _RoomCheck:
     @property
     def frames(self) -> tuple[int, int]:
         """Frames read and frames taken (each view also from a little farther)."""
-        return sum(r.get("frames_met", r["met"]) for r in self.rows), sum(r.get("frames", 1) for r in self.rows)
+        return sum(r["frames_met"] for r in self.rows), sum(r["frames"] for r in self.rows)
 
 
 @dataclass(frozen=True, eq=False)
@@ -413,7 +413,7 @@ def _carve_confirmed(mesh, placement, job: CarveJob, bar, timings: dict):
     bar.stage("path views")
     t = time.perf_counter()
     result, rows, photos = confirm_on_path(result, lambda extra, start: do(
-        result.placement, extra_margins=extra, initial_depths=start), payload, seed=s.seed, frames=True)
+        result.placement, extra_margins=extra, initial_depths=start), payload, seed=s.seed)
     timings["path_views"] = time.perf_counter() - t
     return result, _RoomCheck(rows=rows, photos=photos)
 
