@@ -67,7 +67,10 @@ __all__ = [
     "QUANTILE_FUNCTION_START",
     "reusable_irradiance",
     "BOUNCE_N_RAYS",
+    "BOUNCE_RAY_SHARE",
     "LAMP_RAY_SHARE",
+    "MIN_BOUNCE_RAYS",
+    "MIN_LAMP_RAYS",
     "default_rays",
     "DEFAULT_SEED",
     "DEFAULT_MAX_ITERATIONS",
@@ -122,9 +125,23 @@ REUSE_RADIUS_MODULES: int | None = 4
 #: their 49 bounces (one evaluation of a V4 code with sloped floors under the room panel, loaded
 #: machine: 23.4 s -> 8.5 s; flat floors 6.0 s -> 4.0 s).
 LOOP_ROULETTE = True
-#: The lamps' bounced light is traced on this many times fewer paths than the sky's: a lamp
-#: adds a third of the sky or less, and its direct light (shadow rays) is exact.
-LAMP_RAY_SHARE = 4
+#: Under lamps, the loop's paths go on past their first hit on this many times fewer of a
+#: sample's paths (:func:`sim.irradiance.lamp_irradiance` ``bounce_rays``: every first ray
+#: counts for the sky's visibility, the bounced light comes from windows of the paths that
+#: follow each other across a module's samples), and the lamps' bounced light on this many
+#: times fewer again of all of them (``lamp_rays``, windows within those); a lamp's direct
+#: light (a shadow ray from the sample) is exact. The bench's bunny, room target, one
+#: evaluation: module-mean error against 1024 paths, sky 0.0087 -> 0.0101 (black modules),
+#: lamps 0.025 -> 0.019 (the lamps' 24 paths had been one prefix of another set), 3.15 s ->
+#: 1.8 s; the depth loop 34.7 s -> 22.6 s, its mean depths within the spread a change of the
+#: direction sets' seed gives (bench/README "Fewer bounced paths").
+BOUNCE_RAY_SHARE = 2
+LAMP_RAY_SHARE = 6
+#: ... but never fewer than these (or all the rays, when fewer): noisier lamps deepen pockets (the
+#: target holds under the worst lighting), a V1 code at 32 rays by 9-12% with 16 and 5 paths,
+#: by 0.7-1.4% with all 32 going on and 16 for the lamps (within a seed change's 3%).
+MIN_BOUNCE_RAYS = 32
+MIN_LAMP_RAYS = 16
 #: A sample none of whose rays escaped is traced again with this many times the rays. Deep
 #: in a narrow pocket a floor sees 1-2 % of the sky (AO 0.012-0.023 at the demo's finder
 #: edges, 12 mm deep), so 64 rays often all hit a wall; a flat response curve maps that 0
@@ -481,6 +498,11 @@ def _hit_samples(carved: trimesh.Trimesh, surface: SurfaceSamples):
     return hits.points, np.where((normals @ d)[:, None] > 0, -normals, normals)
 
 
+def _fewer_paths(n_rays: int, share: int, least: int) -> int:
+    """``n_rays // share`` paths, but at least ``least`` (at most ``n_rays``)."""
+    return max(n_rays // share, min(n_rays, least))
+
+
 def simulate_irradiance(
     carved: trimesh.Trimesh,
     surface: SurfaceSamples,
@@ -522,7 +544,9 @@ def simulate_irradiance(
     if len(todo):
         E, L = lamp_irradiance(carved, points[todo], normals[todo], dirs, albedo=material.albedo,
                                bounces=material.bounces, n_rays=n_rays, seed=seed,
-                               lamp_rays=max(1, n_rays // LAMP_RAY_SHARE), roulette=LOOP_ROULETTE, point_ids=todo)
+                               bounce_rays=_fewer_paths(n_rays, BOUNCE_RAY_SHARE, MIN_BOUNCE_RAYS),
+                               lamp_rays=_fewer_paths(n_rays, LAMP_RAY_SHARE, MIN_LAMP_RAYS),
+                               roulette=LOOP_ROULETTE, point_ids=todo)
         sky[todo] = _resolved_irradiance(carved, points[todo], normals[todo], material, n_rays=n_rays, seed=seed,
                                          estimate=E, point_ids=todo)
         lamps[:, todo] = L

@@ -334,6 +334,7 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
     rows, photos = [], []
     misread = np.zeros(black.shape, dtype=bool)
     fields = {}
+    located = {}  # (view, camera) -> where the modules lie in that camera's photographs
     for v_index, view in enumerate(panel.views):
         camera, _origin = view_camera(result.placement, result.symbol.size, result.mesh, px_per_module=px,
                                       tilt_deg=view.tilt_deg, azimuth_deg=view.azimuth_deg)
@@ -352,9 +353,14 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
         if measure:
             from protocols.validate import validate
 
+            where = (case.view, case.camera.name)
             v = validate(photo, expected=payload, decoders=[x for x, ok in decoded.items() if ok][:1] or None,
-                         retries=())
+                         retries=(), located=located.get(where))
             margin = None if v.min_reflectance_margin is None else float(v.min_reflectance_margin)
+            if where not in located and v.grid is not None:
+                # the same camera in the same place photographs every lighting of the view:
+                # its modules are located once
+                located[where] = v.grid
         if not met:
             misread |= misread_modules(module_values(photo, camera, centre, photo.shape[1] / camera.width_px), black)
         row_frames = {}

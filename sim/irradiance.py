@@ -186,6 +186,7 @@ def irradiance(
     seed: int = DEFAULT_SEED,
     roulette: bool = False,
     point_ids: np.ndarray | None = None,
+    bounce_rays: int | None = None,
 ) -> np.ndarray:
     """Irradiance relative to open sky, with diffuse inter-reflection on the mesh.
 
@@ -218,11 +219,18 @@ def irradiance(
         Each point's id in the roulette's draws (default its index): a caller that traces
         a subset of its points passes their indices in the whole set, and gets the values
         a pass over the whole set would give them.
+    bounce_rays : int >= 1, optional
+        Paths a point that go on past their first hit, weighted ``n_rays / bounce_rays``:
+        all ``n_rays`` first rays measure the sky's visibility, these paths the bounced
+        light (:func:`_in_window`: the windows of successive points follow each other, so
+        that a module's points together continue every direction). The same mean, more
+        noise, far fewer rays in pockets. None: every path goes on.
 
     Returns
     -------
     (n,) float64, >= 0
-        1 on an open flat surface; at most 1 anywhere for albedo < 1.
+        1 on an open flat surface; at most 1 anywhere for albedo < 1 (in the mean, with
+        ``bounce_rays``).
     """
     pts, nrm, n_rays, seed = _prepare(mesh, points, normals, n_rays, seed)
     albedo = _check_albedo(albedo)
@@ -230,7 +238,9 @@ def irradiance(
     depth_max = converged_bounces(albedo) if bounces is None else bounces
     if depth_max == 0 or albedo == 0.0:
         return ambient_occlusion(mesh, pts, nrm, n_rays=n_rays, seed=seed)
-    sky, _lamps = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)), roulette, point_ids)
+    bounce_paths = None if bounce_rays is None else check_positive_int(bounce_rays, "bounce_rays")
+    sky, _lamps = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)), roulette, point_ids,
+                         bounce_paths=bounce_paths)
     return sky
 
 
@@ -239,6 +249,18 @@ def _point_ids(point_ids, n: int) -> np.ndarray:
     if ids.shape != (n,) or not np.issubdtype(ids.dtype, np.integer) or (n and ids.min() < 0):
         raise InputError(f"point_ids must be {n} integers >= 0, one a point, got shape {ids.shape}")
     return ids.astype(np.int64)
+
+
+def _in_window(ray: np.ndarray, point_id: np.ndarray, k: int, n_rays: int, within: int) -> np.ndarray:
+    """Whether each path ``ray`` of its point is among the ``k`` that point keeps of the ``within``
+    it continues (its window of :func:`_in_window` ``(within, n_rays, n_rays)``).
+
+    A window is a run of consecutive paths of the R2 set (itself stratified); the windows of
+    successive points follow each other, so the points of a module, which share the direction
+    set, together keep all of it and their mean averages out what one window misses."""
+    outer = (ray - point_id * within) % n_rays  # place in the point's continued window
+    # the inner window moves on once the outer ones have come round (n_rays // within points)
+    return (outer < within) & ((outer - (point_id // max(1, n_rays // within)) * k) % within < k)
 
 
 def _survives(path_id: np.ndarray, depth: int, seed: int, p: float) -> np.ndarray:
@@ -254,10 +276,13 @@ def _survives(path_id: np.ndarray, depth: int, seed: int, p: float) -> np.ndarra
 
 
 def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int, lamps: np.ndarray,
-           roulette: bool = False, point_ids: np.ndarray | None = None):
+           roulette: bool = False, point_ids: np.ndarray | None = None, lamp_paths: int | None = None,
+           bounce_paths: int | None = None):
     """Paths of :func:`irradiance` from every point; with ``lamps`` (m, 3) unit directions
     towards directional lights, also each lamp's light reflected at every path vertex
-    (a shadow ray a vertex and lamp: next-event estimation). Returns (sky (n,), lamps (m, n)).
+    (a shadow ray a vertex and lamp: next-event estimation). Only ``bounce_paths`` of a
+    point's paths go on past the first hit, and the lamps are traced on ``lamp_paths`` of
+    those (windows of :func:`_in_window`; default all). Returns (sky (n,), lamps (m, n)).
     With ``roulette``, Russian roulette from :data:`ROULETTE_FROM` bounces on, drawn by each
     path's id: its point's id (``point_ids``, default its index) times ``n_rays`` plus its ray.
     """
@@ -266,6 +291,8 @@ def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int
     local32 = cosine_directions(n_rays, seed).astype(np.float32)
     m = len(lamps)
     lamps32 = np.ascontiguousarray(lamps, dtype=np.float32)
+    k_bounce = n_rays if bounce_paths is None else min(n_rays, int(bounce_paths))
+    k_lamp = k_bounce if lamp_paths is None else min(k_bounce, int(lamp_paths))
 
     # per face f: rows 2f and 2f+1 hold n and -n, n the unit normal as stored
     normals32 = engine.face_normals.astype(np.float32)
@@ -275,18 +302,23 @@ def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int
 
     def task(s: slice) -> tuple[np.ndarray, np.ndarray]:
         # float32 in the engine's shifted frame throughout: what embree sees anyway
-        path_base = np.repeat(ids[s] * n_rays, n_rays)  # a path's id is this plus its ray
+        point_of = np.repeat(ids[s], n_rays)
+        path_base = point_of * n_rays  # a path's id is this plus its ray
         pos, dirs = _first_rays(engine, pts[s], nrm[s], local32)
         tri, tfar = engine.intersect_block(pos, dirs)
         value = (tri < 0).astype(np.float64)
         lamp_value = np.zeros((m, len(value)))
         live = np.flatnonzero(tri >= 0)
         ray = live % n_rays  # which of the point's paths: picks its direction at every bounce
+        throughput = albedo
+        if k_bounce < n_rays:
+            keep = np.flatnonzero(_in_window(ray, np.take(point_of, live), k_bounce, n_rays, n_rays))
+            live, ray = np.take(live, keep), np.take(ray, keep)
+            throughput = albedo * n_rays / k_bounce
         tri = np.take(tri, live)
         pos = np.take(pos, live, axis=0)
         dirs = np.take(dirs, live, axis=0)
         pos += np.take(tfar, live)[:, None] * dirs
-        throughput = albedo
         for depth in range(1, depth_max + 1):
             if len(live) == 0:
                 break
@@ -294,15 +326,19 @@ def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int
             back = np.einsum("ij,ij->i", np.take(normals32, tri, axis=0), dirs) > 0.0
             normal = np.take(sided, 2 * tri + back, axis=0)
             pos += offset * normal
-            for j in range(m):
-                # the lamp's direct light on this vertex, reflected towards the point
-                cos = normal @ lamps32[j]
-                facing = np.flatnonzero(cos > 0)
-                if len(facing):
-                    o = np.ascontiguousarray(np.take(pos, facing, axis=0))
-                    d = np.ascontiguousarray(np.broadcast_to(lamps32[j], o.shape))
+            if m:
+                # each lamp's direct light on this vertex, reflected towards the point: one
+                # shadow ray a vertex and lamp it faces, all lamps in one batch
+                lamp_live = np.arange(len(live))
+                if k_lamp < k_bounce:
+                    lamp_live = np.flatnonzero(_in_window(ray, np.take(point_of, live), k_lamp, n_rays, k_bounce))
+                cos = np.take(normal, lamp_live, axis=0) @ lamps32.T
+                vertex, lamp = np.nonzero(cos > 0)
+                if len(vertex):
+                    o = np.take(pos, np.take(lamp_live, vertex), axis=0)
+                    d = np.take(lamps32, lamp, axis=0)
                     seen = ~engine.occluded_block(o, d)
-                    lamp_value[j, live[facing[seen]]] += throughput * np.take(cos, facing[seen])
+                    lamp_value[lamp[seen], live[lamp_live[vertex[seen]]]] += throughput * cos[vertex[seen], lamp[seen]]
             # normal + uniform sphere direction: cosine-weighted about the normal, not unit
             # (embree's distances are then in units of its length, which the update below keeps)
             dirs = np.take(_sphere_directions32(n_rays, seed, depth), ray, axis=0)
@@ -322,7 +358,10 @@ def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int
             pos += np.take(tfar, keep)[:, None] * dirs
             if not roulette_now:
                 throughput *= albedo
-        return value.reshape(-1, n_rays).mean(axis=1), lamp_value.reshape(m, len(value) // n_rays, n_rays).mean(axis=2)
+        # a continuing path carries its window's weight (n_rays / k_bounce) in its throughput, the
+        # lamps' share of them (k_lamp of k_bounce) is weighted here
+        lamp_mean = lamp_value.reshape(m, len(value) // n_rays, n_rays).sum(axis=2) * (k_bounce / (k_lamp * n_rays))
+        return value.reshape(-1, n_rays).mean(axis=1), lamp_mean
 
     parts = parallel_map(task, _chunks(len(pts), n_rays), engine.threads)
     if not parts:
@@ -355,6 +394,7 @@ def lamp_irradiance(
     lamp_rays: int | None = None,
     roulette: bool = False,
     point_ids: np.ndarray | None = None,
+    bounce_rays: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Irradiance under the sky and under each of ``m`` directional lamps, on one set of paths.
 
@@ -381,18 +421,22 @@ def lamp_irradiance(
     n_rays : int >= 1
     seed : int >= 0
     lamp_rays : int >= 1, optional
-        Paths a point for the lamps' bounced light, when fewer than ``n_rays`` will do
-        (the sky is then traced on its own ``n_rays`` paths, the lamps on the first
-        ``lamp_rays`` of another set); None: the lamps share the sky's paths.
+        Paths a point for the lamps' bounced light, when fewer will do: the lamps' shadow
+        rays leave the vertices of a window of ``lamp_rays`` of the paths that go on
+        (:func:`_in_window`), weighted to stand for all of them; one trace for the sky and
+        the lamps. None: every path that goes on.
     roulette : bool
         Russian roulette on the paths, as :func:`irradiance`.
     point_ids : (n,) int >= 0, optional
         As :func:`irradiance`.
+    bounce_rays : int >= 1, optional
+        As :func:`irradiance`: paths a point that go on past their first hit (the sky's
+        and the lamps' bounced light are traced on these). None: all of them.
 
     Returns
     -------
     sky : (n,) float64
-        :func:`irradiance` of the points.
+        :func:`irradiance` of the points, with the same ``bounce_rays``.
     lamps : (m, n) float64, >= 0
         Irradiance under each lamp at unit irradiance; ``sin(elevation)`` on an open flat
         surface, 0 on a floor the lamp cannot reach (nor any wall that sees it, with bounces).
@@ -414,9 +458,8 @@ def lamp_irradiance(
             direct[j, lit] = np.where(shadowed, 0.0, cos[lit])
     if depth_max == 0 or albedo == 0.0:
         return ambient_occlusion(mesh, pts, nrm, n_rays=n_rays, seed=seed), direct
-    if lamp_rays is None or check_positive_int(lamp_rays, "lamp_rays") >= n_rays:
-        sky, bounced = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, lamps, roulette, point_ids)
-    else:
-        sky = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, np.zeros((0, 3)), roulette, point_ids)[0]
-        bounced = _trace(mesh, pts, nrm, albedo, depth_max, int(lamp_rays), seed + 1, lamps, roulette, point_ids)[1]
+    lamp_paths = None if lamp_rays is None else check_positive_int(lamp_rays, "lamp_rays")
+    bounce_paths = None if bounce_rays is None else check_positive_int(bounce_rays, "bounce_rays")
+    sky, bounced = _trace(mesh, pts, nrm, albedo, depth_max, n_rays, seed, lamps, roulette, point_ids, lamp_paths,
+                          bounce_paths)
     return sky, direct + bounced

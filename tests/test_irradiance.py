@@ -206,3 +206,48 @@ def test_russian_roulette_in_pockets_matches_the_full_paths():
     rr = irradiance(plate, points, normals, albedo=0.87, n_rays=4096, seed=2, roulette=True)
     tol = SPHERE_SIGMAS * np.sqrt(full * (1.0 - full) / 4096)
     assert np.all(np.abs(rr - full) <= tol + 0.005)
+
+
+@pytest.mark.parametrize("bounce_rays", [SPHERE_RAYS // 2, SPHERE_RAYS // 4])
+def test_fewer_bounced_paths_keep_the_integrating_sphere_mean(integrating_sphere, bounce_rays):
+    """Only ``bounce_rays`` of a point's paths go on past the first hit, weighted to stand for
+    all: the sphere's converged irradiance still holds, with roulette as in the depth loop.
+    A weighted path's value is at most ``n_rays / bounce_rays``, so the bound on the standard
+    error is that of ``bounce_rays`` paths."""
+    wall, points, normals, f = integrating_sphere
+    expected = sphere_irradiance(f, SPHERE_ALBEDO, None)
+    tol = SPHERE_SIGMAS * math.sqrt(expected * (1.0 - expected) / bounce_rays) + FACETING_TOL
+    e = irradiance(wall, points, normals, albedo=SPHERE_ALBEDO, n_rays=SPHERE_RAYS, roulette=True,
+                   bounce_rays=bounce_rays)
+    assert np.max(np.abs(e - expected)) <= tol
+    # the visibility of the sky is still every first ray's: with no bounces it is AO exactly
+    ao = irradiance(wall, points, normals, albedo=SPHERE_ALBEDO, bounces=0, n_rays=SPHERE_RAYS)
+    first = irradiance(wall, points, normals, albedo=SPHERE_ALBEDO, bounces=1, n_rays=SPHERE_RAYS,
+                       bounce_rays=bounce_rays)
+    assert np.all(first >= ao)
+
+
+def test_fewer_bounced_paths_leave_an_open_surface_at_one():
+    plate = pocketed_plate(40.0, 40.0, 5.0)
+    pts = np.array([[20.0, 20.0, 5.0], [5.0, 31.0, 5.0]])
+    e = irradiance(plate, pts, np.repeat(UP, 2, axis=0), albedo=0.87, n_rays=64, bounce_rays=16)
+    np.testing.assert_allclose(e, 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("k, n_rays, within", [(24, 96, 96), (16, 96, 48), (12, 96, 96), (8, 64, 32)])
+def test_the_windows_of_successive_points_cover_every_path(k, n_rays, within):
+    """Each point keeps ``k`` paths of the ``within`` it continues, and points that follow each
+    other keep every one of those of their outer windows in turn: a module's samples together
+    trace the whole direction set."""
+    from sim.irradiance import _in_window
+
+    points = np.arange(4 * n_rays)
+    ray = np.tile(np.arange(n_rays), len(points))
+    point = np.repeat(points, n_rays)
+    inner = _in_window(ray, point, k, n_rays, within).reshape(len(points), n_rays)
+    outer = _in_window(ray, point, within, n_rays, n_rays).reshape(len(points), n_rays)
+    assert np.all(inner.sum(axis=1) == k)
+    assert np.all(inner <= outer)  # within the paths that go on
+    cycle = (n_rays // within) * (within // k)
+    counts = inner[:cycle].sum(axis=0)
+    assert np.all(counts == 1)  # one cycle of points keeps every path once

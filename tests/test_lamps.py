@@ -82,12 +82,15 @@ def test_bounced_lamp_light_grows_with_bounces():
     assert 0.0 < values[1] <= values[2] <= values[3]
 
 
-@pytest.mark.parametrize("roulette", [False, True], ids=["full-paths", "russian-roulette"])
-def test_integrating_sphere_lamp_through_port(roulette):
+@pytest.mark.parametrize("roulette, paths", [(False, {}), (True, {}),
+                                             (True, {"bounce_rays": SPHERE_RAYS // 2, "lamp_rays": SPHERE_RAYS // 6})],
+                         ids=["full-paths", "russian-roulette", "depth-loop-windows"])
+def test_integrating_sphere_lamp_through_port(roulette, paths):
     """A lamp straight above a sphere with a port: the light entering, P = k A_port (projected),
     is spread by every reflection uniformly over the sphere, so a wall point out of the beam
     gets E = rho (P / A) / (1 - rho (1 - f)), A the whole sphere's area, f the port's share.
-    The same with the depth loop's Russian roulette on the bounced paths."""
+    The same with the depth loop's Russian roulette on the bounced paths, and with its fewer
+    paths going on and fewer again for the lamps (:data:`carve.depth.BOUNCE_RAY_SHARE`)."""
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=SPHERE_RADIUS_MM)
     keep = sphere.triangles_center[:, 2] < SPHERE_RADIUS_MM / 2.0
     wall = trimesh.Trimesh(sphere.vertices, sphere.faces[keep], process=False)
@@ -101,6 +104,6 @@ def test_integrating_sphere_lamp_through_port(roulette):
     faces = np.random.default_rng(3).choice(band, 12, replace=False)
     pts, nrm = wall.triangles_center[faces], -wall.face_normals[faces]
     _, lamps = lamp_irradiance(wall, pts, nrm, [0.0, 0.0, 1.0], albedo=SPHERE_ALBEDO, bounces=None,
-                               n_rays=SPHERE_RAYS, roulette=roulette)
+                               n_rays=SPHERE_RAYS, roulette=roulette, **paths)
     assert float(lamps[0].mean()) == pytest.approx(expected, abs=SPHERE_TOL)
 

@@ -161,6 +161,49 @@ def test_mirror_image_code_is_read_through_its_transpose():
     assert not validate(img, expected=PAYLOAD, decoders=["zxing-cpp"]).mirrored
 
 
+def test_a_located_symbol_is_measured_where_it_was_found():
+    """The same camera's next photograph (the room check: every lighting of a view) is measured
+    at the corners and version already found: the same module reads and margin as a search
+    gives, and also where another lighting washed out a finder, so that no decoder reads it."""
+    import cv2
+
+    sym, img = _clean(version=3)
+    h, w = img.shape
+    src = np.float32([[0, 0], [w, 0], [w, h], [0, h]])
+    dst = np.float32([[50, 30], [w + 30, 60], [w, h + 40], [30, h + 50]])
+
+    def photo(image):
+        return cv2.warpPerspective(image, cv2.getPerspectiveTransform(src, dst), (w + 100, h + 100),
+                                   flags=cv2.INTER_LINEAR, borderValue=255)
+
+    warped = photo(img)
+    found = validate(warped, expected=PAYLOAD)
+    given = validate(warped, expected=PAYLOAD, located=found.grid)
+    assert given.corners_from == "given" and given.version == 3
+    np.testing.assert_array_equal(given.corners, found.corners)
+    np.testing.assert_array_equal(given.matrix_read, found.matrix_read)
+    assert given.min_reflectance_margin == pytest.approx(found.min_reflectance_margin)
+    assert given.pattern_correlation == pytest.approx(found.pattern_correlation)
+    washed = img.copy()
+    q = QUIET_ZONE * MODULE_PX
+    washed[q : q + 7 * MODULE_PX, q : q + 7 * MODULE_PX] = 255  # the top-left finder gone
+    lost = validate(photo(washed), expected=PAYLOAD, retries=())
+    assert not lost and lost.version is None
+    seen = validate(photo(washed), expected=PAYLOAD, retries=(), located=found.grid)
+    assert not seen and seen.n_wrong_modules > 0 and seen.min_reflectance_margin < 0
+
+
+def test_a_bad_located_symbol_is_refused():
+    import dataclasses
+
+    _sym, img = _clean(version=2)
+    grid = validate(img, expected=PAYLOAD).grid
+    with pytest.raises(InputError, match="no QR version"):
+        validate(img, located=dataclasses.replace(grid, size=26))
+    with pytest.raises(InputError, match="ModuleGrid"):
+        validate(img, located=grid.corners)
+
+
 def test_version_is_found_from_the_patterns():
     sym, img = _clean(version=5)
     q = QUIET_ZONE * MODULE_PX

@@ -45,6 +45,7 @@ __all__ = [
     "symbol_homography",
     "estimate_version",
     "refine_corners",
+    "pattern_correlation",
     "known_function_modules",
     "fit_module_grid",
     "rectify_symbol",
@@ -169,6 +170,18 @@ def estimate_version(
     return version, quad, score
 
 
+def pattern_correlation(gray: np.ndarray, corners: np.ndarray, version: int) -> float:
+    """Correlation of the image at the known function modules of the version with their values,
+    the corners as given (what :func:`refine_corners` maximises)."""
+    rows, cols, light = _known_modules(version)
+    return _known_correlation(gray, np.asarray(corners, dtype=np.float64), 4 * version + 17,
+                              np.c_[cols + 0.5, rows + 0.5], light)
+
+
+def _known_correlation(gray, quad, n: int, centres, light) -> float:
+    return _correlation(sample_bilinear(gray, apply_homography(symbol_homography(quad, n), centres)), light)
+
+
 @lru_cache(maxsize=None)
 def _known_modules(version: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rows, cols, light) of every function module whose value does not depend on level and mask."""
@@ -211,8 +224,7 @@ def refine_corners(gray: np.ndarray, corners: np.ndarray, version: int) -> tuple
     module = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1))) / n
 
     def score(delta: np.ndarray) -> float:
-        quad = corners + module * delta.reshape(4, 2)
-        return -_correlation(sample_bilinear(gray, apply_homography(symbol_homography(quad, n), centres)), light)
+        return -_known_correlation(gray, corners + module * delta.reshape(4, 2), n, centres, light)
 
     start = score(np.zeros(8))
     simplex = np.vstack([np.zeros(8), REFINE_STEP_MODULES * np.eye(8)])

@@ -26,6 +26,7 @@ from protocols.validate.geometry import (
     estimate_version,
     fit_module_grid,
     grid_nonuniformity,
+    pattern_correlation,
     rectify_symbol,
     refine_corners,
 )
@@ -166,6 +167,7 @@ def validate(
     threshold: str = DEFAULT_THRESHOLD,
     source: str | None = None,
     measure: bool = True,
+    located: ModuleGrid | None = None,
 ) -> Validation:
     """Decode (with retries), locate, fit the module grid, read, measure and grade one image.
 
@@ -194,6 +196,11 @@ def validate(
         Where the image came from, kept in the result.
     measure : bool
         False skips locating and measuring (decode rates only).
+    located : ModuleGrid, optional
+        Where the modules lie, known already: the ``grid`` of another photograph's
+        :class:`Validation`, taken with the same camera from the same place (another
+        lighting). The symbol is then measured there, not searched for, refined and fitted
+        again (``corners_from`` 'given'); a photograph no decoder reads is measured too.
 
     Returns
     -------
@@ -228,6 +235,13 @@ def validate(
     if not measure:
         return Validation(**base, seconds=time.perf_counter() - start, message="not measured (measure=False)")
 
+    if located is not None:
+        version = _located_version(located)
+        measured = _gray_for_measures(img, gray)
+        return Validation(**base, **_measure(measured, located.corners, version, expected, text, threshold,
+                                             success is not None, grid=located),
+                          corners_from="given", pattern_correlation=pattern_correlation(measured, located.corners, version),
+                          seconds=time.perf_counter() - start)
     corners, corners_from = _locate(success, found, gray8.shape, detection)
     if corners is None:
         return Validation(**base, seconds=time.perf_counter() - start,
@@ -245,12 +259,23 @@ def validate(
                       corners_from=corners_from, pattern_correlation=corr, seconds=time.perf_counter() - start)
 
 
-def _measure(measured, corners, version, expected, text, threshold, decoded) -> dict:
-    """Grid, modules read, reference and grades of a located symbol of known version."""
+def _located_version(located) -> int:
+    """The version of a given module grid (InputError if it is no grid of a QR symbol)."""
+    if not isinstance(located, ModuleGrid):
+        raise InputError(f"located must be a ModuleGrid (a Validation's grid), got {type(located).__name__}")
+    version, rest = divmod(located.size - 17, 4)
+    if rest or not MIN_VERSION <= version <= MAX_VERSION:
+        raise InputError(f"located grid has {located.size} modules a side: no QR version has that")
+    return version
+
+
+def _measure(measured, corners, version, expected, text, threshold, decoded, grid: ModuleGrid | None = None) -> dict:
+    """Grid (fitted unless given), modules read, reference and grades of a located symbol of known version."""
     n = 4 * version + 17
     k, q = RECTIFIED_MODULE_PX, RECTIFIED_QUIET_ZONE
     origin = (q * k, q * k)
-    grid = fit_module_grid(measured, corners, version, classify_modules)
+    if grid is None:
+        grid = fit_module_grid(measured, corners, version, classify_modules)
     rect = rectify_symbol(measured, grid, module_px=k, quiet_zone=q)
     means = module_means_from_image(rect, origin, k, (n, n))
     read = classify_modules(means)
