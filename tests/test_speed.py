@@ -37,6 +37,11 @@ MIN_RAYS_SAVED = 0.2
 #: that a Version-1 code saves rays at all (at the default, every change reaches most of its
 #: 21 x 21 modules) and the check is the harder one. At 1 module the depths move by up to 4%.
 RADIUS = 2
+#: The depth loop's fewer bounced paths under lamps: the modules' mean irradiance, the sky's and
+#: a third of a lamp's, within this RMS of all paths' (E units: each estimate's own error against
+#: 1024 paths is about 0.01 a module on the bench's bunny), for at least this share of the rays saved.
+MODULE_RMS_TOL = 0.01
+FEWER_PATHS_SAVED = 0.3
 
 
 def _plate():
@@ -156,3 +161,44 @@ def test_known_irradiance_of_the_wrong_shape_is_refused():
     with pytest.raises(InputError, match="known irradiance must be"):
         simulate_irradiance(plate, surface, get_material("lambertian-0.87"), lamp, n_rays=4,
                             known=(np.zeros((21, 21, SAMPLES, SAMPLES)), np.zeros((2, 21, 21, SAMPLES, SAMPLES))))
+
+
+def test_the_loops_fewer_bounced_paths_keep_the_module_means():
+    """Under lamps the depth loop continues half of a sample's paths past their first hit and
+    traces the lamps on a third of those (:data:`carve.depth.BOUNCE_RAY_SHARE`,
+    :data:`~carve.depth.LAMP_RAY_SHARE`): on a plate of pockets 1-2.5 mm deep, every module's
+    mean under the sky and under each lamp stays within ``MODULE_RMS_TOL`` of all paths' (the
+    windows of successive samples cover the direction set), for a third fewer rays or more."""
+    from carve.depth import simulate_irradiance
+    from carve.pockets import module_pocket_plate
+    from carve.surface import project_grid
+    from sim.material import get_material
+
+    n, size, q = 21, 1.2, 4
+    rng = np.random.default_rng(4)
+    depths = np.where(rng.random((n, n)) < 0.45, rng.uniform(1.0, 2.5, (n, n)), 0.0)
+    plate = module_pocket_plate(depths, size, quiet_zone=q, thickness=6.0)
+    flat = module_pocket_plate(np.zeros((n, n)), size, quiet_zone=q, thickness=6.0)
+    centre = (q + n / 2) * size
+    surface = project_grid(flat, placement_for(flat, (centre, centre, 6.0), module_size=size, samples=SAMPLES), n)
+    lamps = [[0.5, 0.0, 0.866], [-0.35, 0.35, 0.866], [0.0, -0.97, 0.26]]
+    material = get_material("lambertian-0.87")
+
+    def traced(**shares):
+        for name, value in shares.items():
+            setattr(depth_module, name, value)
+        before = sum(ray_tally().snapshot().values())
+        sky, lamp = simulate_irradiance(plate, surface, material, lamps, n_rays=96)
+        return sky.mean(axis=(-2, -1)), lamp.mean(axis=(-2, -1)), sum(ray_tally().snapshot().values()) - before
+
+    shares = dict(BOUNCE_RAY_SHARE=depth_module.BOUNCE_RAY_SHARE, LAMP_RAY_SHARE=depth_module.LAMP_RAY_SHARE)
+    try:
+        fast_sky, fast_lamps, fast_rays = traced()
+        all_sky, all_lamps, all_rays = traced(BOUNCE_RAY_SHARE=1, LAMP_RAY_SHARE=1)
+    finally:
+        for name, value in shares.items():
+            setattr(depth_module, name, value)
+    assert fast_rays < (1.0 - FEWER_PATHS_SAVED) * all_rays
+    assert np.sqrt(np.mean((fast_sky - all_sky) ** 2)) <= MODULE_RMS_TOL
+    # a lamp of the room panel is at most a third of the sky
+    assert np.sqrt(np.mean((fast_lamps - all_lamps) ** 2)) / 3.0 <= MODULE_RMS_TOL
