@@ -252,8 +252,8 @@ def _point_ids(point_ids, n: int) -> np.ndarray:
 
 
 def _in_window(ray: np.ndarray, point_id: np.ndarray, k: int, n_rays: int, within: int) -> np.ndarray:
-    """Whether each path ``ray`` of its point is among the ``k`` that point keeps of the ``within``
-    it continues (its window of :func:`_in_window` ``(within, n_rays, n_rays)``).
+    """Whether each path ``ray`` (of ``n_rays``) of its point is among the ``k`` that the point
+    keeps of the ``within`` it continues (``within = n_rays``: of all of them).
 
     A window is a run of consecutive paths of the R2 set (itself stratified); the windows of
     successive points follow each other, so the points of a module, which share the direction
