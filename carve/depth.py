@@ -132,13 +132,13 @@ LOOP_ROULETTE = True
 #: times fewer again of all of them (``lamp_rays``, windows within those); a lamp's direct
 #: light (a shadow ray from the sample) is exact. The bench's bunny, room target, one
 #: evaluation: module-mean error against 1024 paths, sky 0.0087 -> 0.0101 (black modules),
-#: lamps 0.025 -> 0.019 (the lamps' 24 paths had been one prefix of another set), 3.15 s ->
+#: lamps 0.025 -> 0.019 (they had 24 paths of another set, the same at every sample), 3.15 s ->
 #: 1.8 s; the depth loop 34.7 s -> 22.6 s, its mean depths within the spread a change of the
 #: direction sets' seed gives (bench/README "Fewer bounced paths").
 BOUNCE_RAY_SHARE = 2
 LAMP_RAY_SHARE = 6
-#: ... but never fewer than these (or all the rays, when fewer): noisier lamps deepen pockets (the
-#: target holds under the worst lighting), a V1 code at 32 rays by 9-12% with 16 and 5 paths,
+#: ... but never fewer than these (or all the rays, when fewer): noisier estimates deepen pockets
+#: (the target holds under the worst lighting), a V1 code at 32 rays by 9-12% with 16 and 5 paths,
 #: by 0.7-1.4% with all 32 going on and 16 for the lamps (within a seed change's 3%).
 MIN_BOUNCE_RAYS = 32
 MIN_LAMP_RAYS = 16

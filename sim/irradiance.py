@@ -17,6 +17,9 @@ open flat surface under that sky: 1 there, less in pockets.
 - :func:`lamp_irradiance`: the same paths, plus the light of directional lamps: direct
   (a shadow ray a point and lamp) and, with inter-reflection, reflected at every path
   vertex that sees the lamp (next-event estimation).
+- Both can continue fewer paths than they start (``bounce_rays``; the lamps on fewer
+  again, ``lamp_rays``): every first ray still measures the sky's visibility, a window of
+  the paths carries the bounced light, weighted to stand for all (:func:`_in_window`).
 
 Both use fixed stratified direction sets per seed (see :mod:`sim.hemisphere`), so
 the result is a smooth, repeatable function of the geometry. Embree works in
