@@ -281,8 +281,9 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
              for j, d in enumerate(np.asarray(directions).reshape(-1, 3))]
     lamps = np.array(lamps).reshape(-1, *sky.shape)
     guide = surface_guide(result.mesh, camera)
-    sky, lamps = (smooth_on_surfaces(f, guide, sigma_px=PATH_DENOISE_PX, weight=alpha) for f in (sky, lamps))
-    return alpha, sky, lamps
+    # one pass for all the fields: the filter's weights are the same for every light
+    smooth = smooth_on_surfaces(np.concatenate([sky[None], lamps]), guide, sigma_px=PATH_DENOISE_PX, weight=alpha)
+    return alpha, smooth[0], smooth[1:]
 
 
 def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = CONDITIONS_SKY_SPP,
