@@ -92,7 +92,7 @@ class Validation:
         Symbol corners TL, TR, BR, BL (symbol frame) in the original image, of the
         homography the local grid starts from.
     corners_from : str or None
-        Which decoder or detector gave them.
+        Which decoder or detector gave them; 'given' when the caller did (``validate(located=)``).
     grid : ModuleGrid or None
         Where every module was sampled (:func:`protocols.validate.geometry.fit_module_grid`).
     version : int or None

@@ -222,6 +222,7 @@ def validate(
         raise InputError(f"expected must be text (str), got {type(expected).__name__}")
     if conditions is not None and not isinstance(conditions, MeasurementConditions):
         raise InputError(f"conditions must be a MeasurementConditions, got {type(conditions).__name__}")
+    version = None if located is None else _located_version(located)
     names = decoder_names(decoders)
     retries = tuple(retries or ())
     for method in retries:
@@ -236,7 +237,6 @@ def validate(
         return Validation(**base, seconds=time.perf_counter() - start, message="not measured (measure=False)")
 
     if located is not None:
-        version = _located_version(located)
         measured = _gray_for_measures(img, gray)
         return Validation(**base, **_measure(measured, located.corners, version, expected, text, threshold,
                                              success is not None, grid=located),
