@@ -238,9 +238,9 @@ def run(full: bool = False, regions: tuple[str, ...] | None = None) -> list[dict
     return rows
 
 
-def cli_case(material: str = PAPER_MATERIAL, with_profile: bool = False) -> dict:
-    """``shadowqr carve`` on the bunny (:data:`CLI_ARGS`) in this process: its cost line
-    (everything included) and, ``with_profile``, where the time went. Returns the report."""
+def cli_case(material: str = PAPER_MATERIAL, with_profile: bool = False, target: str = "paper") -> dict:
+    """``shadowqr carve`` on the bunny (:data:`CLI_ARGS`, with ``target``) in this process: its
+    cost line (everything included) and, ``with_profile``, where the time went. Returns the report."""
     import contextlib
     import json
     import tempfile
@@ -251,6 +251,7 @@ def cli_case(material: str = PAPER_MATERIAL, with_profile: bool = False) -> dict
 
     with tempfile.TemporaryDirectory() as tmp:
         argv = [*CLI_ARGS, "--out", str(Path(tmp) / "out")]
+        argv[argv.index("--target") + 1] = target
         if material != PAPER_MATERIAL:
             argv += ["--material", material]
         buf = io.StringIO()
@@ -264,9 +265,11 @@ def cli_case(material: str = PAPER_MATERIAL, with_profile: bool = False) -> dict
         raw = raw_embree_seconds(carved, project_grid(uncarved, placement, report["modules"]), cost)
     stages = ", ".join(f"{k} {v:.1f}" for k, v in report["timings_s"].items() if k != "total")
     read = sum(report["decoded_by"].values())
-    print(cost_line(f"cli bunny {material}", cost, raw,
+    views = report.get("conditions") or {}
+    room = f", {views['views_read']} of {views['views']} views of {views['name']}" if views.get("views") else ""
+    print(cost_line(f"cli bunny {material} {target}", cost, raw,
                     f"  exit {code}, {report['iterations']} iterations, mean {report['mean_depth_mm']:.2f} mm, "
-                    f"read by {read} decoders\n    stages (s): {stages}"), flush=True)
+                    f"read by {read} decoders{room}\n    stages (s): {stages}"), flush=True)
     if text:
         print(text[0], flush=True)
     return report
@@ -302,6 +305,7 @@ if __name__ == "__main__":  # pragma: no cover
     parser.add_argument("--cli", action="store_true", help="only the command line's bunny case, its cost")
     parser.add_argument("--profile", action="store_true", help="the command line's bunny case under cProfile")
     parser.add_argument("--material", default=PAPER_MATERIAL, help="material of --cli / --profile")
+    parser.add_argument("--target", default="paper", help="target of --cli / --profile (room: its path check too)")
     parser.add_argument("--scaling", action="store_true", help="only the cost of V2, V4, V7, V10 on a flat plate")
     parser.add_argument("--compare", action="store_true",
                         help="with --cli / --scaling: each case also without the loop's reuse of uncarved "
@@ -315,7 +319,7 @@ if __name__ == "__main__":  # pragma: no cover
             if args.compare:
                 print(f"-- carve.depth.REUSE_UNCARVED = {reuse}", flush=True)
             if args.cli or args.profile:
-                cli_case(args.material, with_profile=args.profile)
+                cli_case(args.material, with_profile=args.profile, target=args.target)
             if args.scaling:
                 scaling()
         raise SystemExit(0)
