@@ -66,9 +66,42 @@ def _shape(name: str, modules: int, module_mm: float, samples: int):
     return mesh, placement_for(mesh, (w / 2, h / 2, t), module_size=module_mm, samples=samples), "middle"
 
 
-def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_rounds: int | None = None) -> list[dict]:
+#: ``--px-scan``: the raw camera of ``room`` at these pixels a module, sky alone, straight on,
+#: photographed with this many noise seeds each.
+SCAN_PX = tuple(np.arange(7.0, 14.01, 0.5))
+SCAN_SEEDS = 3
+
+
+def px_scan(result, payload: str, px=SCAN_PX, seeds: int = SCAN_SEEDS) -> dict:
+    """How many of ``seeds`` photographs zxing-cpp reads at each of ``px`` pixels a module: the
+    carve's one path render under the sky, straight on, at the largest ``px``, photographed by
+    ``room``'s raw camera moved nearer or farther (``{px: reads}``)."""
+    import dataclasses
+
+    from carve.carving import view_camera
+    from carve.conditions import ROOM
+    from carve.decoders import decode_all
+    from protocols.report import _path_fields
+    from sim.conditions import photograph
+
+    raw = next(c for c in ROOM.cameras if c.noise_sigma > 0 and c.jpeg_quality is None)
+    top = float(max(px))
+    camera, _ = view_camera(result.placement, result.symbol.size, result.mesh, px_per_module=int(round(top)))
+    alpha, sky, _lamps = _path_fields(result, camera, np.zeros((0, 3)), sky_spp=32, lamp_spp=8, seed=0)
+    gray = alpha * np.clip(result.material.gray(sky), 0.0, 1.0)
+    reads = {}
+    for p in px:
+        cam = dataclasses.replace(raw, px_per_module=float(p))
+        photos = (photograph(gray, cam, scale=p / round(top), seed=s) for s in range(seeds))
+        reads[float(p)] = sum(decode_all(photo, ["zxing-cpp"])["zxing-cpp"].text == payload for photo in photos)
+    return reads
+
+
+def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_rounds: int | None = None,
+        scan: bool = False) -> list[dict]:
     """Print the table; return its rows (one dict a shape and target). ``path_rounds``: re-carves
-    of the room target after its path check (default :data:`protocols.report.PATH_ROUNDS`)."""
+    of the room target after its path check (default :data:`protocols.report.PATH_ROUNDS`);
+    ``scan``: also :func:`px_scan` of every carve (its row's ``px_scan``)."""
     import dataclasses
 
     from bench.bench_carve import ECC, MODULE_MM, PAYLOAD, VERSION
@@ -123,6 +156,10 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_ro
             print(f"{shape:6s} {label:9s} {row['mean_depth_mm']:8.2f} {row['mean_depth_code_mm']:8.2f} "
                   f"{read:3d}/{len(views):<3d} {frames:>7s} " + " ".join(f"{per[n]:8d}" for n in names)
                   + f" {carve_s:8.1f} {check_s:8.1f}", flush=True)
+            if scan:
+                row["px_scan"] = px_scan(result, payload)
+                print("    zxing-cpp, raw camera, sky, straight on (px a module: reads of "
+                      f"{SCAN_SEEDS}): " + " ".join(f"{p:g}:{k}" for p, k in row["px_scan"].items()), flush=True)
     return rows
 
 
@@ -163,11 +200,14 @@ if __name__ == "__main__":  # pragma: no cover
     parser.add_argument("--target", action="append", choices=TARGETS, help="targets to run (repeatable)")
     parser.add_argument("--plot", type=Path, default=None, help="write the depth-vs-views plot here (PNG)")
     parser.add_argument("--path-rounds", type=int, default=None, help="re-carves of room after its path check")
+    parser.add_argument("--px-scan", action="store_true",
+                        help="also zxing-cpp on the raw camera at 7-14 px a module (sky alone, straight on)")
     parser.add_argument("--rows", type=Path, default=None,
                         help="append the rows to this JSON-lines file; the plot then draws every row in it "
                              "(so shapes and targets can run as separate commands)")
     args = parser.parse_args()
-    table = run(full=args.full, shapes=args.shape, targets=tuple(args.target or TARGETS), path_rounds=args.path_rounds)
+    table = run(full=args.full, shapes=args.shape, targets=tuple(args.target or TARGETS), path_rounds=args.path_rounds,
+                scan=args.px_scan)
     if args.rows is not None:
         import json
 
