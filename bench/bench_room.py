@@ -84,7 +84,7 @@ def px_scan(result, payload: str, px=SCAN_PX, seeds: int = SCAN_SEEDS) -> dict:
     from protocols.report import _path_fields
     from sim.conditions import photograph
 
-    raw = next(c for c in ROOM.cameras if c.noise_sigma > 0 and c.jpeg_quality is None)
+    raw = next(c for c in ROOM.cameras if c.name == "raw")
     top = float(max(px))
     camera, _ = view_camera(result.placement, result.symbol.size, result.mesh, px_per_module=int(round(top)))
     alpha, sky, _lamps = _path_fields(result, camera, np.zeros((0, 3)), sky_spp=32, lamp_spp=8, seed=0)
