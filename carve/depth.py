@@ -17,8 +17,9 @@ depths and the loop converges instead of chasing noise. Each module keeps a brac
 deepest depth at which it failed and the shallowest at which it passed; it moves by a
 secant step on its own depth-vs-gray relation (multiplicative steps until it has a bracket),
 failing modules deeper, passing ones shallower, never past the module's maximal depth
-(thickness along ``d`` less the wall), and, with a layer height, on whole layers only. The
-cheapest state that met the target is the answer.
+(thickness along ``d`` less the wall), and, with a layer height, on whole layers only. With
+sloped floors, the modules of a wide blob (a finder's centre) share one depth, the one its
+neediest module asks for. The cheapest state that met the target is the answer.
 """
 
 from __future__ import annotations
@@ -883,7 +884,8 @@ def optimize_depths(
         depth = np.asarray(initial, dtype=np.float64)
         if depth.shape != (n, n):
             raise InputError(f"initial depths must be ({n}, {n}), got {depth.shape}")
-    depth = limits.snap(depth, black)
+    blobs = None if floors is None else floors.blobs(black)
+    depth = limits.snap(_one_depth_a_blob(depth, blobs), black)
 
     br = _Brackets.empty(n)
     n_dark = max(1, int(math.ceil(SC_DARK_SHARE * n * n)))
@@ -910,6 +912,7 @@ def optimize_depths(
             index >= REPAIR_FROM and it.n_failing <= repair_share * n_black)
         new, passing, failing, closed = _step(state, depth, br, black, material, t, module_size, limits, n_dark,
                                               repair)
+        new = _one_depth_a_blob(new, blobs)
         settled = passing & (closed | (depth <= limits.lowest + 1e-9))
         stuck = failing & (depth >= limits.max_d - 1e-9)
         if np.allclose(new, depth, atol=1e-9, rtol=0.0) or (state.check.meets and np.all((settled | stuck)[black])):
@@ -934,6 +937,16 @@ def optimize_depths(
         converged=converged,
         method="optimized",
     )
+
+
+def _one_depth_a_blob(depth: np.ndarray, blobs: np.ndarray | None) -> np.ndarray:
+    """``depth`` with every module of a wide blob (:meth:`carve.pockets.SlopedFloors.blobs`)
+    at the depth its neediest module asks for."""
+    if blobs is None or not blobs.any():
+        return depth
+    deepest = np.zeros(int(blobs.max()) + 1)
+    np.maximum.at(deepest, blobs.ravel(), depth.ravel())
+    return np.where(blobs > 0, deepest[blobs], depth)
 
 
 def _check_loop(black: np.ndarray, func: np.ndarray, n: int, max_iterations, min_depth) -> None:

@@ -497,7 +497,8 @@ class SlopedFloors:
     reaches them at a grazing angle and a lamp low over the code not at all; the narrow
     pits trap the sky's light as a deep pocket would, at a fraction of its volume. Finder,
     timing and alignment patterns (not in ``cells``) keep whole grooves and blobs, which
-    decoders' pattern finders need solid.
+    decoders' pattern finders need solid; the depth loop carves each wide blob at one depth
+    (:meth:`blobs`), so that its floor is one pyramid.
 
     Parameters
     ----------
@@ -573,6 +574,29 @@ class SlopedFloors:
             grid.flags.writeable = False
         object.__setattr__(self, "_kept_grids", (key, grids))
         return grids
+
+    def blobs(self, black) -> np.ndarray:
+        """(n, n) int: a label > 0 for each module of a wide blob of carved modules outside
+        ``cells`` (a connected run at least 2 x 2 somewhere: a finder's centre), 0 elsewhere.
+
+        Such a blob is one pocket whose floor is one pyramid; carved at one depth its faces
+        join, where depths of its own per module would stack the modules' floors in
+        terraces, a shallow one standing up lit in a deep one's funnel (the bunny's room
+        carve: a finder centre's middle at 0.2 mm among 2.5-11 mm read as a white hole,
+        and zxing-cpp's finder search missed it)."""
+        from scipy.ndimage import binary_erosion, label
+
+        black = np.asarray(black, dtype=bool)
+        if self.cells.shape != black.shape:
+            raise InputError(f"floor cells must be {black.shape}, got {self.cells.shape}")
+        solid = black & ~self.cells
+        labels, count = label(solid)
+        # a module where a 2 x 2 block fits inside the blob
+        wide = binary_erosion(solid, structure=np.ones((2, 2), bool), border_value=0)
+        keep = np.zeros(count + 1, dtype=bool)
+        keep[np.unique(labels[wide])] = True
+        keep[0] = False
+        return np.where(keep[labels], labels, 0)
 
     def mean_relief(self, depths, module_size: float, max_depths=None) -> tuple[np.ndarray, np.ndarray]:
         """(n, n) float, mm, twice: the mean and the largest sinking of each module's floor

@@ -180,3 +180,26 @@ def test_relief_kept_across_depth_changes_equals_a_fresh_search():
             window = grids[bool(cells[r, c])][r * k: r * k + k + 1, c * k: c * k + k + 1]
             np.testing.assert_allclose(got[r, c], np.minimum(window, max_d[r, c] - depths[r, c]), atol=1e-12)
         assert not got[~black].any()
+
+
+def test_blobs_are_the_wide_runs_outside_the_cells():
+    """A finder's 3 x 3 centre is one blob; its ring (one module wide), a lone module, and a
+    wide run of pits (``cells``) are none."""
+    from carve.qr import encode
+
+    symbol = encode("blobs", version=2, ecc="M")
+    floors = SlopedFloors(cells=~symbol.function_mask)
+    labels = floors.blobs(symbol.matrix)
+    n = symbol.size
+    centres = [labels[r0:r0 + 3, c0:c0 + 3] for r0, c0 in ((2, 2), (2, n - 5), (n - 5, 2))]
+    assert all(c.min() > 0 and np.unique(c).size == 1 for c in centres)
+    assert len({int(c[0, 0]) for c in centres}) == 3
+    assert int((labels > 0).sum()) == 27
+    black = np.zeros((N, N), bool)
+    for rc in LONE + GROOVE + BLOB:
+        black[rc] = True
+    pits = np.zeros((N, N), bool)
+    pits[8:11, 6:9] = True
+    assert not SlopedFloors(cells=pits).blobs(black)[pits].any()
+    labels = SlopedFloors(cells=np.zeros((N, N), bool)).blobs(black)
+    np.testing.assert_array_equal(labels > 0, _depths(BLOB, 1.0) > 0)

@@ -12,6 +12,7 @@ import trimesh
 from carve.carving import carve
 from carve.conditions import Conditions, DecoderRequirement, conditions_to_toml
 from carve.placement import placement_for
+from carve.pockets import floors_for
 from carve.settings import CarveSettings, SymbolSettings, TargetSettings
 from protocols.cli import main
 from protocols.report import FRAME_SCALES, conditions_check, confirm_on_path
@@ -73,6 +74,9 @@ def test_room_carve_reads_under_a_60_degree_lamp_where_paper_does_not(shape):
 
     room, rows, photos = confirm_on_path(first, recarve, PAYLOAD, rounds=PATH_ROUNDS)
     assert room.mesh.is_watertight and room.mesh.body_count == 1
+    # each finder's centre is one pocket at one depth: no terraces
+    blobs = floors_for("sloped", room.symbol.function_mask).blobs(room.matrix)
+    assert blobs.any() and all(np.ptp(room.depth.depths[blobs == b]) == 0 for b in np.unique(blobs[blobs > 0]))
     assert not _lamp_row(paper)["met"]
     assert all(r["met"] for r in rows), [(r["lighting"], r["decoded_by"]) for r in rows]
     # and from a little farther too: the frames of each view read as its own does
