@@ -56,6 +56,7 @@ __all__ = [
     "misread_modules",
     "read_case",
     "module_centres",
+    "render_px",
     "read_cases",
     "refine_for_conditions",
 ]
@@ -148,10 +149,16 @@ def case_index(conditions: Conditions, case: ViewCase) -> int:
     return conditions.lightings.index(case.lighting)
 
 
+def render_px(px: float) -> int:
+    """Whole pixels a module at which a camera of ``px`` pixels a module is rendered: at least
+    its own, so that the camera resamples the render down, never up."""
+    return max(1, int(np.ceil(float(px) - 1e-9)))
+
+
 def _camera(placement, modules: int, mesh, px: float, view):
     from carve.carving import view_camera
 
-    return view_camera(placement, modules, mesh, px_per_module=max(1, int(round(px))), tilt_deg=view.tilt_deg,
+    return view_camera(placement, modules, mesh, px_per_module=render_px(px), tilt_deg=view.tilt_deg,
                        azimuth_deg=view.azimuth_deg)
 
 
@@ -264,8 +271,8 @@ def predicted_photo(fields: ViewFields, gray, white: float, case: ViewCase, mate
     out = np.zeros(len(fields.hit))
     out[fields.hit] = vals
     linear = out.reshape(cam.height_px, k, cam.width_px, k).mean(axis=(1, 3))
-    scale = case.camera.px_per_module / max(1, int(round(case.camera.px_per_module)))
-    return photograph(linear, case.camera, scale=min(1.0, scale), seed=seed)
+    scale = case.camera.px_per_module / render_px(case.camera.px_per_module)
+    return photograph(linear, case.camera, scale=scale, seed=seed)
 
 
 def module_values(photo, camera, module_points, scale: float = 1.0) -> np.ndarray:
@@ -359,7 +366,7 @@ def read_cases(
     cache: dict = {}
     reads = []
     for i, case in enumerate(conditions.cases()):
-        key = (int(round(case.camera.px_per_module)), case.view)
+        key = (render_px(case.camera.px_per_module), case.view)
         if key not in cache:
             cache[key] = view_fields(mesh, placement, surface.modules, s, key[0], case.view, material,
                                      illumination.directions, n_rays=n_rays, seed=seed)

@@ -322,6 +322,7 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
         module_centres,
         module_values,
         read_case,
+        render_px,
     )
     from sim.conditions import exposed_irradiance, photograph
 
@@ -329,7 +330,7 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
     if panel is None:
         raise ValueError("conditions_check needs a carve made under viewing conditions (the room target)")
     illumination = conditions_illumination(result.placement, panel)
-    px = int(round(panel.max_px_per_module))
+    px = render_px(panel.max_px_per_module)
     centre = module_centres(result.surface, result.pocket_depths)
     black = np.asarray(result.matrix, dtype=bool)
     rows, photos = [], []

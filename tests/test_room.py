@@ -90,7 +90,9 @@ def test_cli_room_carve_writes_views_and_rows(tmp_path, capsys):
     src = tmp_path / "plate.stl"
     mesh.export(src)
     panel = tmp_path / "panel.toml"
-    panel.write_text(conditions_to_toml(PANEL), encoding="utf-8")
+    # a camera between whole pixels a module: the views are rendered at 9 and resampled down
+    half = dataclasses.replace(PANEL, cameras=(dataclasses.replace(PANEL.cameras[0], px_per_module=8.5),))
+    panel.write_text(conditions_to_toml(half), encoding="utf-8")
     out = tmp_path / "out"
     code = main(["carve", str(src), "--data", PAYLOAD, "--out", str(out), "--at", "0,0,4", "--version", "1",
                  "--profile", "lambertian-0.87", "--samples", "3", "--rays", "32", "--spp", "32",
