@@ -72,6 +72,28 @@ SCAN_PX = tuple(np.arange(7.0, 14.01, 0.5))
 SCAN_SEEDS = 3
 
 
+#: ``--other``: lamps of ``room``'s kind at other elevations and azimuths (elevation, azimuth;
+#: a third of the sky each), and cameras and a view of its kinds with other numbers.
+OTHER_LAMPS = ((35.0, 20.0), (50.0, 170.0), (65.0, 280.0), (80.0, 60.0), (40.0, 225.0))
+
+
+def other_panel():
+    """A panel of ``room``'s kinds that the carve is not tuned to: the sky and
+    :data:`OTHER_LAMPS`; a raw sensor at 8 px a module (blur 0.45 px, noise 0.014) and a phone
+    camera at 8 px (blur 0.9 px, noise 0.008, JPEG 80); straight on and 8 degrees off axis at
+    azimuth 150; ``room``'s decoders."""
+    from carve.conditions import DEFAULT_DECODERS, Conditions
+    from sim.conditions import CameraModel, Lamp, Lighting, View
+
+    lamps = tuple(Lighting(f"lamp-{e:g}-{a:g}", lamps=(Lamp(e, a, 0.3),)) for e, a in OTHER_LAMPS)
+    return Conditions(
+        name="other", description="lamps, cameras and a view of room's kinds, with other numbers",
+        lightings=(Lighting("sky"),) + lamps,
+        cameras=(CameraModel("raw", px_per_module=8.0, blur_sigma_px=0.45, noise_sigma=0.014, jpeg_quality=None),
+                 CameraModel("phone8", px_per_module=8.0, blur_sigma_px=0.9, noise_sigma=0.008, jpeg_quality=80)),
+        views=(View(0.0, 0.0), View(8.0, 150.0)), decoders=DEFAULT_DECODERS)
+
+
 def px_scan(result, payload: str, px=SCAN_PX, seeds: int = SCAN_SEEDS) -> dict:
     """How many of ``seeds`` photographs zxing-cpp reads at each of ``px`` pixels a module: the
     carve's one path render under the sky, straight on, at the largest ``px``, photographed by
@@ -81,27 +103,29 @@ def px_scan(result, payload: str, px=SCAN_PX, seeds: int = SCAN_SEEDS) -> dict:
     from carve.carving import view_camera
     from carve.conditions import ROOM
     from carve.decoders import decode_all
+    from carve.room import render_px
     from protocols.report import _path_fields
     from sim.conditions import photograph
 
     raw = next(c for c in ROOM.cameras if c.name == "raw")
-    top = float(max(px))
-    camera, _ = view_camera(result.placement, result.symbol.size, result.mesh, px_per_module=int(round(top)))
+    top = render_px(max(px))
+    camera, _ = view_camera(result.placement, result.symbol.size, result.mesh, px_per_module=top)
     alpha, sky, _lamps = _path_fields(result, camera, np.zeros((0, 3)), sky_spp=32, lamp_spp=8, seed=0)
     gray = alpha * np.clip(result.material.gray(sky), 0.0, 1.0)
     reads = {}
     for p in px:
         cam = dataclasses.replace(raw, px_per_module=float(p))
-        photos = (photograph(gray, cam, scale=p / round(top), seed=s) for s in range(seeds))
+        photos = (photograph(gray, cam, scale=p / top, seed=s) for s in range(seeds))
         reads[float(p)] = sum(decode_all(photo, ["zxing-cpp"])["zxing-cpp"].text == payload for photo in photos)
     return reads
 
 
 def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_rounds: int | None = None,
-        scan: bool = False) -> list[dict]:
+        scan: bool = False, other: bool = False) -> list[dict]:
     """Print the table; return its rows (one dict a shape and target). ``path_rounds``: re-carves
     of the room target after its path check (default :data:`protocols.report.PATH_ROUNDS`);
-    ``scan``: also :func:`px_scan` of every carve (its row's ``px_scan``)."""
+    ``scan``: also :func:`px_scan` of every carve (its row's ``px_scan``); ``other``: also the
+    path check under :func:`other_panel` (its row's ``other_views``, ``other_frames``)."""
     import dataclasses
 
     from bench.bench_carve import ECC, MODULE_MM, PAYLOAD, VERSION
@@ -156,6 +180,14 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_ro
             print(f"{shape:6s} {label:9s} {row['mean_depth_mm']:8.2f} {row['mean_depth_code_mm']:8.2f} "
                   f"{read:3d}/{len(views):<3d} {frames:>7s} " + " ".join(f"{per[n]:8d}" for n in names)
                   + f" {carve_s:8.1f} {check_s:8.1f}", flush=True)
+            if other:
+                seen, _photos, _ = conditions_check(dataclasses.replace(result, conditions=other_panel()), payload,
+                                                    seed=seed, measure=False)
+                row["other_views"] = f"{sum(v['met'] for v in seen)}/{len(seen)}"
+                row["other_frames"] = f"{sum(v['frames_met'] for v in seen)}/{sum(v['frames'] for v in seen)}"
+                failing = [f"{v['lighting']}/{v['camera']}/{v['tilt_deg']:g}" for v in seen if not v["met"]]
+                print(f"    other panel: {row['other_views']} views, {row['other_frames']} frames"
+                      + (f"; not read: {', '.join(failing)}" if failing else ""), flush=True)
             if scan:
                 row["px_scan"] = px_scan(result, payload)
                 print("    zxing-cpp, raw camera, sky, straight on (px a module: reads of "
@@ -202,12 +234,14 @@ if __name__ == "__main__":  # pragma: no cover
     parser.add_argument("--path-rounds", type=int, default=None, help="re-carves of room after its path check")
     parser.add_argument("--px-scan", action="store_true",
                         help="also zxing-cpp on the raw camera at 7-14 px a module (sky alone, straight on)")
+    parser.add_argument("--other", action="store_true",
+                        help="also check every carve under a panel of room's kinds with other numbers (other_panel)")
     parser.add_argument("--rows", type=Path, default=None,
                         help="append the rows to this JSON-lines file; the plot then draws every row in it "
                              "(so shapes and targets can run as separate commands)")
     args = parser.parse_args()
     table = run(full=args.full, shapes=args.shape, targets=tuple(args.target or TARGETS), path_rounds=args.path_rounds,
-                scan=args.px_scan)
+                scan=args.px_scan, other=args.other)
     if args.rows is not None:
         import json
 
