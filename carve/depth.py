@@ -885,7 +885,7 @@ def optimize_depths(
         if depth.shape != (n, n):
             raise InputError(f"initial depths must be ({n}, {n}), got {depth.shape}")
     blobs = None if floors is None else floors.blobs(black)
-    depth = limits.snap(_one_depth_a_blob(depth, blobs), black)
+    depth = _one_depth_a_blob(depth, blobs, limits, black)
 
     br = _Brackets.empty(n)
     n_dark = max(1, int(math.ceil(SC_DARK_SHARE * n * n)))
@@ -912,7 +912,7 @@ def optimize_depths(
             index >= REPAIR_FROM and it.n_failing <= repair_share * n_black)
         new, passing, failing, closed = _step(state, depth, br, black, material, t, module_size, limits, n_dark,
                                               repair)
-        new = _one_depth_a_blob(new, blobs)
+        new = _one_depth_a_blob(new, blobs, limits, black)
         settled = passing & (closed | (depth <= limits.lowest + 1e-9))
         stuck = failing & (depth >= limits.max_d - 1e-9)
         if np.allclose(new, depth, atol=1e-9, rtol=0.0) or (state.check.meets and np.all((settled | stuck)[black])):
@@ -939,14 +939,16 @@ def optimize_depths(
     )
 
 
-def _one_depth_a_blob(depth: np.ndarray, blobs: np.ndarray | None) -> np.ndarray:
+def _one_depth_a_blob(depth: np.ndarray, blobs: np.ndarray | None, limits: "_DepthLimits",
+                      black: np.ndarray) -> np.ndarray:
     """``depth`` with every module of a wide blob (:meth:`carve.pockets.SlopedFloors.blobs`)
-    at the depth its neediest module asks for."""
-    if blobs is None or not blobs.any():
-        return depth
-    deepest = np.zeros(int(blobs.max()) + 1)
-    np.maximum.at(deepest, blobs.ravel(), depth.ravel())
-    return np.where(blobs > 0, deepest[blobs], depth)
+    at the depth its neediest module asks for, within each module's limits (a thinner part
+    under one of them keeps its wall), snapped as :meth:`_DepthLimits.snap` does."""
+    if blobs is not None and blobs.any():
+        deepest = np.zeros(int(blobs.max()) + 1)
+        np.maximum.at(deepest, blobs.ravel(), depth.ravel())
+        depth = np.where(blobs > 0, deepest[blobs], depth)
+    return limits.snap(depth, black)
 
 
 def _check_loop(black: np.ndarray, func: np.ndarray, n: int, max_iterations, min_depth) -> None:

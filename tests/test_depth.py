@@ -182,3 +182,24 @@ def test_with_repair_share_the_loop_stops_shrinking_once_few_modules_fail(plate_
     assert len(seen) > REPAIR_FROM + 1  # the loop went past REPAIR_FROM: the test is not vacuous
     means = [it.mean_depth_mm for it in seen]
     assert all(b >= a - 1e-9 for a, b in zip(means[REPAIR_FROM:], means[REPAIR_FROM + 1:]))
+
+
+def test_a_blob_is_one_depth_within_each_modules_limit():
+    """The loop carves a wide blob at its neediest module's depth, but never past the maximal
+    depth of a module under which the part is thinner (its wall stays)."""
+    from carve.depth import _DepthLimits, _one_depth_a_blob
+
+    blobs = np.zeros((4, 4), dtype=int)
+    blobs[1:4, 1:4] = 1
+    black = blobs > 0
+    black[0, 0] = True
+    max_d = np.full((4, 4), 6.0)
+    max_d[3, 3] = 2.5  # thin under one corner of the blob
+    limits = _DepthLimits(max_d=max_d, lowest=0.1, layer=None, tol=0.01)
+    depth = np.where(black, 1.0, 0.0)
+    depth[2, 2] = 4.0
+    out = _one_depth_a_blob(depth, blobs, limits, black)
+    assert np.all(out <= max_d) and out[3, 3] == 2.5
+    others = (blobs > 0) & (max_d > 2.5)
+    assert np.all(out[others] == 4.0)
+    assert out[0, 0] == 1.0 and not out[~black].any()
