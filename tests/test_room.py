@@ -74,9 +74,13 @@ def test_room_carve_reads_under_a_60_degree_lamp_where_paper_does_not(shape):
 
     room, rows, photos = confirm_on_path(first, recarve, PAYLOAD, rounds=PATH_ROUNDS)
     assert room.mesh.is_watertight and room.mesh.body_count == 1
-    # each finder's centre is one pocket at one depth: no terraces
+    # each finder's centre is one pocket at one depth (no terraces), but where the part is thinner
     blobs = floors_for("sloped", room.symbol.function_mask).blobs(room.matrix)
-    assert blobs.any() and all(np.ptp(room.depth.depths[blobs == b]) == 0 for b in np.unique(blobs[blobs > 0]))
+    depths, limit = room.depth.depths, room.depth.max_depths
+    assert blobs.any()
+    for b in np.unique(blobs[blobs > 0]):
+        one = blobs == b
+        np.testing.assert_allclose(depths[one], np.minimum(depths[one].max(), limit[one]), rtol=0, atol=1e-9)
     assert not _lamp_row(paper)["met"]
     assert all(r["met"] for r in rows), [(r["lighting"], r["decoded_by"]) for r in rows]
     # and from a little farther too: the frames of each view read as its own does
