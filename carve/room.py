@@ -452,6 +452,9 @@ def refine_for_conditions(
         for r in reads:
             if not r.met:
                 bad |= r.misread
+        if floors is not None:  # a wide blob deepens whole, or its floor would step in terraces
+            blobs = floors.blobs(black)
+            bad |= np.isin(blobs, blobs[bad & (blobs > 0)])
         bad &= state.depths < max_d - 1e-9
         if not bad.any():
             break  # what the views misread is already as deep as it may go
