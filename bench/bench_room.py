@@ -77,11 +77,11 @@ SCAN_SEEDS = 3
 OTHER_LAMPS = ((35.0, 20.0), (50.0, 170.0), (65.0, 280.0), (80.0, 60.0), (40.0, 225.0))
 
 
-def other_panel():
+def other_panel(raw_px: float = 8.0):
     """A panel of ``room``'s kinds that the carve is not tuned to: the sky and
-    :data:`OTHER_LAMPS`; a raw sensor at 8 px a module (blur 0.45 px, noise 0.014) and a phone
-    camera at 8 px (blur 0.9 px, noise 0.008, JPEG 80); straight on and 8 degrees off axis at
-    azimuth 150; ``room``'s decoders."""
+    :data:`OTHER_LAMPS`; a raw sensor at ``raw_px`` pixels a module (blur 0.45 px, noise 0.014)
+    and a phone camera at 8 px (blur 0.9 px, noise 0.008, JPEG 80); straight on and 8 degrees
+    off axis at azimuth 150; ``room``'s decoders."""
     from carve.conditions import DEFAULT_DECODERS, Conditions
     from sim.conditions import CameraModel, Lamp, Lighting, View
 
@@ -89,7 +89,7 @@ def other_panel():
     return Conditions(
         name="other", description="lamps, cameras and a view of room's kinds, with other numbers",
         lightings=(Lighting("sky"),) + lamps,
-        cameras=(CameraModel("raw", px_per_module=8.0, blur_sigma_px=0.45, noise_sigma=0.014, jpeg_quality=None),
+        cameras=(CameraModel("raw", px_per_module=float(raw_px), blur_sigma_px=0.45, noise_sigma=0.014, jpeg_quality=None),
                  CameraModel("phone8", px_per_module=8.0, blur_sigma_px=0.9, noise_sigma=0.008, jpeg_quality=80)),
         views=(View(0.0, 0.0), View(8.0, 150.0)), decoders=DEFAULT_DECODERS)
 
@@ -121,11 +121,12 @@ def px_scan(result, payload: str, px=SCAN_PX, seeds: int = SCAN_SEEDS) -> dict:
 
 
 def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_rounds: int | None = None,
-        scan: bool = False, other: bool = False) -> list[dict]:
+        scan: bool = False, other: bool = False, other_px: float = 8.0) -> list[dict]:
     """Print the table; return its rows (one dict a shape and target). ``path_rounds``: re-carves
     of the room target after its path check (default :data:`protocols.report.PATH_ROUNDS`);
     ``scan``: also :func:`px_scan` of every carve (its row's ``px_scan``); ``other``: also the
-    path check under :func:`other_panel` (its row's ``other_views``, ``other_frames``)."""
+    path check under :func:`other_panel` with its raw camera at ``other_px`` (its row's
+    ``other_views``, ``other_frames``)."""
     import dataclasses
 
     from bench.bench_carve import ECC, MODULE_MM, PAYLOAD, VERSION
@@ -181,7 +182,8 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_ro
                   f"{read:3d}/{len(views):<3d} {frames:>7s} " + " ".join(f"{per[n]:8d}" for n in names)
                   + f" {carve_s:8.1f} {check_s:8.1f}", flush=True)
             if other:
-                seen, _photos, _ = conditions_check(dataclasses.replace(result, conditions=other_panel()), payload,
+                panel = other_panel(other_px)
+                seen, _photos, _ = conditions_check(dataclasses.replace(result, conditions=panel), payload,
                                                     seed=seed, measure=False)
                 row["other_views"] = f"{sum(v['met'] for v in seen)}/{len(seen)}"
                 row["other_frames"] = f"{sum(v['frames_met'] for v in seen)}/{sum(v['frames'] for v in seen)}"
@@ -236,12 +238,14 @@ if __name__ == "__main__":  # pragma: no cover
                         help="also zxing-cpp on the raw camera at 7-14 px a module (sky alone, straight on)")
     parser.add_argument("--other", action="store_true",
                         help="also check every carve under a panel of room's kinds with other numbers (other_panel)")
+    parser.add_argument("--other-px", type=float, default=8.0,
+                        help="pixels a module of the other panel's raw camera (default 8)")
     parser.add_argument("--rows", type=Path, default=None,
                         help="append the rows to this JSON-lines file; the plot then draws every row in it "
                              "(so shapes and targets can run as separate commands)")
     args = parser.parse_args()
     table = run(full=args.full, shapes=args.shape, targets=tuple(args.target or TARGETS), path_rounds=args.path_rounds,
-                scan=args.px_scan, other=args.other)
+                scan=args.px_scan, other=args.other, other_px=args.other_px)
     if args.rows is not None:
         import json
 
