@@ -594,8 +594,7 @@ class SlopedFloors:
         # a module where a 2 x 2 block fits inside the blob
         wide = binary_erosion(solid, structure=np.ones((2, 2), bool), border_value=0)
         keep = np.zeros(count + 1, dtype=bool)
-        keep[np.unique(labels[wide])] = True
-        keep[0] = False
+        keep[labels[wide]] = True  # never label 0: a wide module is carved
         return np.where(keep[labels], labels, 0)
 
     def mean_relief(self, depths, module_size: float, max_depths=None) -> tuple[np.ndarray, np.ndarray]:
