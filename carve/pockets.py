@@ -345,47 +345,456 @@ def _module_tool_mesh(k: int):
     return np.array(faces, dtype=np.uint32)
 
 
-def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float, floors: "SlopedFloors | None" = None,
-                 module_size: float = 1.0, max_depths=None):
-    """Manifolds of the module prisms in grid units: x = column, y = -row (modules), z = depth (mm).
+def _floor_grids(depths: np.ndarray, corners: np.ndarray, floors: "SlopedFloors | None" = None,
+                 module_size: float = 1.0, max_depths=None) -> np.ndarray:
+    """(n, n, k + 1, k + 1) float, mm: the depth of every module's floor grid (i down the
+    rows, j along the columns, ``k`` the floors' subdivisions, 1 without ``floors``).
 
-    With ``floors`` a module's floor is a grid of ``floors.subdivisions`` a side sunk below
-    the plane of its four corners (:meth:`SlopedFloors.relief`), no deeper than ``max_depths``.
-    """
-    rows, cols = np.nonzero(depths > 0)
+    Bilinear between the module's four grid corners moved ``depth`` along d, sunk by
+    :meth:`SlopedFloors.relief` (which is 0 for uncarved modules)."""
     k = floors.subdivisions if floors is not None else 1
-    relief = None if floors is None else floors.relief(depths, module_size, max_depths)
-    faces = _module_tool_mesh(k)
     w = np.linspace(0.0, 1.0, k + 1)
     wi, wj = np.meshgrid(w, w, indexing="ij")  # (k + 1, k + 1): down, along
-    tools = []
-    boxes = []
-    for r, c in zip(rows, cols):
-        top_xy = np.array([[c, -r], [c + 1, -r], [c + 1, -r - 1], [c, -r - 1]], dtype=np.float64)
-        f = np.array([corners[r, c], corners[r, c + 1], corners[r + 1, c + 1], corners[r + 1, c]]) + depths[r, c]
-        z = (f[0] * (1 - wi) * (1 - wj) + f[1] * (1 - wi) * wj + f[2] * wi * wj + f[3] * wi * (1 - wj))
-        if relief is not None:
-            z = z + relief[r, c]
-        floor_xy = np.column_stack([(c + wj).ravel(), (-r - wi).ravel()])
-        boxes.append((top_xy, floor_xy, z.ravel(), faces))
+    f0, f1, f2, f3 = ((c + depths)[..., None, None]
+                      for c in (corners[:-1, :-1], corners[:-1, 1:], corners[1:, 1:], corners[1:, :-1]))
+    z = f0 * (1 - wi) * (1 - wj) + f1 * (1 - wi) * wj + f2 * wi * wj + f3 * wi * (1 - wj)
+    if floors is not None:
+        z = z + floors.relief(depths, module_size, max_depths)
+    return z
+
+
+def _prism(top_xy: np.ndarray, floor_xy: np.ndarray, z: np.ndarray, faces: np.ndarray, top: float):
+    """The manifold of one prism tool: ``top_xy`` (4, 2) at depth ``top``, its floor grid
+    ``floor_xy`` (m, 2) at depths ``z`` (m,), faces of :func:`_module_tool_mesh`."""
+    verts = np.vstack([np.column_stack([top_xy, np.full(4, top)]), np.column_stack([floor_xy, z])])
+    tool = manifold_or_none(verts, faces)
+    if tool is None:
+        # the winding of _module_tool_mesh failed (a mirrored frame): flip it
+        tool = manifold_or_none(verts, faces[:, ::-1])
+    if tool is None:
+        raise MeshError("a pocket prism is degenerate; check the placement's frame (u, v, d)")
+    return tool
+
+
+def _connector_tools(depths: np.ndarray, corners: np.ndarray, top: float) -> list:
+    """Manifolds of the connector columns at the diagonal pinches (:func:`_pinches`), in the
+    grid units of :func:`_prism_tools`."""
     e = CONNECTOR_HALF_WIDTH_MODULES
-    pinch_faces = _module_tool_mesh(1)
+    faces = _module_tool_mesh(1)
+    tools = []
     for i, j, depth in _pinches(depths):
         # grid corner (i, j): x = j, y = -i
         xy = np.array([[j - e, -i + e], [j + e, -i + e], [j + e, -i - e], [j - e, -i - e]], dtype=np.float64)
         # the floor grid of a 1 x 1 tool runs (0, 0), (0, 1), (1, 0), (1, 1): corners 0, 1, 3, 2
-        boxes.append((xy, xy[[0, 1, 3, 2]], np.full(4, corners[i, j] + depth + CONNECTOR_EXTRA_DEPTH_MM),
-                      pinch_faces))
-    for top_xy, floor_xy, z, f in boxes:
-        verts = np.vstack([np.column_stack([top_xy, np.full(4, top)]), np.column_stack([floor_xy, z])])
-        tool = manifold_or_none(verts, f)
-        if tool is None:
-            # the winding convention above failed (a mirrored frame): flip it
-            tool = manifold_or_none(verts, f[:, ::-1])
-        if tool is None:
-            raise MeshError("a pocket prism is degenerate; check the placement's frame (u, v, d)")
-        tools.append(tool)
+        z = np.full(4, corners[i, j] + depth + CONNECTOR_EXTRA_DEPTH_MM)
+        tools.append(_prism(xy, xy[[0, 1, 3, 2]], z, faces, top))
     return tools
+
+
+def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float, floors: "SlopedFloors | None" = None,
+                 module_size: float = 1.0, max_depths=None):
+    """Manifolds of the module prisms in grid units: x = column, y = -row (modules), z = depth (mm),
+    then the connectors (:func:`_connector_tools`).
+
+    With ``floors`` a module's floor is a grid of ``floors.subdivisions`` a side sunk below
+    the plane of its four corners (:meth:`SlopedFloors.relief`), no deeper than ``max_depths``.
+    """
+    k = floors.subdivisions if floors is not None else 1
+    z = _floor_grids(depths, corners, floors, module_size, max_depths)
+    faces = _module_tool_mesh(k)
+    w = np.linspace(0.0, 1.0, k + 1)
+    wi, wj = np.meshgrid(w, w, indexing="ij")  # (k + 1, k + 1): down, along
+    tools = []
+    for r, c in zip(*np.nonzero(depths > 0)):
+        top_xy = np.array([[c, -r], [c + 1, -r], [c + 1, -r - 1], [c, -r - 1]], dtype=np.float64)
+        floor_xy = np.column_stack([(c + wj).ravel(), (-r - wi).ravel()])
+        tools.append(_prism(top_xy, floor_xy, z[r, c].ravel(), faces, top))
+    return tools + _connector_tools(depths, corners, top)
+
+
+#: The four modules around a grid corner, in turn about it, as (row, column) offsets from the
+#: corner (each meets the corner at its floor grid point (-row k, -column k)). The air below
+#: a corner pinches where quadrants 0 and 2, or 1 and 3, alone are carved deeper than a level.
+_QUADRANTS = ((-1, -1), (-1, 0), (0, 0), (0, -1))
+#: A module's sides as the walls of :func:`_direct_mesh` run along them: the neighbour's
+#: (row, column) offset, the corner the side starts from (in modules from the module's
+#: top-left) and its step; that way round, d x (the way along) points out of the module,
+#: so a wall's faces wind outward.
+_SIDES = (
+    ((0, 1), (1, 1), (-1, 0)),  # right, up
+    ((0, -1), (0, 0), (1, 0)),  # left, down
+    ((-1, 0), (0, 1), (0, -1)),  # above, leftward
+    ((1, 0), (1, 0), (0, 1)),  # below, rightward
+)
+#: Depths a grid corner's vertical line holds at most: the top and four floors.
+_LEVELS = 5
+#: Copies of a vertex on a grid corner's vertical line: shared (0), or one for each side of
+#: a pinch (its quadrant + 1).
+_COPIES = 5
+
+
+def _corner_floors(z: np.ndarray, carved: np.ndarray) -> np.ndarray:
+    """(n + 1, n + 1, 4) float, mm: the floor depth of the four modules around each grid
+    corner (:data:`_QUADRANTS`) at that corner; -inf where a module is uncarved or off the grid."""
+    n, k = carved.shape[0], z.shape[-1] - 1
+    z = np.where(carved[..., None, None], z, -np.inf)
+    out = np.full((n + 1, n + 1, 4), -np.inf)
+    for q, (dr, dc) in enumerate(_QUADRANTS):
+        out[-dr : n - dr, -dc : n - dc, q] = z[:, :, -dr * k, -dc * k]
+    return out
+
+
+def _corner_levels(floors4: np.ndarray, top: float) -> np.ndarray:
+    """(n + 1, n + 1, :data:`_LEVELS`) float, mm: the distinct depths on each grid corner's
+    vertical line where the tool has a vertex (its top, the floors there), shallow to deep,
+    padded with inf."""
+    levels = np.sort(np.concatenate([np.full(floors4.shape[:2] + (1,), top), floors4], axis=-1), axis=-1)
+    levels[..., 1:][levels[..., 1:] == levels[..., :-1]] = np.inf
+    levels[~np.isfinite(levels)] = np.inf
+    return np.sort(levels, axis=-1)
+
+
+def _pinch_sides(floors4: np.ndarray, level: np.ndarray, quadrant: np.ndarray) -> np.ndarray:
+    """(m,) int: which copy of the vertex at depth ``level`` on a grid corner's vertical line
+    a face of module ``quadrant`` (0-3) there uses: 0, or ``quadrant + 1`` where the modules
+    carved at least that deep are a diagonal pair alone (each side of a pinch keeps its own
+    vertices, so that no edge has four faces).
+
+    Parameters
+    ----------
+    floors4 : (m, 4) float, mm
+        :func:`_corner_floors` of each vertex's corner.
+    level : (m,) float, mm
+    quadrant : (m,) int
+    """
+    air = floors4 >= level[:, None]
+    rows = np.arange(len(level))
+    own = [air[rows, (quadrant + s) % 4] for s in range(4)]
+    return np.where(own[0] & own[2] & ~own[1] & ~own[3], quadrant + 1, 0)
+
+
+def _trapezoid_faces(left: np.ndarray, n_left: np.ndarray, right: np.ndarray, n_right: np.ndarray,
+                     bottom: np.ndarray) -> np.ndarray:
+    """(m, 3) int: triangles over trapezoids of vertical walls, wound counterclockwise with
+    the wall's way along as x and depth as y.
+
+    Parameters
+    ----------
+    left, right : (w, c) int
+        Vertex rows of each wall's column at its two ends, shallow to deep, the first
+        ``n_left`` (``n_right``) of them (w,) used.
+    bottom : (w, b) int
+        Rows between the two columns' deepest vertices, on a straight deeper side.
+    """
+    rows = np.arange(len(left))
+    last = left[rows, n_left - 1]
+    faces = [np.column_stack([right[:, 0], left[:, i + 1], left[:, i]])[i < n_left - 1]
+             for i in range(left.shape[1] - 1)]
+    faces += [np.column_stack([last, right[:, j], right[:, j + 1]])[j < n_right - 2]
+              for j in range(right.shape[1] - 2)]
+    chain = np.column_stack([last, bottom, right[rows, n_right - 1]])
+    apex, deep = right[rows, n_right - 2], n_right > 1
+    faces += [np.column_stack([apex, chain[:, t + 1], chain[:, t]])[deep] for t in range(chain.shape[1] - 1)]
+    return np.concatenate(faces).reshape(-1, 3)
+
+
+def _weld(keys: np.ndarray, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One vertex for each distinct (``keys``, ``depth``) pair of rows: the first row of
+    each, and each row's vertex."""
+    order = np.lexsort((depth, keys))
+    k, d = keys[order], depth[order]
+    new = np.ones(len(order), dtype=bool)
+    new[1:] = (k[1:] != k[:-1]) | (d[1:] != d[:-1])
+    vertex = np.empty(len(order), dtype=np.int64)
+    vertex[order] = np.cumsum(new) - 1
+    return order[new], vertex
+
+
+def _split_edges(faces: np.ndarray, u: np.ndarray, v: np.ndarray, mid: np.ndarray) -> np.ndarray:
+    """``faces`` (m, 3) with the face holding each edge (``u``, ``v``) (either way round) cut in
+    two at row ``mid`` on that edge; a face may hold two such edges (a floor grid's corner)."""
+    size = int(max(faces.max(), mid.max(initial=0))) + 1
+    while len(u):
+        edges = (faces * size + np.roll(faces, -1, axis=1)).ravel()
+        want = np.concatenate([u * size + v, v * size + u])
+        at = np.flatnonzero(np.isin(edges, want))
+        face, first = np.unique(at // 3, return_index=True)  # one cut a face a round
+        at = at[first]
+        p0, p1, p2 = (faces[face, (at % 3 + s) % 3] for s in range(3))
+        cut = np.searchsorted(np.sort(want), edges[at])
+        mids = np.concatenate([mid, mid])[np.argsort(want)][cut]
+        faces = faces.copy()
+        faces[face] = np.column_stack([p0, mids, p2])
+        faces = np.vstack([faces, np.column_stack([mids, p1, p2])])
+        done = np.isin(mid, mids)
+        u, v, mid = u[~done], v[~done], mid[~done]
+    return faces
+
+
+def _grid_xy(X: np.ndarray, Y: np.ndarray, k: int) -> np.ndarray:
+    """(m, 2) float: the grid units (x = column, y = -row) of points ``X, Y`` of the floor
+    grids (k a module), as :func:`_prism_tools` places them."""
+    w = np.linspace(0.0, 1.0, k + 1)
+    return np.column_stack([X // k + w[X % k], -(Y // k) - w[Y % k]])
+
+
+def _direct_tool(depths: np.ndarray, corners: np.ndarray, top: float, floors: "SlopedFloors | None" = None,
+                 module_size: float = 1.0, max_depths=None):
+    """The union of the module prisms of :func:`_prism_tools` (not the connectors) as one
+    manifold, built from :func:`_direct_mesh`, or None where that is not done (the caller
+    unites the prisms instead)."""
+    mesh = _direct_mesh(depths, corners, top, floors, module_size, max_depths)
+    return None if mesh is None else manifold_or_none(*mesh)
+
+
+def _direct_mesh(depths: np.ndarray, corners: np.ndarray, top: float, floors: "SlopedFloors | None" = None,
+                 module_size: float = 1.0, max_depths=None) -> tuple[np.ndarray, np.ndarray] | None:
+    """The union of the module prisms of :func:`_prism_tools` (not the connectors) as one
+    closed, edge-manifold triangle mesh in their grid units: vertices (v, 3) float and faces
+    (f, 3) int wound outward, or None where it is not built.
+
+    The union's boundary: the prisms' top face over the carved modules, each module's floor
+    grid, a vertical wall from the top down to the floor on a side next to an uncarved
+    module, and a step wall on a side between two carved modules where their floors
+    differ (they share vertices where not). On a grid corner's vertical line each wall
+    holds a vertex at every depth of the tool there that it spans (:func:`_corner_levels`);
+    where two modules carved diagonally alone meet (a pinch), each keeps its own vertices
+    there (:func:`_pinch_sides`). Where two floors cross between the points of their shared
+    side (a pit's floor next to a blob's, or floors capped apart), the step wall changes
+    sides at a vertex of its own that cuts both floors' faces there. None where a side next
+    to an uncarved module does not lie at its rim (its relief is not 0), or where such a
+    crossing falls on a point of the side in floating point.
+    """
+    carved = depths > 0
+    n, k = depths.shape[0], floors.subdivisions if floors is not None else 1
+    g = k + 1
+    z = _floor_grids(depths, corners, floors, module_size, max_depths)
+    floors4 = _corner_floors(z, carved)
+    levels = _corner_levels(floors4, top)
+    X, Y, Z, side, table = _vertex_rows(z, carved, floors4, levels)
+
+    cells = np.argwhere(carved)
+    template = _module_tool_mesh(k)
+    floor_faces = (np.arange(len(cells))[:, None, None] * g * g + template[2 : 2 + 2 * k * k] - 4).reshape(-1, 3)
+    # the top's corners as _module_tool_mesh winds them: (0, 0), (0, 1), (1, 1), (1, 0) modules
+    top_ids = np.column_stack([table[cells[:, 0] + a, cells[:, 1] + b, 0, _QUADRANTS.index((-a, -b))]
+                               for a, b in ((0, 0), (0, 1), (1, 1), (1, 0))])
+    top_faces = top_ids[:, template[:2]].reshape(-1, 3)
+    relief = None if floors is None else floors.relief(depths, module_size, max_depths)
+    walls = _wall_faces(cells, z, relief, levels, table, len(Z))
+    if walls is None:
+        return None
+    wall_faces, (cross_keys, cross_points, cuts) = walls
+
+    keys = np.concatenate([(Y * (n * k + 1) + X) * _COPIES + side, cross_keys])
+    points = np.vstack([np.column_stack([_grid_xy(X, Y, k), Z]), cross_points])
+    first, vertex = _weld(keys, points[:, 2])
+    faces = vertex[np.concatenate([_split_edges(floor_faces, *cuts), top_faces, wall_faces])]
+    verts = points[first]
+    v = verts[faces]
+    if np.einsum("ij,ij->", v[:, 0], np.cross(v[:, 1], v[:, 2])) < 0:
+        faces = faces[:, ::-1]  # wound inward: not by the construction above, but cheap to be sure
+    return verts, faces
+
+
+def _vertex_rows(z: np.ndarray, carved: np.ndarray, floors4: np.ndarray, levels: np.ndarray):
+    """The vertex rows of :func:`_direct_mesh` before they are welded: each carved module's
+    floor grid (row ``a (k + 1)^2 + i (k + 1) + j`` for the a-th module in row-major order),
+    then each grid corner's levels (:func:`_corner_levels`) for every quadrant carved at
+    least that deep.
+
+    Returns
+    -------
+    X, Y : (m,) int
+        Fine grid column and row (k a module).
+    Z : (m,) float, mm
+    side : (m,) int
+        The pinch side (:func:`_pinch_sides`) of rows on grid corners, else 0.
+    table : (n + 1, n + 1, :data:`_LEVELS`, 4) int
+        The corners' rows by corner, level and quadrant (-1: none).
+    """
+    n, k = carved.shape[0], z.shape[-1] - 1
+    g = k + 1
+    cells = np.argwhere(carved)
+    r, c = cells[:, 0, None, None], cells[:, 1, None, None]
+    ii, jj = np.meshgrid(np.arange(g), np.arange(g), indexing="ij")
+    quadrant = np.full((g, g), -1)
+    for q, (dr, dc) in enumerate(_QUADRANTS):
+        quadrant[-dr * k, -dc * k] = q
+    corner = np.where(quadrant >= 0, (r + ii // k) * (n + 1) + c + jj // k, -1)
+    ci, cj, slot, q = np.nonzero(levels[..., None] <= floors4[:, :, None, :])
+    table = np.full(levels.shape + (4,), -1)
+    table[ci, cj, slot, q] = corner.size + np.arange(len(q))
+    X, Y, Z, at, quad = (np.concatenate([np.ravel(a), b]) for a, b in zip(
+        (c * k + jj, r * k + ii, z[carved], corner, np.broadcast_to(quadrant, corner.shape)),
+        (cj * k, ci * k, levels[ci, cj, slot], ci * (n + 1) + cj, q)))
+    side = np.zeros(len(Z), dtype=np.int64)
+    on = at >= 0
+    side[on] = _pinch_sides(floors4.reshape(-1, 4)[at[on]], Z[on], quad[on])
+    return X, Y, Z, side, table
+
+
+def _wall_faces(cells: np.ndarray, z: np.ndarray, relief, levels: np.ndarray, table: np.ndarray,
+                first_row: int):
+    """The walls of :func:`_direct_mesh` in its vertex rows (the floor grids', then ``table``
+    (n + 1, n + 1, :data:`_LEVELS`, 4) of the corners' depths for each quadrant), or None
+    (see there).
+
+    Returns
+    -------
+    faces : (m, 3) int
+    crossings : tuple
+        Where two floors cross: weld keys (c,) int and positions (c, 3) float of vertex rows
+        from ``first_row`` on (each found from both modules, alike), and the floor edges they
+        cut, (u, v, row) each (c,) int.
+    """
+    n, k = z.shape[0], z.shape[-1] - 1
+    g, t = k + 1, np.arange(k + 1)
+    index = np.full((n + 2, n + 2), -1)
+    index[cells[:, 0] + 1, cells[:, 1] + 1] = np.arange(len(cells))
+    r, c = cells[:, 0], cells[:, 1]
+    lines = levels.reshape(-1, _LEVELS), table.reshape(-1, _LEVELS, 4)
+    faces, crossings = [], []
+    made = first_row
+    for (dr, dc), (sr, sc), (er, ec) in _SIDES:
+        i, j = sr * k + er * t, sc * k + ec * t  # the module's floor grid points along the side
+        own = z[r[:, None], c[:, None], i, j]
+        own_rows = (np.arange(len(cells)) * g * g)[:, None] + i * g + j
+        # the grid corners at its two ends, and the module's quadrant about each
+        ends = [((r + a) * (n + 1) + c + b, np.full(len(r), _QUADRANTS.index((-a, -b))))
+                for a, b in ((sr, sc), (sr + er, sc + ec))]
+        other = index[r + dr + 1, c + dc + 1]
+
+        bare = other < 0  # next to an uncarved module: from the top down to the floor
+        if relief is not None and relief[r[bare, None], c[bare, None], i, j].any():
+            return None
+        faces.append(_bare_wall_faces(own[bare], own_rows[bare], [(p[bare], q[bare]) for p, q in ends], lines))
+
+        step = ~bare
+        b = other[step]
+        theirs = z[(r + dr)[step, None], (c + dc)[step, None], i - dr * k, j - dc * k]
+        theirs_rows = (b * g * g)[:, None] + (i - dr * k) * g + (j - dc * k)
+        fine = ((c[step] * k)[:, None] + j, (r[step] * k)[:, None] + i, n * k + 1)
+        walls = _step_wall_faces(own[step], own_rows[step], theirs, theirs_rows, [(p[step], q[step]) for p, q in ends],
+                                 lines, fine, np.flatnonzero(step) < b, made)
+        if walls is None:
+            return None
+        faces.append(walls[0])
+        if walls[1] is not None:
+            crossings.append(walls[1])
+            made += len(walls[1][0])
+    if not crossings:
+        none = np.zeros(0, dtype=np.int64)
+        return np.concatenate(faces), (none, np.zeros((0, 3)), (none, none, none))
+    keys, points, u, v, rows = (np.concatenate(x) for x in zip(*crossings))
+    return np.concatenate(faces), (keys, points, (u, v, rows))
+
+
+def _corner_columns(lines: tuple, corner: np.ndarray, quadrant: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """Vertex rows on grid corners' vertical lines from depth ``lo`` to ``hi`` (both among the
+    corner's levels), for a module of ``quadrant`` there: (m, :data:`_LEVELS`) int, shallow to
+    deep, and how many of them (m,) int.
+
+    ``lines``: :func:`_corner_levels` (c, _LEVELS) and their vertex rows (c, _LEVELS, 4)."""
+    levels, table = lines
+    first = (levels[corner] < lo[:, None]).sum(axis=1)
+    count = (levels[corner] <= hi[:, None]).sum(axis=1) - first
+    slots = np.minimum(first[:, None] + np.arange(_LEVELS), _LEVELS - 1)
+    return table[corner[:, None], slots, quadrant[:, None]], count
+
+
+def _bare_wall_faces(floor: np.ndarray, floor_rows: np.ndarray, ends: list, lines: tuple) -> np.ndarray:
+    """(m, 3) int: the walls on sides next to an uncarved module, from the top down to the
+    floor (``floor`` (w, k + 1) mm, its vertex rows ``floor_rows``, straight: at the rim);
+    ``ends``: each end's grid corner and quadrant (w,) int."""
+    (p0, q0), (p1, q1) = ends
+    top = lines[0][p0, 0]  # a corner's shallowest level is the top
+    left, n_left = _corner_columns(lines, p0, q0, top, floor[:, 0])
+    right, n_right = _corner_columns(lines, p1, q1, top, floor[:, -1])
+    return _trapezoid_faces(left, n_left, right, n_right, floor_rows[:, 1:-1])
+
+
+def _step_wall_faces(mine, mine_rows, theirs, theirs_rows, ends, lines, fine, mine_first, first_row):
+    """The step walls on sides between two carved modules, from the neighbour's floor
+    (``theirs`` (w, k + 1) mm, rows ``theirs_rows``) down to this module's (``mine``) where
+    this one is deeper, and the vertices where the two floors cross between two points.
+
+    Returns (faces (m, 3) int, crossings or None: as :func:`_wall_faces` returns them), or
+    None where a crossing rounds onto a point of the side. ``fine``: the side points' fine
+    grid columns and rows (w, k + 1) int and their row length; ``mine_first`` (w,) bool:
+    this module numbered before the neighbour.
+    """
+    k = mine.shape[1] - 1
+    diff = mine - theirs
+    # each point's column: the two floors (one where they meet), the corners' levels between
+    cols = np.zeros(diff.shape + (_LEVELS,), dtype=np.int64)
+    cols[..., 0] = np.where(diff > 0, theirs_rows, mine_rows)
+    cols[..., 1] = mine_rows
+    lengths = 1 + (diff > 0)
+    for end, (corner, quadrant) in zip((0, k), ends):
+        cols[:, end], lengths[:, end] = _corner_columns(lines, corner, quadrant, theirs[:, end], mine[:, end])
+    # each segment's two columns; where the floors cross on it, one is the crossing alone
+    left, n_left = cols[:, :-1].copy(), lengths[:, :-1].copy()
+    right, n_right = cols[:, 1:].copy(), lengths[:, 1:].copy()
+    d0, d1 = diff[:, :-1], diff[:, 1:]
+    cross = d0 * d1 < 0
+    crossings = None
+    if cross.any():
+        found = _floor_crossings(mine, theirs, cross, fine, mine_first)
+        if found is None:
+            return None
+        keys, points, (m, s) = found
+        rows = first_row + np.arange(len(keys))
+        crossings = (keys, points, mine_rows[m, s], mine_rows[m, s + 1], rows)
+        # deeper before the crossing: the wall narrows down to it, else it widens from it
+        narrows = d0[m, s] > 0
+        right[m[narrows], s[narrows], 0], n_right[m[narrows], s[narrows]] = rows[narrows], 1
+        left[m[~narrows], s[~narrows], 0], n_left[m[~narrows], s[~narrows]] = rows[~narrows], 1
+    wall = cross | ((np.minimum(d0, d1) >= 0) & (np.maximum(d0, d1) > 0))
+    faces = _trapezoid_faces(left[wall], n_left[wall], right[wall], n_right[wall],
+                             np.zeros((int(wall.sum()), 0), dtype=np.int64))
+    return faces, crossings
+
+
+def _floor_crossings(mine, theirs, cross, fine, mine_first):
+    """Where two floors cross on segments ``cross`` (w, k) of the sides of
+    :func:`_step_wall_faces`, found alike from either module: along the floor of the module
+    numbered first, from the segment's point first in the fine grid. Returns the vertices'
+    weld keys (c,) int, positions (c, 3) float, and their (side, segment) (c,) int each, or
+    None where a crossing rounds onto a point of the side."""
+    X, Y, width = fine
+    k = mine.shape[1] - 1
+    m, s = np.nonzero(cross)
+    flat = Y * width + X
+    lo = np.where(flat[m, s] < flat[m, s + 1], s, s + 1)
+    hi = 2 * s + 1 - lo
+    first = mine_first[m, None]
+    f, h = np.where(first, mine[m], theirs[m]), np.where(first, theirs[m], mine[m])
+    rows = np.arange(len(m))
+    f_lo, f_hi = f[rows, lo], f[rows, hi]
+    lam = (f_lo - h[rows, lo]) / ((f_lo - h[rows, lo]) - (f_hi - h[rows, hi]))
+    xy_lo, xy_hi = _grid_xy(X[m, lo], Y[m, lo], k), _grid_xy(X[m, hi], Y[m, hi], k)
+    xy = xy_lo + lam[:, None] * (xy_hi - xy_lo)
+    if not np.all((xy != xy_lo).any(axis=1) & (xy != xy_hi).any(axis=1)):
+        return None
+    # after every fine grid point's keys (_direct_mesh's), one per segment: its first point, its way
+    keys = width**2 * _COPIES + np.minimum(flat[m, s], flat[m, s + 1]) * 2 + (Y[m, lo] != Y[m, hi])
+    return keys, np.column_stack([xy, f_lo + lam * (f_hi - f_lo)]), (m, s)
+
+
+def _pocket_tool(depths: np.ndarray, corners: np.ndarray, top: float, floors: "SlopedFloors | None" = None,
+                 module_size: float = 1.0, max_depths=None):
+    """The union of :func:`_prism_tools` in their grid units: :func:`_direct_tool` and the
+    connectors, or where the direct tool is not built, the prisms united by manifold3d."""
+    import manifold3d
+
+    add = manifold3d.OpType.Add
+    tool = _direct_tool(depths, corners, top, floors, module_size, max_depths)
+    if tool is None:
+        return manifold3d.Manifold.batch_boolean(_prism_tools(depths, corners, top, floors, module_size, max_depths),
+                                                 add)
+    connectors = _connector_tools(depths, corners, top)
+    return manifold3d.Manifold.batch_boolean([tool, *connectors], add) if connectors else tool
 
 
 def surface_pockets(
@@ -403,7 +812,8 @@ def surface_pockets(
     square in the grid plane, its floor the four grid corners' surface points moved
     ``depth`` along ``d`` (so the floor follows the surface), its top well above the
     surface. The tools are built on the integer module grid (x = column, y = row, in
-    modules; depth in mm), united there, mapped through the placement frame and
+    modules; depth in mm), united there (as one mesh, :func:`_direct_mesh`, rather than
+    by booleans of hundreds of prisms), mapped through the placement frame and
     subtracted with manifold3d. Where two pockets meet only diagonally at a grid corner, a
     thin connector column (``CONNECTOR_HALF_WIDTH_MODULES``) joins them, so that no edge of
     the result belongs to four faces once vertices are merged by position (an STL file).
@@ -452,8 +862,7 @@ def surface_pockets(
     if corners.shape != (n + 1, n + 1) or not np.all(np.isfinite(corners)):
         raise InputError(f"corner_depths must be a finite ({n + 1}, {n + 1}) array, got shape {corners.shape}")
     top = float(corners.min()) - TOOL_CLEARANCE_MM
-    tools = _prism_tools(depths, corners, top, floors, placement.module_size, max_depths)
-    tool = manifold3d.Manifold.batch_boolean(tools, manifold3d.OpType.Add)
+    tool = _pocket_tool(depths, corners, top, floors, placement.module_size, max_depths)
     # grid units -> world: x (column) * m u, y (-row) * m v, z * d, about the grid's top-left corner
     m = placement.module_size
     u, v, d = placement.u, placement.v, placement.d

@@ -3,7 +3,16 @@
 import numpy as np
 import pytest
 
-from carve.pockets import FLOOR_SLOPE, SlopedFloors, pocketed_plate, relief_corners, surface_pockets
+import carve.pockets as pockets
+from carve.pockets import (
+    FLOOR_SLOPE,
+    TOOL_CLEARANCE_MM,
+    SlopedFloors,
+    grid_corner_depths,
+    pocketed_plate,
+    relief_corners,
+    surface_pockets,
+)
 from carve.placement import placement_for
 from sim.errors import InputError
 from sim.irradiance import lamp_irradiance
@@ -13,6 +22,8 @@ N = 11
 M = 1.2
 THICK = 12.0
 MAX_D = THICK - 1.0
+#: The pocket tool built as one mesh and the prisms united by booleans carve one solid.
+SAME_SOLID_RTOL = 1e-9
 
 
 @pytest.fixture(scope="module")
@@ -66,6 +77,31 @@ def test_sloped_floors_stay_watertight_and_remove_what_they_report(plate):
     # white around it, as far as the thickness lets it
     assert most[9, 7] == pytest.approx(min(FLOOR_SLOPE * 1.5 * M, MAX_D - 0.8))
     assert most[9, 7] > most[2, 2]
+
+
+def test_a_pit_floor_crossing_a_blob_floor_carves_as_the_prisms_do(plate, monkeypatch):
+    """A blob's floor sinks along the side it shares with a pit, whose floor stays at its rim
+    there: shallower at the ends of that side, deeper in its middle, the two floors cross
+    between points of the floor grid. The tool built as one mesh cuts the pocket the
+    prisms united by booleans cut."""
+    mesh, pl = plate
+    depths = _depths([(r, c) for r in range(4, 7) for c in range(2, 5)], 0.5)
+    depths[5, 5] = 1.8
+    cells = np.zeros((N, N), bool)
+    cells[5, 5] = True
+    floors, max_d = SlopedFloors(cells=cells), np.full((N, N), MAX_D)
+    corners = grid_corner_depths(mesh, pl, N)
+    z = pockets._floor_grids(depths, corners, floors, M, max_d)
+    shared = z[5, 4, :, -1] - z[5, 5, :, 0]  # the blob's right side, the pit's left
+    assert np.any(shared[:-1] * shared[1:] < 0)
+    top = float(corners.min()) - TOOL_CLEARANCE_MM
+    assert pockets._direct_tool(depths, corners, top, floors, M, max_d) is not None
+    carved = surface_pockets(mesh, pl, depths, floors=floors, max_depths=max_d)
+    monkeypatch.setattr(pockets, "_direct_tool", lambda *args: None)  # the prisms united by manifold3d
+    united = surface_pockets(mesh, pl, depths, floors=floors, max_depths=max_d)
+    assert carved.is_watertight and carved.body_count == 1
+    assert carved.volume == pytest.approx(united.volume, rel=SAME_SOLID_RTOL)
+    assert mesh.volume - carved.volume == pytest.approx(mesh.volume - united.volume, rel=SAME_SOLID_RTOL)
 
 
 def test_the_deepest_point_is_inside_the_part(plate):
