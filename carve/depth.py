@@ -121,6 +121,15 @@ REUSE_UNCARVED = True
 #: last digit as tracing all, depth loop 63 s -> 47 s; at 2, the same mean but 43 of 466
 #: modules moved by over 3% (tests/test_speed.py: within 3% at 2 on small codes, not at 1).
 REUSE_RADIUS_MODULES: int | None = 4
+#: The loop's sample rays start this far (modules, along u and v) off the points of the
+#: sample grid. A grid of 5 x 5 a module puts 9 samples on a module's diagonals and middle
+#: lines, where a sloped floor's faces meet (a pit's creases, its floor grid's edges): a ray
+#: that meets an edge exactly takes whichever face the ray engine's tree gives it first, so
+#: the loop followed the triangle order of the carved mesh (the bench's bunny, room target:
+#: building the same solid as other triangles moved 12 of 466 depths by over 3%; with the
+#: samples off the edges, 1). 1e-3 modules is 1.2 um at 1.2 mm modules, far above float32's
+#: resolution there and far below anything the irradiance resolves.
+SAMPLE_NUDGE_MODULES = (1e-3, 0.61e-3)
 #: The loop's bounced light ends its paths by Russian roulette (:data:`sim.irradiance.ROULETTE_FROM`):
 #: the same mean irradiance, and paths trapped in the pits of sloped floors no longer run all
 #: their 49 bounces (one evaluation of a V4 code with sloped floors under the room panel, loaded
@@ -435,13 +444,15 @@ def _frozen(arr) -> np.ndarray:
 
 
 def _sample_origins(surface: SurfaceSamples, mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
-    """Origins (N, 3) on a plane in front of ``mesh`` and the direction ``d`` of the sample rays."""
+    """Origins (N, 3) on a plane in front of ``mesh`` and the direction ``d`` of the sample rays,
+    moved :data:`SAMPLE_NUDGE_MODULES` off the sample grid's points."""
     p = surface.placement
     d = p.d
     lead = float(np.max((p.center - np.asarray(mesh.vertices)) @ d))
     start = max(lead, 0.0) + 1.0
     x, y = p.sample_xy(surface.modules)
-    return p.to_world(x, y, -start).reshape(-1, 3), d
+    du, dv = SAMPLE_NUDGE_MODULES
+    return p.to_world(x + du * p.module_size, y + dv * p.module_size, -start).reshape(-1, 3), d
 
 
 @dataclass(frozen=True, eq=False)

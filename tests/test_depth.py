@@ -203,3 +203,40 @@ def test_a_blob_is_one_depth_within_each_modules_limit():
     others = (blobs > 0) & (max_d > 2.5)
     assert np.all(out[others] == 4.0)
     assert out[0, 0] == 1.0 and not out[~black].any()
+
+
+def test_the_loops_samples_do_not_follow_the_carved_meshs_triangles(monkeypatch):
+    """The same pockets built as other triangles (the prisms united by manifold3d instead of
+    one mesh) give every sample the same irradiance: no sample ray meets a face's edge, where
+    it would take whichever face the ray engine's tree gives it (5 x 5 samples a module put 9
+    on the creases of a sloped floor's pit)."""
+    import trimesh
+
+    import carve.depth as depth_module
+    import carve.pockets as pockets
+    from carve.depth import simulate_irradiance
+    from carve.pockets import floors_for, surface_pockets
+
+    symbol = encode("crease", version=1, ecc="L")
+    n = symbol.size
+    mesh = trimesh.creation.box(extents=(40.0, 40.0, 8.0))
+    placement = placement_for(mesh, (0.0, 0.0, 4.0), direction=(0, 0, -1), module_size=1.2, samples=5)
+    surface = project_grid(mesh, placement, n)
+    rng = np.random.default_rng(3)
+    depths = symbol.matrix * rng.choice([0.6, 1.0, 1.5], (n, n))
+    floors = floors_for("sloped", symbol.function_mask)
+    carved = surface_pockets(mesh, placement, depths, floors=floors, max_depths=module_max_depths(surface))
+    monkeypatch.setattr(pockets, "_direct_tool", lambda *args: None)  # the prisms united by manifold3d
+    united = surface_pockets(mesh, placement, depths, floors=floors, max_depths=module_max_depths(surface))
+    assert len(carved.faces) != len(united.faces) or not np.array_equal(carved.faces, united.faces)
+    material = get_material("lambertian-0.87")
+    lamp = np.array([[0.3, 0.2, 0.93]])
+    a = simulate_irradiance(carved, surface, material, lamp, n_rays=N_RAYS, seed=0)
+    b = simulate_irradiance(united, surface, material, lamp, n_rays=N_RAYS, seed=0)
+    for x, y in zip(a, b):
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-6)
+    # on the grid's points themselves some samples change face with the triangles
+    monkeypatch.setattr(depth_module, "SAMPLE_NUDGE_MODULES", (0.0, 0.0))
+    a0 = simulate_irradiance(carved, surface, material, lamp, n_rays=N_RAYS, seed=0)
+    b0 = simulate_irradiance(united, surface, material, lamp, n_rays=N_RAYS, seed=0)
+    assert np.abs(a0[0] - b0[0]).max() > 1e-3
