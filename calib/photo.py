@@ -39,7 +39,7 @@ import numpy as np
 from calib.plate import FLOOR_INNER_FRACTION, MARK_OUTER_MM, Plate
 from sim.color import luminance, srgb_decode
 from sim.errors import InputError, PhotoError
-from sim.files import IMAGE_SUFFIXES
+from sim.files import IMAGE_SUFFIXES, RAW_SUFFIXES  # RAW_SUFFIXES: read as camera RAW through rawpy
 from sim.checks import validate_method
 from sim.warp import apply_homography, homography_from_points, sample_bilinear
 
@@ -73,8 +73,6 @@ __all__ = [
     "measure_plate",
 ]
 
-#: File suffixes read as camera RAW through rawpy.
-RAW_SUFFIXES = frozenset({".dng", ".cr2", ".cr3", ".nef", ".nrw", ".arw", ".orf", ".rw2", ".raf", ".pef", ".srw"})
 #: Transfer of an ordinary image: "auto" (integers sRGB, floats linear), "srgb", "linear".
 TRANSFERS = ("auto", "srgb", "linear")
 #: What :attr:`Photo.source` can be.

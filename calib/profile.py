@@ -397,6 +397,9 @@ def profile_from_dict(data: Mapping[str, Any], source: str = "profile") -> Profi
     if not isinstance(data, dict):
         raise ProfileError(f"{source}: a profile must be a TOML table")
     version = data.get("schema_version")
+    if version is None and "schema_version" not in data:  # another TOML file (a conditions panel, a study)
+        raise ProfileError(f"{source}: not a shadowqr profile (it has no schema_version); give a profile file "
+                           f"that 'shadowqr calibrate' wrote, or a built-in name ({', '.join(BUILTIN_PROFILES)})")
     if isinstance(version, bool) or not isinstance(version, int) or version < 1:
         raise ProfileError(f"{source}: field 'schema_version' must be an integer >= 1, got {version!r}")
     if version > SCHEMA_VERSION:

@@ -25,6 +25,8 @@ __all__ = [
     "REPAIRS_KEY",
     "load_mesh",
     "mesh_repairs",
+    "UNITS_HINT_MM",
+    "units_note",
     "check_closed",
     "duplicate_faces",
     "manifold_or_none",
@@ -36,6 +38,10 @@ __all__ = [
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".3mf", ".glb", ".gltf")
 #: Key of ``mesh.metadata`` under which :func:`load_mesh` keeps its repair notes.
 REPAIRS_KEY = "shadowqr_repairs"
+#: Largest side (mm) below and above which :func:`units_note` suspects a file not in mm: a
+#: part in metres reads 1000 times too small (0.15 for a 150 mm part), one scaled twice or
+#: in micrometres 1000 times too large.
+UNITS_HINT_MM = (2.0, 5000.0)
 
 # a binary STL: 80-byte header, uint32 triangle count, 50 bytes a triangle
 _STL_HEADER, _STL_TRIANGLE = 84, 50
@@ -73,6 +79,8 @@ def load_mesh(path: str | Path, *, scale: float = 1.0, merge: bool = True, repai
         triangles, or has a NaN or infinite coordinate.
     """
     path = Path(path)
+    if path.is_dir():
+        raise MeshError(f"mesh file {str(path)!r} is a folder; give the path to a mesh file in it")
     if not path.is_file():
         raise MeshError(f"mesh file {str(path)!r} not found; give the path to an existing mesh")
     suffix = path.suffix.lower()
@@ -107,6 +115,23 @@ def load_mesh(path: str | Path, *, scale: float = 1.0, merge: bool = True, repai
 def mesh_repairs(mesh: trimesh.Trimesh) -> tuple[str, ...]:
     """What :func:`load_mesh` repaired on ``mesh``, one sentence each (empty: nothing)."""
     return tuple(mesh.metadata.get(REPAIRS_KEY, ()))
+
+
+def units_note(mesh: trimesh.Trimesh, name: str) -> str | None:
+    """A note when ``mesh`` (mm) is so small or so large that its file is likely not in mm, else None.
+
+    >>> units_note(trimesh.creation.box((0.04, 0.04, 0.01)), "part.stl")
+    'part.stl is only 0.04 mm across: if the file is in metres, give --scale 1000 (inches: --scale 25.4)'
+    """
+    extent = float(np.max(mesh.extents)) if len(mesh.vertices) else 0.0
+    small, large = UNITS_HINT_MM
+    if extent < small:
+        return (f"{name} is only {extent:.3g} mm across: if the file is in metres, give --scale 1000 "
+                "(inches: --scale 25.4)")
+    if extent > large:
+        return (f"{name} is {extent / 1000:.3g} m across: if the file is not in mm, give --scale with the factor "
+                "to mm (0.001 for micrometres), or leave --scale out for a file already in mm")
+    return None
 
 
 def _why(exc: Exception) -> str:

@@ -163,6 +163,12 @@ def _sides(mask: np.ndarray) -> str:
     return "-".join(w for w in (vertical, horizontal) if w) or "all over"
 
 
+def _at(mask: np.ndarray) -> str:
+    """:func:`_sides` as a phrase: 'at the top-left', or 'all over'."""
+    sides = _sides(mask)
+    return sides if sides == "all over" else f"at the {sides}"
+
+
 def project_grid(
     mesh: trimesh.Trimesh,
     placement: Placement,
@@ -306,11 +312,16 @@ def _off_mesh(hit_all: np.ndarray, placement: Placement, n: int) -> str | None:
     if not missed.any():
         return None
     per_module = missed.any(axis=(2, 3))
+    width = f"the region is {placement.symbol_width(n):.1f} mm wide with its {placement.quiet_zone}-module quiet zone"
+    if missed.all():  # no edge to move away from: the code is not in front of the mesh at all
+        return (
+            f"the code's region misses the mesh: all {missed.size} sample rays miss it; {width}: give a point on "
+            "the mesh seen along the view direction, and check that the mesh is in mm (--scale)"
+        )
     return (
         f"the code's region leaves the mesh: {int(missed.sum())} of {missed.size} sample rays "
-        f"({int(per_module.sum())} modules, quiet zone included) miss it at the "
-        f"{_sides(per_module)} of the code as the camera sees it; the region is {placement.symbol_width(n):.1f} mm "
-        f"wide with its {placement.quiet_zone}-module quiet zone: move the point away from that edge of the surface, "
+        f"({int(per_module.sum())} modules, quiet zone included) miss it {_at(per_module)} of the code as the "
+        f"camera sees it; {width}: move the point away from that edge of the surface, "
         "or use smaller modules or a lower version"
     )
 
@@ -388,7 +399,7 @@ def _too_steep(stretch: np.ndarray, max_stretch: float) -> str | None:
     return (
         f"the surface is too steep against the view direction: {int(steep.sum())} symbol modules "
         f"stretch beyond {max_stretch:g}x (worst {worst_s:.2f}x, {angle:.0f} degrees from facing "
-        f"the camera; limit {limit_deg:.0f} degrees), at the {_sides(steep)}: look more squarely "
+        f"the camera; limit {limit_deg:.0f} degrees), {_at(steep)}: look more squarely "
         "at the surface (a direction closer to -normal), pick a flatter region, or use smaller "
         "modules or a lower version"
     )

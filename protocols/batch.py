@@ -55,7 +55,7 @@ from carve.settings import (
 )
 from carve.targets import DEFAULT_TARGET
 from sim.errors import InputError, ShadowQRError
-from sim.checks import validate_method
+from sim.checks import check_positive_int, validate_method
 from sim.material import DEFAULT_MATERIAL
 from sim.versions import stamp
 
@@ -140,6 +140,9 @@ class BatchSettings:
     def __post_init__(self):
         validate_method(self.engine, RENDER_ENGINES, "render engine")
         self.carve_settings()  # the carve's own checks (the profile is resolved where it is read)
+        for what, path in (("mesh", self.mesh), ("placement", self.placement)):
+            if Path(path).is_dir():
+                raise InputError(f"--{what} {path} is a folder; give the path to a file")
         if not Path(self.mesh).is_file():
             raise InputError(f"mesh {self.mesh} does not exist")
         if not Path(self.placement).is_file():
@@ -417,6 +420,28 @@ def _done_row(report: Path, row_id: str, payload: str, settings: BatchSettings) 
     return row
 
 
+def _check_placement_on_mesh(mesh, placement, settings: BatchSettings) -> None:
+    """The shared placement on the shared mesh, for the smallest code a row can have (its
+    --qr-version, else Version 1): a region that leaves the mesh, is hidden, too steep or too
+    thin for it is so for every row's code (a larger code covers it), so every row would fail.
+
+    Raises
+    ------
+    PlacementError
+        Naming both files (a placement written for another mesh, or another --scale).
+    """
+    from carve.surface import project_grid
+    from sim.errors import PlacementError
+
+    modules = 17 + 4 * (settings.version or 1)
+    try:
+        project_grid(mesh, placement, modules, min_wall=settings.carve_settings().min_wall)
+    except PlacementError as exc:
+        raise PlacementError(f"--placement {settings.placement} does not fit --mesh {settings.mesh}, so no row "
+                             f"can be carved ({exc}); give the placement.json that 'shadowqr carve' wrote for this "
+                             "mesh at this --scale") from None
+
+
 def run_batch(
     payloads: list[tuple[str, str]],
     settings: BatchSettings,
@@ -450,10 +475,13 @@ def run_batch(
     start = time.perf_counter()
     # what every row shares is checked here, once: a bad mesh, placement or profile is the
     # user's input (exit 2), not a batch of failed rows
-    check_closed(_mesh(settings.mesh, settings.scale))
-    _placement(settings.placement)
+    if workers is not None:
+        check_positive_int(workers, "workers")  # before the output folder is made
+    mesh, placement = _mesh(settings.mesh, settings.scale), _placement(settings.placement)
+    check_closed(mesh)
     resolve_profile(settings.profile)
     get_target(settings.target)
+    _check_placement_on_mesh(mesh, placement, settings)
     for row_id, _ in payloads:
         check_row_id(row_id)  # a row folder never lands outside --out, nor on its root
     if dask_address is not None:

@@ -87,7 +87,8 @@ def _run(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     except OSError as exc:  # a file that cannot be read or written: the user's to fix
         where = f" {exc.filename}" if exc.filename else ""
-        sys.stderr.write(f"shadowqr {args.command}: cannot read or write{where}: {exc.strerror or exc}\n")
+        sys.stderr.write(f"shadowqr {args.command}: cannot read or write{where}: {exc.strerror or exc}; "
+                         "check the path and its permissions\n")
         return EXIT_BAD_INPUT
     except Interrupted as exc:
         what = f": {exc.what}" if exc.what else ""

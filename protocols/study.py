@@ -398,7 +398,10 @@ def _plate_table(plate: dict) -> dict:
     qz = plate["quiet_zone"]
     if isinstance(qz, bool) or not isinstance(qz, int) or qz < 0:
         raise InputError(f"source.plate.quiet_zone must be an integer >= 0 (modules), got {qz!r}")
-    sym = encode(plate["payload"], version=plate["version"], ecc=plate["ecc"])  # PayloadError if too long
+    try:
+        sym = encode(plate["payload"], version=plate["version"], ecc=plate["ecc"])  # PayloadError if too long
+    except InputError as exc:  # "version must be in [1, 40]": say where in the protocol
+        raise type(exc)(f"source.plate: {exc}") from None
     plate["version"] = sym.version
     plate["size"] = sym.size
     return plate
@@ -1174,6 +1177,8 @@ def run_study(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} is a file; give a folder for the study's outputs")
+    if workers is not None:
+        check_positive_int(workers, "workers")  # before study.json and trials.csv are written
     factor_cols = list(protocol.factors)
     plot_names = {f: rel for f, rel in _plot_names(factor_cols).items() if len(protocol.factors[f]) > 1}
     _check_not_inputs(protocol, out, plot_names.values())

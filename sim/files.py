@@ -5,6 +5,7 @@ one reader of a text file a user names (:func:`read_user_text`)."""
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -21,12 +22,14 @@ __all__ = [
     "atomic_write_text",
     "atomic_write_json",
     "check_not_input",
+    "check_writable_folder",
     "read_user_text",
     "png_bytes",
     "strict_json",
     "OutputSet",
     "STAGING_PREFIX",
     "IMAGE_SUFFIXES",
+    "RAW_SUFFIXES",
 ]
 
 def read_user_text(path: str | Path, what: str, error: type[Exception] = InputError) -> str:
@@ -42,13 +45,20 @@ def read_user_text(path: str | Path, what: str, error: type[Exception] = InputEr
         return path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise error(f"{what} {path} not found; give the path to an existing file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise error(f"cannot read {what} {path}: {exc}") from None
+    except IsADirectoryError:
+        raise error(f"{what} {path} is a folder; give the path to a file") from None
+    except UnicodeDecodeError as exc:  # a binary file (a mesh, a photo) given for a text file
+        raise error(f"{what} {path} is not UTF-8 text (byte {exc.start}: {exc.reason}); give the right file, "
+                    "or save it as UTF-8") from None
+    except OSError as exc:
+        raise error(f"cannot read {what} {path}: {exc.strerror or exc}") from None
 
 
 #: File suffixes of ordinary (not camera RAW) images, read through OpenCV or Pillow: the
 #: validator's inputs, a study's photos, the calibration's JPEG/PNG/TIFF photos.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+#: File suffixes of camera RAW photos (read by the calibration, through rawpy).
+RAW_SUFFIXES = frozenset({".dng", ".cr2", ".cr3", ".nef", ".nrw", ".arw", ".orf", ".rw2", ".raf", ".pef", ".srw"})
 
 #: Name prefix of the hidden folder an :class:`OutputSet` stages its files in.
 STAGING_PREFIX = ".shadowqr-staging-"
@@ -63,11 +73,42 @@ def check_not_input(out: Path, inputs: Iterable[str | Path]) -> None:
             raise InputError(f"output {out} is an input file; choose another output path")
 
 
+def check_writable_folder(folder: str | Path) -> None:
+    """Refuse, before any work, a folder that files cannot be written into (or made in).
+
+    The nearest folder that exists on the way to ``folder`` (``folder`` itself when it
+    exists) must be a folder this process may create files in; a write found impossible
+    only after minutes of work loses that work.
+
+    Raises
+    ------
+    NotADirectoryError
+        That nearest existing path is a file (``filename`` names it).
+    PermissionError
+        No permission to create files there (``filename`` names it).
+    """
+    probe = Path(folder)
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, "it is a file, not a folder", str(probe))
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise PermissionError(errno.EACCES, "no permission to write in this folder", str(probe))
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temp file in the same folder and a rename."""
+    """Write ``data`` to ``path`` through a temp file in the same folder and a rename.
+
+    An OSError names ``path`` (not the temp file): what the user gave.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "it is a folder, not a file", str(path))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise _naming(exc, path) from None
     try:
         # mkstemp creates 0600; give the file the mode an ordinary open() would
         umask = os.umask(0)
@@ -76,10 +117,19 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise _naming(exc, path) from None
         raise
     return path
+
+
+def _naming(exc: OSError, path: Path) -> OSError:
+    """``exc`` naming ``path`` (a temp file's name means nothing to the user)."""
+    if exc.filename is not None and Path(exc.filename).parent == path.parent and Path(exc.filename) != path:
+        return type(exc)(exc.errno, exc.strerror, str(path))
+    return exc
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
@@ -168,6 +218,7 @@ class OutputSet:
                 raise ValueError(f"set member {name!r} must be a plain file name")
         if self.folder.exists() and not self.folder.is_dir():
             raise InputError(f"--out {self.folder} is a file; give a folder")
+        check_writable_folder(self.folder)  # now, not after the run's work
         inputs = list(inputs)
         for name in self.names:
             check_not_input(self.folder / name, inputs)
@@ -193,10 +244,13 @@ class OutputSet:
             raise RuntimeError("this output set was committed already")
         if self._staging is None:
             with deferred_signals():  # an interruption must not come between making the folder and noting it
-                if not self.folder.exists():
-                    self.folder.mkdir(parents=True, exist_ok=True)
-                    self._created_folder = True
-                self._staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=self.folder))
+                try:
+                    if not self.folder.exists():
+                        self.folder.mkdir(parents=True, exist_ok=True)
+                        self._created_folder = True
+                    self._staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=self.folder))
+                except OSError as exc:  # named by --out, not by the hidden staging folder
+                    raise type(exc)(exc.errno, exc.strerror, str(self.folder)) from None
         return self._staging / name
 
     def staging_folder(self) -> Path:

@@ -138,7 +138,11 @@ def test_batch_on_a_dask_local_cluster(tmp_path, plate):
     "change, words",
     [(["--profile", "nonsense"], "built-in profile"), ("junk-mesh", "not a valid STL file"),
      ("open-mesh", "not a closed volume (3 open edges)"), (["--px-per-module", "1"], "from 8 to 64 pixels a module"),
-     (["--seed", "4294967296"], "seed from 0 to 4294967295"), (["--seed", "-1"], "seed from 0 to 4294967295")],
+     (["--seed", "4294967296"], "seed from 0 to 4294967295"), (["--seed", "-1"], "seed from 0 to 4294967295"),
+     # before: a placement that misses the mesh (here: the mesh scaled to metres) failed every row (exit 1)
+     (["--scale", "0.001"], "does not fit --mesh"),
+     # before: --workers 0 was refused only after --out was made
+     (["--workers", "0"], "argument --workers: expected an integer >= 1")],
 )
 def test_cli_bad_shared_input_is_exit_2_not_failed_rows(tmp_path, plate, capsys, change, words):
     # before: an open mesh failed every row (exit 1), --px-per-module 1 was accepted, and
@@ -214,3 +218,14 @@ def test_payload_file_with_a_byte_order_mark(tmp_path):
     path = tmp_path / "p.csv"
     path.write_bytes("\ufeffid,payload\nSN-1,café\n".encode("utf-8"))
     assert read_payloads(path) == [("SN-1", "café")]
+
+
+def test_cli_batch_says_how_many_rows_could_not_be_carved(tmp_path, plate, capsys):
+    # before: "1 rows (1 carved, 0 already done)" for a row that could not be carved
+    mesh_path, place_path = plate
+    payloads = tmp_path / "payloads.csv"
+    payloads.write_text(f"id,payload\nlong,{TOO_LONG}\n", encoding="utf-8")
+    code = main(["batch", str(payloads), "--mesh", str(mesh_path), "--placement", str(place_path),
+                 "--out", str(tmp_path / "out"), "--engine", "ao", "--workers", "1", "--no-progress"])
+    out = capsys.readouterr().out
+    assert code == 1 and "1 rows (1 run now, 0 already done, 1 could not be carved" in out, out

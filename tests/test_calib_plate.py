@@ -151,3 +151,23 @@ def test_default_plot_path_on_a_photo_says_to_give_plot(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "give --plot another path" in err and len(err.strip().splitlines()) == 1
     assert photo.read_bytes() == b"not read"
+
+
+@pytest.mark.parametrize("argv, words", [
+    # before: "sizes must not repeat a value" and "white_reference must lie in (0, 1]": no flag named
+    (["plate", "--sizes", "1,1", "--depths", "0.5,1"], "shadowqr plate: --sizes must not repeat a value"),
+    (["plate", "--sizes", "1,2", "--depths", "0.5,3", "--thickness", "2"], "shadowqr plate: --thickness 2.0 mm"),
+    (["calibrate", "PHOTO", "--plate", "PLATE", "--white-reference", "-1"],
+     "shadowqr calibrate: --white-reference must lie in (0, 1]"),
+])
+def test_plate_and_calibrate_errors_name_the_flag(tmp_path, capsys, argv, words):
+    import cv2
+
+    assert main(["plate", "--out", str(tmp_path / "p"), "--sizes", "1,2", "--depths", "0.5,1"]) == 0
+    photo = tmp_path / "photo.png"
+    cv2.imwrite(str(photo), np.full((64, 64), 200, np.uint8))
+    argv = [{"PHOTO": str(photo), "PLATE": str(tmp_path / "p" / "plate.json")}.get(a, a) for a in argv]
+    capsys.readouterr()
+    assert main([*argv, "--out", str(tmp_path / ("out.toml" if argv[0] == "calibrate" else "out"))]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(words) and err.count("\n") == 1, err

@@ -220,3 +220,16 @@ def test_covariance_must_be_symmetric_with_variances_at_least_zero():
     for matrix in ("[[1e-4, 2e-5], [0.0, 4e-4]]", "[[-1e-4, 0.0], [0.0, 4e-4]]"):
         with pytest.raises(ProfileError, match=r"response\.covariance\.matrix.*symmetric"):
             parse_profile(good.replace("[[1e-4, 2e-5], [2e-5, 4e-4]]", matrix))
+
+
+def test_another_toml_file_given_as_a_profile_is_named_so(tmp_path, capsys):
+    # before: "room.toml: field 'schema_version' must be an integer >= 1, got None" for a conditions file
+    assert main(["conditions", "show", "room", "--toml"]) == 0
+    conditions = tmp_path / "room.toml"
+    conditions.write_text(capsys.readouterr().out, encoding="utf-8")
+    assert main(["profile", "show", str(conditions)]) == 2
+    err = capsys.readouterr().err
+    assert "not a shadowqr profile (it has no schema_version)" in err and "pla-white-measured" in err
+    assert err.count("\n") == 1
+    with pytest.raises(ProfileError, match="must be an integer >= 1, got 0"):
+        parse_profile(format_profile(_profile()).replace(f"schema_version = {SCHEMA_VERSION}", "schema_version = 0"))

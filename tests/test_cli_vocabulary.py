@@ -198,3 +198,58 @@ def test_render_refuses_a_bad_profile_in_one_line(plate_file, tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("shadowqr render:") and err.count("\n") == 1
     assert not (tmp_path / "o.png").exists()
+
+
+@pytest.mark.parametrize("argv, flag, words", [
+    # before: "version must be in [1, 40] ...": no flag named (carve, demo, batch)
+    (["carve", "m.stl", "--data", "X", "--out", "o", "--qr-version", "41"], "--qr-version", "from 1 to 40"),
+    (["demo", "--qr-version", "41"], "--qr-version", "from 1 to 40"),
+    # before: an empty code was carved (exit 1), and zbar's "" counted as read
+    (["carve", "m.stl", "--data", "", "--out", "o"], "--data", "empty text"),
+    # before: "direction is a zero vector", "scale must be a positive number"
+    (["carve", "m.stl", "--data", "X", "--out", "o", "--direction", "0,0,0"], "--direction", "zero vector"),
+    (["carve", "m.stl", "--data", "X", "--out", "o", "--up", "0,0,0"], "--up", "zero vector"),
+    (["carve", "m.stl", "--data", "X", "--out", "o", "--scale", "-1"], "--scale", "factor > 0"),
+    (["render", "m.stl", "--out", "o.png", "--light-dir", "0,0,0"], "--light-dir", "zero vector"),
+    (["render", "m.stl", "--out", "o.png", "--scale", "nan"], "--scale", "factor > 0"),
+    # before: "workers must be an integer >= 1", after study.json and trials.csv were written
+    (["study", "quick.toml", "--out", "o", "--workers", "0"], "--workers", ">= 1"),
+    (["study", "quick.toml", "--out", "o", "--trials", "0"], "--trials", ">= 1"),
+    (["batch", "p.csv", "--mesh", "m.stl", "--placement", "p.json", "--out", "o", "--workers", "0"], "--workers", ">= 1"),
+])
+def test_a_bad_value_names_its_flag_in_one_line(argv, flag, words, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and f"argument {flag}:" in err and words in err, err
+    assert len(err.strip().splitlines()) == 1 and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("option, value, flag", [
+    # before: the library's parameter names, which no user typed
+    ("--noise", "-1", "--noise"), ("--blur", "-1", "--blur"), ("--background", "2", "--background"),
+    ("--tilt", "nan", "--tilt"), ("--supersample", "0", "--supersample"), ("--rays", "0", "--rays"),
+    ("--ambient", "-1", "--ambient"),
+])
+def test_render_errors_name_the_flag(plate_file, tmp_path, capsys, option, value, flag):
+    out = tmp_path / "o.png"
+    code = main(["render", str(plate_file), "--out", str(out), "--size", "8x8", "--rays", "2", option, value])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"shadowqr render: {flag} ") and err.count("\n") == 1, err
+    assert not out.exists()
+
+
+def test_render_out_onto_a_folder_or_under_a_file_is_refused_before_rendering(plate_file, tmp_path, capsys):
+    # before: "cannot read or write .../.x.png.a3cnhsli.tmp: Is a directory", after the render
+    folder = tmp_path / "x.png"
+    folder.mkdir()
+    assert main(["render", str(plate_file), "--out", str(folder), "--size", "8x8", "--rays", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "is a folder; give the path of a .png file" in err and err.count("\n") == 1
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    assert main(["render", str(plate_file), "--out", str(blocker / "x.png"), "--size", "8x8", "--rays", "2"]) == 2
+    err = capsys.readouterr().err
+    assert f"cannot read or write {blocker}: it is a file, not a folder" in err and err.count("\n") == 1
+    assert not any(folder.iterdir()) and blocker.read_text() == "x"

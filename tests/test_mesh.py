@@ -192,3 +192,33 @@ def test_tiny_module_size_in_a_study_is_one_line(tmp_path, capsys):
     assert main(["study", str(protocol), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert "module_mm levels must lie in [0.1, 100] mm" in err and "zero vector" not in err
+
+
+# --------------------------------------------------------------------- units and folders
+
+
+def test_a_folder_given_as_the_mesh_is_named_a_folder(tmp_path):
+    # before: "mesh file '.../part.stl' not found" for a folder of that name
+    folder = tmp_path / "part.stl"
+    folder.mkdir()
+    with pytest.raises(MeshError, match="is a folder; give the path to a mesh file"):
+        load_mesh(folder)
+
+
+def test_units_note_for_a_mesh_far_from_mm():
+    from carve.mesh import units_note
+
+    assert "--scale 1000" in units_note(trimesh.creation.box(extents=(0.04, 0.04, 0.01)), "m.stl")
+    assert "0.001 for micrometres" in units_note(trimesh.creation.box(extents=(4e5, 4e5, 1e5)), "m.stl")
+    assert units_note(_plate(), "m.stl") is None
+
+
+def test_a_mesh_in_metres_through_the_cli_says_scale_in_its_one_line(tmp_path, capsys):
+    # before: "... 800 leave the mesh; use ... a larger mesh (--scale)": nothing said the file was in metres
+    plate = _plate()
+    plate.apply_scale(0.001)
+    path = _write(plate, tmp_path / "plate_m.stl")
+    assert main(["carve", path, "--data", "x", "--out", str(tmp_path / "out"), "--qr-version", "1", *QUICK]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert "no region of this mesh" in line and "plate_m.stl is only 0.044 mm across" in line
+    assert "--scale 1000" in line and not (tmp_path / "out").exists()

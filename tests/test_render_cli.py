@@ -77,7 +77,10 @@ def test_render_path_engine_with_light_and_tilt(plate_file, tmp_path):
     ],
 )
 def test_bad_options_exit_2_with_one_line(plate_file, tmp_path, capsys, extra):
-    code = main(["render", str(plate_file), "--out", str(tmp_path / "r.png"), "--size", "8", *extra])
+    try:
+        code = main(["render", str(plate_file), "--out", str(tmp_path / "r.png"), "--size", "8", *extra])
+    except SystemExit as exc:  # a zero direction is refused by the option's own type, as argparse does: exit 2
+        code = exc.code
     assert code == 2
     err = capsys.readouterr().err
     assert err.startswith("shadowqr render:") and err.count("\n") == 1

@@ -273,6 +273,8 @@ def test_photo_study_from_a_manifest(shared, tmp_path):
         ({"study": {"validator": "no"}}, "true or false"),
         ({"source": {**TINY_SOURCE, "plate": {"payload": "HI", "depth_mm": -1.0}}}, "depth_mm levels must be > 0"),
         ({"source": {**TINY_SOURCE, "plate": {"payload": "HI", "quiet_zone": -2}}}, "quiet_zone"),
+        # before: "version must be in [1, 40] ...", not saying where in the protocol
+        ({"source": {**TINY_SOURCE, "plate": {"payload": "HI", "version": 41}}}, r"source.plate: version must be in"),
     ],
 )
 def test_bad_protocols_say_what_is_wrong(change, words):
@@ -645,3 +647,12 @@ def test_manifest_rows_must_match_the_header(shared, tmp_path, rows, words):
     toml = _manifest_study(shared, tmp_path, "file,expected,angle", rows)
     with pytest.raises(InputError, match=words):
         load_protocol(toml)
+
+
+def test_bad_workers_write_nothing(tmp_path):
+    # before: --workers 0 was refused after study.json and an empty trials.csv were written, so the
+    # next run into that folder with another protocol was refused as "the trials of another protocol"
+    protocol = _protocol({"tilt_deg": [0]})
+    with pytest.raises(InputError, match="workers must be an integer >= 1"):
+        run_study(protocol, tmp_path / "out", workers=0, progress=False)
+    assert not (tmp_path / "out").exists()

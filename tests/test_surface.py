@@ -252,3 +252,11 @@ def test_vase_wall_bounds_the_depth(shared):
     small.apply_scale(0.25)
     with pytest.raises(PlacementError, match=r"too thin here: the material behind the surface is only 1\.3"):
         project_grid(small, placement_for(small, p.center * 0.25), V1)
+
+
+def test_a_region_that_misses_the_mesh_entirely_says_so(plate):
+    # before: "... miss it at the all over of the code ...: move the point away from that edge"
+    p = Placement(point=(500.0, 0.0, 5.0), direction=(0.0, 0.0, -1.0), up=(0.0, 1.0, 0.0))
+    with pytest.raises(PlacementError, match="misses the mesh: all .* sample rays miss it") as info:
+        project_grid(plate, p, V1)
+    assert "all over" not in str(info.value) and "--scale" in str(info.value)

@@ -165,7 +165,10 @@ class _no_warnings:
 def test_max_pixels_option_lowers_the_limit(tmp_path, capsys):
     path = _png(tmp_path / "a.png", _code())
     assert main(["validate", str(path), "--max-pixels", "100"]) == 2
-    assert "over the limit" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    side = _code().shape[0]
+    # before: "0 megapixels, over the limit of 0.0001 megapixels" (and 64.008 MP read "64, over ... 64")
+    assert f"{side * side / 1e6:.6g} megapixels, over the limit of 0.0001 megapixels" in err
 
 
 def test_retry_work_on_a_large_blank_image_is_bounded():
@@ -205,3 +208,40 @@ def test_blank_twelve_megapixel_photo_through_the_cli(tmp_path, capsys):
     # rectified ones (no symbol located to rectify)
     assert not record["read"] and record["attempts"] == 1 + len(DEFAULT_RETRIES) - 3
     assert record["message"].startswith("no symbol found")
+
+
+@pytest.mark.parametrize("content, words", [
+    # before: "needs a header with columns image,expected" for a manifest that has that header
+    ("image,expected\n", "has a header but no rows"),
+    # before: a row without its expected text was validated against any text (exit 0)
+    ("image,expected\na.png\n", "row 1: a row needs an image and its expected text"),
+    # before: the last of two rows for one image won, silently
+    (f"image,expected\na.png,WRONG\na.png,{PAYLOAD}\n", "row 2: a.png is listed again (first in row 1)"),
+    ("file,text\na.png,x\n", "needs a header with columns image,expected, got ['file', 'text']"),
+])
+def test_a_manifest_that_cannot_be_meant_is_one_line(tmp_path, capsys, content, words):
+    path = _png(tmp_path / "a.png", _code())
+    manifest = tmp_path / "m.csv"
+    manifest.write_text(content, encoding="utf-8")
+    assert main(["validate", str(path), "--expect-from", str(manifest), "--no-retries"]) == 2
+    err = capsys.readouterr().err
+    assert words in err and err.count("\n") == 1, err
+
+
+def test_a_camera_raw_file_is_named_as_one(tmp_path, capsys):
+    # before: "cannot read Blackmagic.dng as an image (cannot identify image file ...); pass a PNG, JPEG or TIFF"
+    raw = tmp_path / "shot.dng"
+    raw.write_bytes(b"II*\x00" + b"\x00" * 64)  # a TIFF header, as a DNG starts
+    assert main(["validate", str(raw)]) == 2
+    err = capsys.readouterr().err
+    assert "is a camera RAW file (.dng)" in err and "develop it to a PNG, JPEG or TIFF" in err
+    assert err.count("\n") == 1
+
+
+def test_annotate_under_a_file_is_refused_before_any_image(tmp_path, capsys):
+    path = _png(tmp_path / "a.png", _code())
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    assert main(["validate", str(path), "--annotate", str(blocker / "ann")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "it is a file, not a folder" in captured.err and captured.err.count("\n") == 1

@@ -22,7 +22,9 @@ from protocols.commands.options import (
     add_seed,
     add_symbol,
     add_target,
+    positive_int,
     positive_mm,
+    scale_factor,
 )
 
 __all__ = ["add_arguments", "run"]
@@ -35,8 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (resumed)")
     parser.add_argument("--dask", default=None, metavar="ADDRESS",
                         help="Dask scheduler address, e.g. tcp://host:8786 (default: local processes)")
-    parser.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes (default: CPUs)")
-    parser.add_argument("--scale", type=float, default=1.0, help="file units to mm (default 1)")
+    parser.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                        help="local worker processes (default: CPUs)")
+    parser.add_argument("--scale", type=scale_factor, default=1.0, help="file units to mm (default 1)")
     add_profile(parser)
     add_target(parser)
     add_symbol(parser)
@@ -75,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
                 ("met" if str(r["meets_target"]).lower() == "true" else "target NOT met") + ", "
                 + ("decoded" if str(r["decoded"]).lower() == "true" else "NOT decoded"))
             sys.stdout.write(f"{r['id']}: {state}" + (f" ({r['message']})" if r["message"] else "") + "\n")
-        sys.stdout.write(f"{len(result.rows)} rows ({result.n_run} carved, {result.n_skipped} already done); "
+        errors = sum(r["status"] == "error" for r in result.rows)
+        failed = f", {errors} could not be carved (status error in the summary)" if errors else ""
+        sys.stdout.write(f"{len(result.rows)} rows ({result.n_run} run now, {result.n_skipped} already done{failed}); "
                          f"summary {result.summary_csv}\n")
     return 0 if result.all_met else 1

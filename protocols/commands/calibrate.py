@@ -35,7 +35,7 @@ from calib.plate import plate_mesh, read_plate
 from calib.profile import CONVERGED, Printer, calibration_profile, read_profile, write_profile
 from calib.report import plot_fit, report_html, write_report
 from sim.files import atomic_write_bytes, check_not_input
-from protocols.commands.options import MAX_SEED, add_option, bounces_type, positive_mm, seed_type
+from protocols.commands.options import MAX_SEED, add_option, bounces_type, flag_names, positive_mm, seed_type
 from sim.errors import InputError
 from sim.material import PLA_WHITE_ALBEDO
 
@@ -165,7 +165,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--albedo must lie in (0, 1], got {args.albedo}")
     plate = read_plate(args.plate)
     photos = [load_photo(p, transfer=args.transfer) for p in args.photos]
-    measurements = [measure_plate(ph, plate, white_reference=args.white_reference) for ph in photos]
+    with flag_names({"white_reference": "--white-reference"}):
+        measurements = [measure_plate(ph, plate, white_reference=args.white_reference) for ph in photos]
     E_all = pocket_irradiance(plate, plate_mesh(plate), albedo=args.albedo, bounces=args.bounces,
                               n_rays=args.rays, seed=args.seed)
     # photos at other exposures: scale each to the first one's white

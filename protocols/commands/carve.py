@@ -54,7 +54,9 @@ from protocols.commands.options import (
     add_symbol,
     add_target,
     add_view,
+    flag_names,
     positive_mm,
+    scale_factor,
     vector3,
 )
 from protocols.report import build_report, confirm_on_path, final_render, tilt_check
@@ -96,7 +98,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
              direction_help="view direction into the surface (default: against the surface normal; "
                             "without --at the region search keeps it fixed)",
              up_help="image up vector (default: world +Z, or +Y when viewing along Z)")
-    parser.add_argument("--scale", type=float, default=1.0,
+    parser.add_argument("--scale", type=scale_factor, default=1.0,
                         help="factor from the file's units to mm, e.g. 1000 for metres (default 1)")
     add_carve_options(parser)
 
@@ -243,7 +245,7 @@ def carve_settings(args: argparse.Namespace, *, material) -> CarveSettings:
     """
     from carve.conditions import load_conditions
     from carve.targets import CONDITIONED_TARGETS, DEFAULT_TARGET, READ_TARGET
-    from sim.errors import InputError, ShadowQRError
+    from sim.errors import InputError
 
     target = args.target
     if target is None:
@@ -255,7 +257,7 @@ def carve_settings(args: argparse.Namespace, *, material) -> CarveSettings:
             conditions = load_conditions(args.conditions)
     elif args.conditions is not None:
         raise InputError(f"--conditions goes with --target {'/'.join(CONDITIONED_TARGETS)}, not {target}")
-    try:
+    with flag_names(SETTING_FLAGS):  # the settings' one check, its message naming the flag
         return CarveSettings(
             symbol=SymbolSettings(version=args.version, ecc=args.ecc),
             placement=PlacementSettings(module_size=args.module_size, samples=args.samples),
@@ -269,11 +271,6 @@ def carve_settings(args: argparse.Namespace, *, material) -> CarveSettings:
             seed=args.seed,
             floors=args.floors,
         )
-    except ShadowQRError as exc:  # the settings' one check, its message naming the flag
-        name, _, rest = str(exc).partition(" ")
-        if name not in SETTING_FLAGS:
-            raise
-        raise type(exc)(f"{SETTING_FLAGS[name]} {rest}") from None
 
 
 def prepare(args: argparse.Namespace, *, mesh: Path, at=None, direction=None, up=None) -> CarveJob:
@@ -532,8 +529,9 @@ def _explain_not_met(command: str, result, check: _FinalCheck, rooms: _RoomCheck
 
 
 def run(args: argparse.Namespace) -> int:
+    from sim.errors import ShadowQRError
     from sim.files import OutputSet
-    from carve.mesh import load_mesh, mesh_repairs
+    from carve.mesh import load_mesh, mesh_repairs, units_note
     from protocols.progress import StageBar
 
     t0 = time.perf_counter()
@@ -547,5 +545,14 @@ def run(args: argparse.Namespace) -> int:
         timings = {"load": time.perf_counter() - t}
         for note in mesh_repairs(mesh):
             sys.stderr.write(f"shadowqr carve: note: {Path(args.mesh).name}: {note}\n")
-        with files:
-            return carve_into(files, mesh, job, bar, t0=t0, timings=timings)
+        units = units_note(mesh, Path(args.mesh).name)  # a file not in mm is said with what it causes
+        try:
+            with files:
+                code = carve_into(files, mesh, job, bar, t0=t0, timings=timings)
+        except ShadowQRError as exc:
+            if units is None:
+                raise
+            raise type(exc)(f"{exc} (note: {units})") from None
+    if units is not None:
+        sys.stderr.write(f"shadowqr carve: note: {units}\n")
+    return code

@@ -19,7 +19,8 @@ from __future__ import annotations
 import argparse
 import math
 import re
-from typing import Iterable, Sequence
+from contextlib import contextmanager
+from typing import Iterable, Mapping, Sequence
 
 from carve.settings import (
     BOUNCE_N_RAYS,
@@ -33,6 +34,12 @@ from carve.settings import (
 
 __all__ = [
     "vector3",
+    "direction3",
+    "scale_factor",
+    "payload_text",
+    "positive_int",
+    "qr_version",
+    "flag_names",
     "bounces_type",
     "positive_mm",
     "seed_type",
@@ -85,6 +92,34 @@ def vector3(text: str) -> tuple[float, float, float]:
     if len(values) != 3 or not all(math.isfinite(v) for v in values):
         raise argparse.ArgumentTypeError(f"expected three finite numbers x,y,z, got {text!r}")
     return values
+
+
+def direction3(text: str) -> tuple[float, float, float]:
+    """argparse type: ``"x,y,z"`` as three finite floats, not all zero (a direction)."""
+    values = vector3(text)
+    if math.hypot(*values) < 1e-12:
+        raise argparse.ArgumentTypeError(f"expected a direction x,y,z, not the zero vector, got {text!r}")
+    return values
+
+
+def scale_factor(text: str) -> float:
+    """argparse type: ``--scale``, a finite factor > 0 from a file's units to mm."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a factor > 0 from the file's units to mm (1000 for metres, "
+                                         f"25.4 for inches), got {text!r}")
+    return value
+
+
+def payload_text(text: str) -> str:
+    """argparse type: the text to encode, not empty (decoders report an empty code as no code)."""
+    if text == "":
+        raise argparse.ArgumentTypeError("expected the text to encode, got an empty text (is a shell variable "
+                                         "unset?)")
+    return text
 
 
 def seed_type(text: str) -> int:
@@ -156,7 +191,32 @@ def _integer_in(low: int, high: float, unit: str):
 
 
 _px_per_module = _integer_in(MIN_PX_PER_MODULE, MAX_PX_PER_MODULE, " pixels a module")
-_positive_int = _integer_in(1, math.inf, "")
+#: argparse type: an integer >= 1 (a count: workers, trials, rays, samples).
+positive_int = _integer_in(1, math.inf, "")
+_positive_int = positive_int
+#: argparse type: a QR version, 1 to 40.
+qr_version = _integer_in(1, 40, "")
+
+
+@contextmanager
+def flag_names(flags: Mapping[str, str]):
+    """Re-raise a :class:`sim.errors.ShadowQRError` whose message starts with a parameter's name
+    (``"n_rays must be ..."``, ``"light direction is ..."``) with the command's flag for it
+    (``"--rays must be ..."``): the checks live in the library, which knows no flags.
+
+    ``flags`` maps the names the library's messages start with to the flags; the longest
+    name that matches wins, and only whole words match.
+    """
+    from sim.errors import ShadowQRError
+
+    try:
+        yield
+    except ShadowQRError as exc:
+        text = str(exc)
+        for name in sorted(flags, key=len, reverse=True):
+            if text.startswith(name + " "):
+                raise type(exc)(f"{flags[name]}{text[len(name):]}") from None
+        raise
 
 
 # --- shared options ---------------------------------------------------------------------
@@ -180,10 +240,10 @@ def add_option(parser, name: str, *aliases: str, required: bool = False, **kwarg
 def add_data(parser, *, default: str | None = None) -> None:
     """``--data TEXT`` (alias ``--payload``): the text to encode; required without a default."""
     if default is None:
-        add_option(parser, "--data", "--payload", required=True, metavar="TEXT",
+        add_option(parser, "--data", "--payload", required=True, type=payload_text, metavar="TEXT",
                    help="text to encode (required; no default)")
     else:
-        add_option(parser, "--data", "--payload", default=default, metavar="TEXT",
+        add_option(parser, "--data", "--payload", default=default, type=payload_text, metavar="TEXT",
                    help=f"text to encode (default {default})")
 
 
@@ -216,14 +276,14 @@ def add_target(parser, *, default: str | None = None, help_default: str | None =
 
 def add_view(parser, *, direction_default=None, direction_help: str, up_help: str) -> None:
     """``--direction DX,DY,DZ`` (alias ``--view-dir``) and ``--up UX,UY,UZ``: the view."""
-    add_option(parser, "--direction", "--view-dir", type=vector3, default=direction_default, metavar="DX,DY,DZ",
+    add_option(parser, "--direction", "--view-dir", type=direction3, default=direction_default, metavar="DX,DY,DZ",
                help=direction_help)
-    parser.add_argument("--up", type=vector3, default=None, metavar="UX,UY,UZ", help=up_help)
+    parser.add_argument("--up", type=direction3, default=None, metavar="UX,UY,UZ", help=up_help)
 
 
 def add_symbol(parser) -> None:
     """``--qr-version N`` (alias ``--version``) and ``--ecc L|M|Q|H``: the QR symbol."""
-    add_option(parser, "--qr-version", "--version", dest="version", type=int, default=None, metavar="N",
+    add_option(parser, "--qr-version", "--version", dest="version", type=qr_version, default=None, metavar="N",
                help="QR version 1-40 (default: the smallest that holds the data)")
     ecc = CARVE_DEFAULTS.symbol.ecc
     parser.add_argument("--ecc", default=ecc, choices=ECC_LEVELS, help=f"error-correction level (default {ecc})")

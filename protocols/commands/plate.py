@@ -27,7 +27,7 @@ from calib.plate import (
 )
 from calib.sheet import DEFAULT_LAYER_HEIGHT_MM, PrintSettings, write_sheet
 from sim.files import OutputSet
-from protocols.commands.options import add_json, positive_mm
+from protocols.commands.options import add_json, flag_names, positive_mm
 from sim.errors import InputError
 from sim.versions import stamp
 
@@ -84,8 +84,9 @@ def _sizes(args: argparse.Namespace) -> tuple[tuple[float, ...], tuple[float, ..
 
 
 def run(args: argparse.Namespace) -> int:
-    sizes, left_out, warnings = _sizes(args)
-    plate = make_plate(sizes, args.depths, args.thickness)
+    with flag_names({"sizes": "--sizes", "depths": "--depths", "thickness": "--thickness"}):
+        sizes, left_out, warnings = _sizes(args)
+        plate = make_plate(sizes, args.depths, args.thickness)
     settings = PrintSettings(args.nozzle, args.layer_height, left_out)
     out = Path(args.out)
     try:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.files import atomic_write_bytes, check_not_input, png_bytes
+from sim.files import atomic_write_bytes, check_not_input, check_writable_folder, png_bytes
 from carve.mesh import load_mesh, mesh_repairs
 from protocols.commands.options import (
     add_json,
@@ -26,7 +26,10 @@ from protocols.commands.options import (
     add_seed,
     add_view,
     bounces_type,
+    direction3,
+    flag_names,
     format_vector,
+    scale_factor,
     vector3,
 )
 from sim.camera import Camera
@@ -44,7 +47,7 @@ from sim.render import (
 )
 
 __all__ = ["add_arguments", "run", "default_camera", "DEFAULT_VIEW_DIR", "DEFAULT_SIZE", "MAX_SIDE_PX",
-           "MAX_PIXELS", "FIT_MARGIN"]
+           "MAX_PIXELS", "FIT_MARGIN", "RENDER_FLAGS"]
 
 #: Default viewing direction: straight down.
 DEFAULT_VIEW_DIR = (0.0, 0.0, -1.0)
@@ -56,6 +59,11 @@ MAX_SIDE_PX = 8192
 MAX_PIXELS = 4096 * 4096
 #: Extra room around the mesh when the view is fitted to it (fraction of its extent).
 FIT_MARGIN = 0.05
+#: The flag of each parameter whose check (in sim) names it: the message names what was typed.
+RENDER_FLAGS = {"noise_sigma": "--noise", "blur_sigma_px": "--blur", "background": "--background",
+                "supersample": "--supersample", "n_rays": "--rays", "spp": "--spp", "denoise_px": "--denoise",
+                "tilt_deg": "--tilt", "azimuth_deg": "--azimuth", "ambient": "--ambient", "distance": "--distance",
+                "light direction": "--light-dir", "light irradiance": "--light-irradiance"}
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -79,7 +87,7 @@ def _size(text: str) -> tuple[int, int]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("mesh", help="mesh file (STL, OBJ, PLY, OFF, 3MF, glTF), mm")
     parser.add_argument("--out", required=True, metavar="X.png", help="output PNG, sRGB 8-bit gray (required)")
-    parser.add_argument("--scale", type=float, default=1.0, help="file units to mm (default 1)")
+    parser.add_argument("--scale", type=scale_factor, default=1.0, help="file units to mm (default 1)")
     parser.add_argument("--engine", choices=list(RENDER_ENGINES), default=DEFAULT_ENGINE,
                         help=f"ao (embree, ours) or path (Mitsuba) (default {DEFAULT_ENGINE})")
     add_profile(parser)
@@ -112,7 +120,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     light.add_argument("--ambient", type=float, default=1.0, metavar="L",
                        help="radiance of the uniform sky, relative: 1 gives an open flat surface the irradiance "
                             "E = 1 (default 1)")
-    light.add_argument("--light-dir", type=vector3, default=None, metavar="X,Y,Z",
+    light.add_argument("--light-dir", type=direction3, default=None, metavar="X,Y,Z",
                        help="a directional light, the direction towards it (default: none)")
     light.add_argument("--light-irradiance", type=float, default=None, metavar="E",
                        help="its irradiance on a surface facing it, relative to the open sky's E = 1 "
@@ -192,7 +200,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise InputError(f"--out {out} must end in .png (the render is written as a PNG)")
+    if out.is_dir():
+        raise InputError(f"--out {out} is a folder; give the path of a .png file")
     check_not_input(out, [args.mesh])
+    check_writable_folder(out.parent)  # before the render, not after it
     if args.light_irradiance is not None and args.light_dir is None:
         raise InputError("--light-irradiance needs --light-dir (the direction towards the light)")
     for name in ("distance", "ortho_width"):
@@ -203,19 +214,22 @@ def run(args: argparse.Namespace) -> int:
     mesh = load_mesh(args.mesh, scale=args.scale)
     for note in mesh_repairs(mesh):
         sys.stderr.write(f"shadowqr render: note: {Path(args.mesh).name}: {note}\n")
-    camera = default_camera(
-        mesh.bounds, size=args.size, view_dir=args.direction, target=args.look_at, up=args.up, distance=args.distance,
-        tilt_deg=args.tilt, azimuth_deg=args.azimuth, ortho_width=args.ortho_width, fov_deg=args.fov,
-    )
-    light = None
-    if args.light_dir is not None:
-        irr = 1.0 if args.light_irradiance is None else args.light_irradiance
-        light = DirectionalLight(direction=args.light_dir, irradiance=irr)
-    result = render(
-        mesh, camera, engine=args.engine, material=material, ambient=args.ambient, light=light,
-        supersample=args.supersample, n_rays=args.rays, bounces=args.bounces, noise_sigma=args.noise,
-        blur_sigma_px=args.blur, background=args.background, seed=args.seed, spp=args.spp, denoise_px=args.denoise,
-    )
+    with flag_names(RENDER_FLAGS):
+        camera = default_camera(
+            mesh.bounds, size=args.size, view_dir=args.direction, target=args.look_at, up=args.up,
+            distance=args.distance, tilt_deg=args.tilt, azimuth_deg=args.azimuth, ortho_width=args.ortho_width,
+            fov_deg=args.fov,
+        )
+        light = None
+        if args.light_dir is not None:
+            irr = 1.0 if args.light_irradiance is None else args.light_irradiance
+            light = DirectionalLight(direction=args.light_dir, irradiance=irr)
+        result = render(
+            mesh, camera, engine=args.engine, material=material, ambient=args.ambient, light=light,
+            supersample=args.supersample, n_rays=args.rays, bounces=args.bounces, noise_sigma=args.noise,
+            blur_sigma_px=args.blur, background=args.background, seed=args.seed, spp=args.spp,
+            denoise_px=args.denoise,
+        )
     atomic_write_bytes(out, png_bytes(result.to_uint8()))
     summary = stamp({
         "out": str(out),

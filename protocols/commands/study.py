@@ -15,6 +15,7 @@ import argparse
 import json
 import sys
 
+from protocols.commands.options import positive_int
 from protocols.study import load_protocol, run_study, with_trials
 
 __all__ = ["add_arguments", "run"]
@@ -26,9 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (resumed when it holds trials.csv)")
     parser.add_argument("--dask", default=None, metavar="ADDRESS",
                         help="Dask scheduler address, e.g. tcp://host:8786 (default: local processes)")
-    parser.add_argument("--workers", type=int, default=None, metavar="N",
+    parser.add_argument("--workers", type=positive_int, default=None, metavar="N",
                         help="local worker processes (default: the CPU count; 1 runs in this process)")
-    parser.add_argument("--trials", type=int, default=None, metavar="N",
+    parser.add_argument("--trials", type=positive_int, default=None, metavar="N",
                         help="trials per cell instead of the protocol's (rendered studies; default: the protocol's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print a machine-readable summary")

@@ -22,7 +22,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from sim.files import IMAGE_SUFFIXES, atomic_write_bytes, check_not_input, png_bytes
+from sim.files import IMAGE_SUFFIXES, atomic_write_bytes, check_not_input, check_writable_folder, png_bytes
 from protocols.validate import (
     DEFAULT_GRAY,
     DEFAULT_RETRIES,
@@ -127,12 +127,28 @@ def _expected_texts(args, paths: list[Path]) -> list[str | None]:
         return [_read_text(p.with_suffix(".txt"), "expected text") for p in paths]
     if args.expect_from is not None:
         manifest = Path(args.expect_from)
-        rows = list(csv.DictReader(_read_text(manifest, "manifest").splitlines(keepends=True)))
-        if not rows or not {"image", "expected"} <= set(rows[0]):
-            raise InputError(f"--expect-from {manifest} needs a header with columns image,expected")
-        table = {}
-        for row in rows:
-            table[(manifest.parent / row["image"]).resolve()] = row["expected"]
+        reader = csv.DictReader(_read_text(manifest, "manifest").splitlines(keepends=True))
+        try:
+            rows = list(reader)
+        except csv.Error as exc:
+            raise InputError(f"--expect-from {manifest} is not a CSV file ({exc}); write a header image,expected "
+                             "and one row per image") from None
+        if not {"image", "expected"} <= set(reader.fieldnames or ()):
+            raise InputError(f"--expect-from {manifest} needs a header with columns image,expected, got "
+                             f"{list(reader.fieldnames or ())}")
+        if not rows:
+            raise InputError(f"--expect-from {manifest} has a header but no rows; add one row image,expected per image")
+        table, first = {}, {}
+        for i, row in enumerate(rows, start=1):  # rows after the header (a quoted text may span lines)
+            if not row["image"] or row["expected"] is None:
+                raise InputError(f"--expect-from {manifest}, row {i}: a row needs an image and its expected "
+                                 "text (image,expected; quote a text that holds a comma)")
+            key = (manifest.parent / row["image"]).resolve()
+            if key in first:  # two expectations for one image: which is meant cannot be told
+                raise InputError(f"--expect-from {manifest}, row {i}: {row['image']} is listed again (first in "
+                                 f"row {first[key]}); give each image one row")
+            first[key] = i
+            table[key] = row["expected"]
             table.setdefault(Path(row["image"]).resolve(), row["expected"])
         missing = [p for p in paths if p.resolve() not in table]
         if missing:
@@ -242,6 +258,8 @@ def run(args: argparse.Namespace) -> int:
     out_dir = None if args.annotate is None else Path(args.annotate)
     if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--annotate {out_dir} is a file; give a folder")
+    if out_dir is not None:
+        check_writable_folder(out_dir)  # before the first image is validated
     names = _annotation_names(paths)
     results, records = [], []
     for path, expected, name in zip(paths, texts, names):

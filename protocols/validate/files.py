@@ -18,6 +18,7 @@ import numpy as np
 
 from sim.color import to_uint8_srgb
 from sim.errors import InputError, PhotoError
+from sim.files import RAW_SUFFIXES
 
 __all__ = ["MAX_IMAGE_PIXELS", "check_image_file", "load_image", "image_from_array"]
 
@@ -28,8 +29,8 @@ MAX_IMAGE_PIXELS = 64_000_000
 
 def _too_large(path: Path, width: int, height: int, max_pixels: int) -> PhotoError:
     return PhotoError(
-        f"{path} is {width} x {height} px, {width * height / 1e6:.0f} megapixels, over the limit of "
-        f"{max_pixels / 1e6:g} megapixels; downscale it (a module of 4-10 px is plenty) or raise --max-pixels"
+        f"{path} is {width} x {height} px, {width * height / 1e6:.6g} megapixels, over the limit of "
+        f"{max_pixels / 1e6:.6g} megapixels; downscale it (a module of 4-10 px is plenty) or raise --max-pixels"
     )
 
 
@@ -51,6 +52,13 @@ def _open(path: Path, max_pixels: int):
     return im
 
 
+def _refuse_raw(path: Path) -> None:
+    """A camera RAW file is not an image the decoders read: say so, and what to do."""
+    if path.suffix.lower() in RAW_SUFFIXES:
+        raise PhotoError(f"{path} is a camera RAW file ({path.suffix}), which is read only by 'shadowqr calibrate'; "
+                         "develop it to a PNG, JPEG or TIFF first")
+
+
 def check_image_file(path: str | os.PathLike, *, max_pixels: int = MAX_IMAGE_PIXELS) -> None:
     """Check that ``path`` is an image file of at most ``max_pixels`` without decoding its pixels.
 
@@ -66,6 +74,7 @@ def check_image_file(path: str | os.PathLike, *, max_pixels: int = MAX_IMAGE_PIX
     path = Path(path)
     if not path.is_file():
         raise InputError(f"image {path} does not exist; pass the path of a photo or render")
+    _refuse_raw(path)
     try:
         _open(path, max_pixels).close()
     except PhotoError:
@@ -133,6 +142,7 @@ def load_image(path: str | os.PathLike, *, max_pixels: int = MAX_IMAGE_PIXELS) -
     path = Path(path)
     if not path.is_file():
         raise InputError(f"image {path} does not exist; pass the path of a photo or render")
+    _refuse_raw(path)
     try:
         with _open(path, max_pixels) as im:
             im.load()
