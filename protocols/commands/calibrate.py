@@ -35,31 +35,24 @@ from calib.plate import plate_mesh, read_plate
 from calib.profile import CONVERGED, Printer, calibration_profile, read_profile, write_profile
 from calib.report import plot_fit, report_html, write_report
 from sim.files import atomic_write_bytes, check_not_input
-from protocols.commands.options import MAX_SEED, add_option, bounces_type, flag_names, positive_mm, seed_type
+from protocols.commands.options import (
+    MAX_SEED,
+    add_option,
+    bounces_type,
+    flag_names,
+    number_in,
+    positive_int,
+    positive_mm,
+    seed_type,
+)
 from sim.errors import InputError
 from sim.material import PLA_WHITE_ALBEDO
 
 __all__ = ["add_arguments", "run"]
 
 
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
-
-
-def _fraction(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"expected a share in [0, 1), got {text!r}")
-    return value
+#: argparse type of ``--holdout``: a share in [0, 1).
+_fraction = number_in(lambda x: 0.0 <= x < 1.0, "a share in [0, 1)")
 
 
 def _name(text: str) -> str:
@@ -117,7 +110,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     model.add_argument("--criterion", choices=CRITERIA, default=DEFAULT_CRITERION, help="model choice (default bic)")
     model.add_argument("--holdout", type=_fraction, default=HOLDOUT_FRACTION,
                        help=f"share of pockets held out (default {HOLDOUT_FRACTION})")
-    model.add_argument("--rays", type=_count, default=IRRADIANCE_RAYS, help=f"paths per floor point (default {IRRADIANCE_RAYS})")
+    model.add_argument("--rays", type=positive_int, default=IRRADIANCE_RAYS, help=f"paths per floor point (default {IRRADIANCE_RAYS})")
     model.add_argument("--seed", type=seed_type, default=0, metavar="N",
                        help=f"seed of the hold-out and the rays, 0 to {MAX_SEED} (default 0)")
     photo = parser.add_argument_group("photos")

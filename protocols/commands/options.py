@@ -36,6 +36,7 @@ __all__ = [
     "vector3",
     "direction3",
     "scale_factor",
+    "number_in",
     "payload_text",
     "positive_int",
     "qr_version",
@@ -102,16 +103,25 @@ def direction3(text: str) -> tuple[float, float, float]:
     return values
 
 
-def scale_factor(text: str) -> float:
-    """argparse type: ``--scale``, a finite factor > 0 from a file's units to mm."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a factor > 0 from the file's units to mm (1000 for metres, "
-                                         f"25.4 for inches), got {text!r}")
-    return value
+def number_in(ok, expected: str):
+    """argparse type: a float for which ``ok(value)`` holds (nan for text that is not a
+    number), else "expected ``expected``, got ...". """
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+        return value
+
+    return parse
+
+
+#: argparse type: ``--scale``, a finite factor > 0 from a file's units to mm.
+scale_factor = number_in(lambda x: math.isfinite(x) and x > 0,
+                         "a factor > 0 from the file's units to mm (1000 for metres, 25.4 for inches)")
 
 
 def payload_text(text: str) -> str:
@@ -160,16 +170,10 @@ def positive_mm(*words: str):
     (e.g. ``"shallowest"``: search for it)."""
     choices = "".join(f" or {w!r}" for w in words)
 
+    length = number_in(lambda x: math.isfinite(x) and x > 0, f"a length in mm > 0{choices}")
+
     def parse(text: str):
-        if text in words:
-            return text
-        try:
-            value = float(text)
-        except ValueError:
-            value = math.nan
-        if not (math.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"expected a length in mm > 0{choices}, got {text!r}")
-        return value
+        return text if text in words else length(text)
 
     return parse
 
@@ -193,7 +197,6 @@ def _integer_in(low: int, high: float, unit: str):
 _px_per_module = _integer_in(MIN_PX_PER_MODULE, MAX_PX_PER_MODULE, " pixels a module")
 #: argparse type: an integer >= 1 (a count: workers, trials, rays, samples).
 positive_int = _integer_in(1, math.inf, "")
-_positive_int = positive_int
 #: argparse type: a QR version, 1 to 40.
 qr_version = _integer_in(1, 40, "")
 
@@ -295,7 +298,7 @@ def add_check_render(parser) -> None:
     parser.add_argument("--px-per-module", type=_px_per_module, default=DEFAULT_PX_PER_MODULE, metavar="PX",
                         help=f"pixels a module of render.png, {MIN_PX_PER_MODULE}-{MAX_PX_PER_MODULE} "
                              f"(default {DEFAULT_PX_PER_MODULE})")
-    parser.add_argument("--spp", type=_positive_int, default=spp, metavar="N",
+    parser.add_argument("--spp", type=positive_int, default=spp, metavar="N",
                         help=f"samples per pixel of the path render (default {spp})")
 
 
