@@ -641,6 +641,7 @@ def evaluate_depths(
     goal_offset: np.ndarray | None = None,
     known_irradiance: np.ndarray | None = None,
     floors: SlopedFloors | None = None,
+    connectors: bool = True,
 ) -> DepthState:
     """Carve ``depths`` into ``mesh``, simulate the samples and judge them against ``target``.
 
@@ -670,6 +671,8 @@ def evaluate_depths(
     floors : carve.pockets.SlopedFloors, optional
         Sloped pocket floors below each module's depth (None: flat), down to the module's
         maximal depth (:func:`module_max_depths`).
+    connectors : bool
+        As :func:`carve.pockets.surface_pockets`: False for a mesh that is only traced.
 
     Returns
     -------
@@ -681,7 +684,7 @@ def evaluate_depths(
     depths = np.asarray(depths, dtype=np.float64)
     max_depths = None if floors is None else module_max_depths(surface)
     carved = surface_pockets(mesh, surface.placement, depths, corner_depths=corner_depths, floors=floors,
-                             max_depths=max_depths)
+                             max_depths=max_depths, connectors=connectors)
     relief = deepest = None
     if floors is not None:
         mean, most = floors.mean_relief(depths, surface.placement.module_size, max_depths)
@@ -911,6 +914,7 @@ def optimize_depths(
         state = evaluate_depths(
             mesh, surface, depth, black, func, material, t, corner_depths=corner_depths, n_rays=n_rays, seed=seed,
             illumination=illumination, goal_offset=goal_offset, known_irradiance=known, floors=floors,
+            connectors=False,
         )
         if uncarved is None and reuse and illumination is None:
             uncarved = uncarved_irradiance(state.irradiance, black)
@@ -937,6 +941,10 @@ def optimize_depths(
         depth = new
 
     chosen = best if best is not None else fallback
+    # the loop traced its meshes without the connectors; the one kept gets them
+    chosen = replace(chosen, mesh=surface_pockets(
+        mesh, surface.placement, chosen.depths, corner_depths=corner_depths, floors=floors,
+        max_depths=None if floors is None else module_max_depths(surface)))
     # failing at the maximal depth: only a larger module, more ECC or thicker material helps
     chosen_fail = black & ~chosen.check.module_ok
     at_max = chosen_fail & (chosen.depths >= limits.max_d - 1e-9)

@@ -783,18 +783,19 @@ def _floor_crossings(mine, theirs, cross, fine, mine_first):
 
 
 def _pocket_tool(depths: np.ndarray, corners: np.ndarray, top: float, floors: "SlopedFloors | None" = None,
-                 module_size: float = 1.0, max_depths=None):
+                 module_size: float = 1.0, max_depths=None, connectors: bool = True):
     """The union of :func:`_prism_tools` in their grid units: :func:`_direct_tool` and the
-    connectors, or where the direct tool is not built, the prisms united by manifold3d."""
+    connectors (without them if not ``connectors``), or where the direct tool is not built,
+    the prisms united by manifold3d."""
     import manifold3d
 
     add = manifold3d.OpType.Add
     tool = _direct_tool(depths, corners, top, floors, module_size, max_depths)
     if tool is None:
-        return manifold3d.Manifold.batch_boolean(_prism_tools(depths, corners, top, floors, module_size, max_depths),
-                                                 add)
-    connectors = _connector_tools(depths, corners, top)
-    return manifold3d.Manifold.batch_boolean([tool, *connectors], add) if connectors else tool
+        prisms = _prism_tools(depths, corners, top, floors, module_size, max_depths)
+        return manifold3d.Manifold.batch_boolean(prisms if connectors else prisms[:int((depths > 0).sum())], add)
+    extra = _connector_tools(depths, corners, top) if connectors else []
+    return manifold3d.Manifold.batch_boolean([tool, *extra], add) if extra else tool
 
 
 def surface_pockets(
@@ -805,6 +806,7 @@ def surface_pockets(
     corner_depths: np.ndarray | None = None,
     floors: "SlopedFloors | None" = None,
     max_depths: np.ndarray | None = None,
+    connectors: bool = True,
 ) -> trimesh.Trimesh:
     """Cut one prism pocket per carved module into a closed mesh, along the view direction.
 
@@ -832,6 +834,12 @@ def surface_pockets(
     corner_depths : (n + 1, n + 1) float, mm, optional
         :func:`grid_corner_depths` of this mesh and placement (computed when missing; pass
         it when carving the same region many times).
+    connectors : bool
+        Cut the connector columns at diagonal contacts (default). They are 2e-3 modules
+        wide, which no ray of the simulation resolves: the depth loop leaves them out of the
+        meshes it only traces (a third of the cut on a V4 code) and cuts them into the one it
+        keeps; without them two pockets meeting diagonally share an edge, which a file that
+        merges vertices by position (STL) turns into an edge of four faces.
 
     Returns
     -------
@@ -862,7 +870,7 @@ def surface_pockets(
     if corners.shape != (n + 1, n + 1) or not np.all(np.isfinite(corners)):
         raise InputError(f"corner_depths must be a finite ({n + 1}, {n + 1}) array, got shape {corners.shape}")
     top = float(corners.min()) - TOOL_CLEARANCE_MM
-    tool = _pocket_tool(depths, corners, top, floors, placement.module_size, max_depths)
+    tool = _pocket_tool(depths, corners, top, floors, placement.module_size, max_depths, connectors)
     # grid units -> world: x (column) * m u, y (-row) * m v, z * d, about the grid's top-left corner
     m = placement.module_size
     u, v, d = placement.u, placement.v, placement.d

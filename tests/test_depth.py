@@ -240,3 +240,15 @@ def test_the_loops_samples_do_not_follow_the_carved_meshs_triangles(monkeypatch)
     a0 = simulate_irradiance(carved, surface, material, lamp, n_rays=N_RAYS, seed=0)
     b0 = simulate_irradiance(united, surface, material, lamp, n_rays=N_RAYS, seed=0)
     assert np.abs(a0[0] - b0[0]).max() > 1e-3
+
+
+def test_the_loop_keeps_a_mesh_with_its_connectors(plate_case, optimized, tmp_path):
+    """The loop traces its meshes without the connector columns; the mesh it returns has
+    them, so diagonal pockets survive a file that merges vertices (STL)."""
+    from carve.export import export_mesh
+    from carve.mesh import load_mesh
+    from carve.pockets import _pinches
+
+    assert len(_pinches(optimized.depths))  # the symbol has diagonal contacts
+    back = load_mesh(export_mesh(optimized.mesh, tmp_path / "carved.stl"))
+    assert back.is_watertight and back.body_count == 1

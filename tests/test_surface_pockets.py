@@ -74,6 +74,13 @@ def test_carved_mesh_stays_watertight_through_an_stl_file(symbol, tmp_path):
     carved = surface_pockets(plate, placement_for(plate, (side / 2, side / 2, 5.0)), checker)
     back = load_mesh(export_mesh(carved, tmp_path / "checker.stl"))
     assert back.is_watertight and back.body_count == 1
+    # without the connectors (the depth loop's traced meshes) the same pockets, less columns
+    # 2e-3 modules wide, but the file's merged vertices leave edges of four faces
+    bare = surface_pockets(plate, placement_for(plate, (side / 2, side / 2, 5.0)), checker, connectors=False)
+    width = 2 * pockets.CONNECTOR_HALF_WIDTH_MODULES * MODULE
+    columns = len(pockets._pinches(checker)) * width**2 * (checker.max() + pockets.CONNECTOR_EXTRA_DEPTH_MM)
+    assert 0 < bare.volume - carved.volume <= columns
+    assert not load_mesh(export_mesh(bare, tmp_path / "bare.stl")).is_watertight
 
 
 @pytest.mark.parametrize("shape", ["sphere", "cylinder"])
