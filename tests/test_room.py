@@ -171,3 +171,22 @@ def test_predicted_views_trace_only_the_vertical_walls_of_sloped_pockets():
     assert tilted.wall.any() and tilted.wall.mean() < 0.1
     # a floor's face (FLOOR_SLOPE) is no wall
     assert len(tilted.wall_sky) == int(tilted.wall.sum()) and WALL_COS < np.cos(np.arctan(FLOOR_SLOPE))
+
+
+def test_the_advice_follows_what_the_failing_views_share():
+    """Views that fail only off axis are the code's bend (a smaller code, a flatter region); one
+    that fails straight on under a lamp is the lamp's (fewer or lower lamps, deeper pockets)."""
+    from carve.surface import PlaneDeviation
+    from protocols.commands.carve import views_advice
+
+    def row(lighting, tilt, met):
+        return {"lighting": lighting, "camera": "raw", "tilt_deg": tilt, "met": met}
+
+    curved = PlaneDeviation(rms_mm=0.9, peak_mm=3.5, module_size=1.2)  # 0.5 modules at 10 degrees
+    tilted = views_advice([row("sky", 0.0, True), row("sky", 10.0, False), row("lamp-60-0", 10.0, False)], curved)
+    assert "every failing view is off axis" in tilted and "bends 0.5 modules seen 10 degrees" in tilted
+    assert "a smaller code" in tilted and "a flatter region" in tilted and "lamps" in tilted
+    straight = views_advice([row("lamp-75-0", 0.0, False), row("sky", 10.0, True)], curved)
+    assert "off axis" not in straight and "fewer or lower lamps" in straight and "thicker region" in straight
+    # under the sky alone no lamp is to blame
+    assert "lamps" not in views_advice([row("sky", 10.0, False)], curved)

@@ -512,6 +512,26 @@ def _print_summary(files, result, check: _FinalCheck, rooms: _RoomCheck | None, 
     print(f"wrote {files.folder}/: {names} ({timings['total']:.1f} s)")
 
 
+def views_advice(rows, plane_deviation) -> str:
+    """What helps the views of ``rows`` (a path check's, :func:`protocols.report.conditions_check`)
+    that do not read, from what they have in common: all off axis (the code's bend, which
+    ``plane_deviation`` gives), or some straight on (the lamps, the pockets' depth)."""
+    from carve.room import MAX_BEND_MODULES
+
+    failing = [r for r in rows if not r["met"]]
+    lit = any(r["lighting"] != "sky" for r in failing)
+    lamps = "fewer or lower lamps in --conditions" if lit else ""
+    if failing and all(r["tilt_deg"] for r in failing):
+        tilt = max(float(r["tilt_deg"]) for r in failing)
+        bend = plane_deviation.bend_modules(tilt)
+        why = (f"every failing view is off axis, where the code bends {bend:.1f} modules seen {tilt:g} degrees "
+               f"off axis (decoders read about {MAX_BEND_MODULES:g})")
+        helps = ["a smaller code (--module-size, or a lower version)", "a flatter region (--at)"]
+        return f"{why}; what helps: {', '.join(helps + ([lamps] if lamps else []))}"
+    helps = ["deeper pockets: a thicker region", "smaller modules (--module-size) or a lower version"]
+    return "what helps: " + ", ".join(([lamps] if lamps else []) + helps)
+
+
 def _explain_not_met(command: str, result, check: _FinalCheck, rooms: _RoomCheck | None) -> None:
     """One line on stderr when the target was not met: which views fail and what helps."""
     if rooms is not None and not rooms.met:
@@ -520,8 +540,7 @@ def _explain_not_met(command: str, result, check: _FinalCheck, rooms: _RoomCheck
         sys.stderr.write(
             f"{command}: the {result.target.name} target was not met: {len(failing)} of {len(rooms.rows)} views of "
             f"{result.conditions.name} do not read on path renders ({'; '.join(failing[:6])}"
-            f"{' ...' if len(failing) > 6 else ''}); what helps: smaller modules (--module-size) or a lower "
-            "version, a flatter or thicker region, fewer or lower lamps in --conditions\n")
+            f"{' ...' if len(failing) > 6 else ''}); {views_advice(rooms.rows, result.plane_deviation)}\n")
     elif rooms is None and not result.meets_target:
         sys.stderr.write(f"{command}: the target was not met: " + "; ".join(result.advice()) + "\n")
     elif rooms is None and not any(check.read.values()):
