@@ -20,7 +20,7 @@ from sim.versions import SCHEMA_VERSION, stamp
 
 __all__ = [
     "SCHEMA_VERSION", "RENDER_SPP", "RENDER_BLUR_PX", "TILT_AZIMUTHS_DEG", "final_render", "tilt_check", "build_report",
-    "CONDITIONS_SKY_SPP", "CONDITIONS_LAMP_SPP", "PATH_ROUNDS", "FRAME_SCALES", "conditions_check", "confirm_on_path", "contact_sheet",
+    "CONDITIONS_SKY_SPP", "CONDITIONS_LAMP_SPP", "PATH_ROUNDS", "FRAME_SCALES", "carved_margin", "conditions_check", "confirm_on_path", "contact_sheet",
 ]
 
 #: Gaussian blur (px, at 8 px a module) of the final render before decoding and measuring: a
@@ -286,6 +286,40 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
     return alpha, smooth[0], smooth[1:]
 
 
+def carved_margin(validation, carved) -> tuple[float | None, int | None]:
+    """The validator's least reflectance margin of a carve's modules as carved, and how many of
+    them read on the wrong side of its threshold; (None, None) where it measured no symbol.
+
+    The validator grades against the symbol as encoded, so the black modules that module
+    optimization left uncarved on purpose (within the error-correction budget: report.json's
+    ``flipped_modules``) count as misread there and set its least margin, which then says
+    nothing of the carve (-0.8 to -0.94 in every view of the bench's bunny, room target, whose
+    43 flipped modules read white as carved; +0.17 to +0.41 for the modules carved as encoded).
+    They are left out here, with the remainder bits no decoder reads.
+
+    Parameters
+    ----------
+    validation : protocols.validate.Validation
+    carved : (n, n) bool
+        The modules carved black (``CarveResult.matrix``).
+    """
+    from protocols.validate.grading import meaningful_modules
+
+    grades, reference = validation.grades, validation.matrix_reference
+    if grades is None or grades.reflectance_margin is None or reference is None:
+        return None, None
+    carved = np.asarray(carved, dtype=bool)
+    reference = np.asarray(reference, dtype=bool)
+    if carved.shape != reference.shape:
+        return None, None
+    keep = meaningful_modules(validation.version, validation.ecc) & (reference == carved)
+    margin = np.asarray(grades.reflectance_margin, dtype=np.float64)[keep]
+    margin = margin[np.isfinite(margin)]
+    if margin.size == 0:
+        return None, None
+    return float(margin.min()), int(np.count_nonzero(margin < 0))
+
+
 def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = CONDITIONS_SKY_SPP,
                      lamp_spp: int = CONDITIONS_LAMP_SPP, measure: bool = True, frames: bool = True):
     """Confirm a conditioned carve on ``path`` renders of every case of its conditions.
@@ -305,8 +339,10 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
     rows : list of dict
         One a case: ``lighting``, ``lighting_text``, ``camera``, ``tilt_deg``,
         ``view_azimuth_deg``, ``decoded_by`` (decoder -> bool), ``met`` (the panel's
-        requirement) and ``validator_margin`` (least signed reflectance margin of the
-        modules, 2 (R - GT) / SC towards their side; None when not measured or not located);
+        requirement), ``validator_margin`` (least signed reflectance margin of the modules
+        as carved, 2 (R - GT) / SC towards their side: :func:`carved_margin`) and
+        ``wrong_modules`` (how many of them read on the wrong side; both None when not
+        measured or not located);
         with ``frames`` also ``frames`` and ``frames_met`` (how many of them meet the requirement).
     photos : list of (H, W) uint8
         The photographs, in ``rows`` order.
@@ -351,14 +387,14 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
         photo = photograph(gray, case.camera, scale=scale, seed=seed + 7 * i + 3)
         decoded = read_case(photo, payload, panel, all_decoders=True)
         met = panel.decoders.met_by(x for x, ok in decoded.items() if ok)
-        margin = None
+        margin = wrong = None
         if measure:
             from protocols.validate import validate
 
             where = (case.view, case.camera.name)
             v = validate(photo, expected=payload, decoders=[x for x, ok in decoded.items() if ok][:1] or None,
                          retries=(), located=located.get(where))
-            margin = None if v.min_reflectance_margin is None else float(v.min_reflectance_margin)
+            margin, wrong = carved_margin(v, result.matrix)
             if where not in located and v.grid is not None:
                 # the same camera in the same place photographs every lighting of the view:
                 # its modules are located once
@@ -381,6 +417,7 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
             "decoded_by": decoded,
             "met": bool(met),
             "validator_margin": margin,
+            "wrong_modules": wrong,
             **row_frames,
         })
         photos.append(photo)

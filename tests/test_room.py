@@ -107,7 +107,7 @@ def test_cli_room_carve_writes_views_and_rows(tmp_path, capsys):
     assert report["floors"] == "sloped"  # the room target's floors; the mean is the pockets' true depth
     assert report["mean_depth_mm"] > report["mean_rim_depth_mm"] > 0
     assert len(report["views"]) == len(PANEL.cases())
-    assert {"lighting", "camera", "tilt_deg", "decoded_by", "met", "validator_margin"} <= set(report["views"][0])
+    assert {"lighting", "camera", "tilt_deg", "decoded_by", "met", "validator_margin", "wrong_modules"} <= set(report["views"][0])
     n = report["conditions"]["views_read"]
     assert f"read in {n} of {len(PANEL.cases())} views of lamp-60" in text
     frames = report["conditions"]["frames"]

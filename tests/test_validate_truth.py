@@ -20,7 +20,7 @@ from carve.carving import carve
 from carve.placement import placement_for
 from carve.pockets import pocketed_plate
 from carve.settings import CarveSettings, SymbolSettings
-from protocols.report import final_render
+from protocols.report import carved_margin, final_render
 from protocols.validate import validate
 from sim.color import to_uint8_srgb
 from sim.path import mitsuba_available
@@ -68,7 +68,7 @@ def rendered(request):
     result = carve(mesh, PAYLOAD, placement, FAST.replace(**extra))
     image, _sc, _rms = final_render(result, px_per_module=PX, spp=SPP, seed=0)
     flipped = result.symbol.matrix & ~result.matrix
-    return request.param, image, flipped
+    return request.param, image, flipped, np.asarray(result.matrix, dtype=bool)
 
 
 def _clean(render, rng):
@@ -95,7 +95,7 @@ CAMERAS = {"clean": _clean, "phone": _phone, "raw": _raw}
 
 @pytest.mark.parametrize("camera", list(CAMERAS))
 def test_modules_marked_wrong_are_the_flipped_ones(rendered, camera):
-    name, render, flipped = rendered
+    name, render, flipped, _carved = rendered
     image = CAMERAS[camera](render, np.random.default_rng(CAMERA_SEED))
     v = validate(image, expected=PAYLOAD)
     assert v, f"{name} through the {camera} camera was not read"
@@ -108,6 +108,19 @@ def test_modules_marked_wrong_are_the_flipped_ones(rendered, camera):
     assert v.grade != "F", v.reasons
     if v.grade != "A":
         assert v.reasons
+
+
+def test_the_margin_as_carved_leaves_out_the_flipped_modules(rendered):
+    # the flips read on the side they were carved to: against the symbol as encoded they set
+    # the least margin, against the carve every module clears its threshold
+    name, render, flipped, carved = rendered
+    v = validate(render.to_uint8(), expected=PAYLOAD)
+    margin, wrong = carved_margin(v, carved)
+    assert wrong == 0 and margin > 0, f"{name}: a module carved as encoded reads on the wrong side ({margin})"
+    if flipped.any():
+        assert v.min_reflectance_margin < 0 < margin
+    else:
+        assert margin == pytest.approx(v.min_reflectance_margin)
 
 
 def test_a_uniform_carve_without_flips_has_no_wrong_module():

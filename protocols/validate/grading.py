@@ -75,6 +75,7 @@ __all__ = [
     "QUIET_ZONE_MODULES",
     "THRESHOLDS",
     "DEFAULT_THRESHOLD",
+    "meaningful_modules",
     "MeasurementConditions",
     "SymbolGrades",
     "unused_error_correction",
@@ -570,6 +571,12 @@ def _weakest(values: np.ndarray, region: np.ndarray) -> tuple[int, int] | None:
     return int(r), int(c)
 
 
+def meaningful_modules(version: int, ecc: str) -> np.ndarray:
+    """(n, n) bool: the modules a grade judges, the function patterns and the codewords' modules
+    (not the remainder bits, which no decoder reads)."""
+    return function_pattern_mask(version) | (codeword_map(version, ecc)[..., 0] >= 0)
+
+
 def grade_symbol(
     module_means: np.ndarray,
     symbol_values: np.ndarray,
@@ -628,8 +635,7 @@ def grade_symbol(
     thresholds = {"local": local_threshold(means), "global": np.full(means.shape, gt)}
     scale = 2.0 / sc if sc > 0 else 0.0
     sign = np.where(intended, -1.0, 1.0)
-    cmap = codeword_map(version, ecc)
-    meaningful = function_pattern_mask(version) | (cmap[..., 0] >= 0)
+    meaningful = meaningful_modules(version, ecc)
     graded = partial(_graded, means, intended, sign, scale, version, ecc, block_errors)
     mod, margin, mod_grade, rm_grade = graded(thresholds[threshold])
     _, _, mod_other, rm_other = graded(thresholds["global" if threshold == "local" else "local"])

@@ -8,7 +8,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from carve.decoders import DECODERS, DecodeResult, as_decoder_image, decode_all, decoder_names
-from carve.qr import MAX_VERSION, MIN_VERSION, codeword_map, encode, function_pattern_mask
+from carve.qr import MAX_VERSION, MIN_VERSION, encode
 from protocols.validate.codewords import (
     classify_modules,
     read_format,
@@ -37,6 +37,7 @@ from protocols.validate.grading import (
     MeasurementConditions,
     SymbolGrades,
     grade_symbol,
+    meaningful_modules,
 )
 from protocols.validate.results import DEFAULT_GRAY, GRAY_SPACES, Attempt, Validation
 from protocols.validate.retries import DEFAULT_RETRIES, RETRY_METHODS, reduce_for_retries, to_gray8
@@ -290,7 +291,7 @@ def _measure(measured, corners, version, expected, text, threshold, decoded, gri
         means = np.ascontiguousarray(means.T)
         read = np.ascontiguousarray(read.T)
     ref = symbol_reference(expected if expected is not None else text, read, version, ecc, mask)
-    meaningful = function_pattern_mask(version) | (codeword_map(version, ecc)[..., 0] >= 0)
+    meaningful = meaningful_modules(version, ecc)
     grades = grade_symbol(
         means, symbol_pixels(rect, origin, k, (n, n)), version, ecc, read=read, reference=ref.matrix,
         block_errors=ref.block_errors, decoded=decoded, threshold=threshold,
