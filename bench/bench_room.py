@@ -18,7 +18,9 @@ carve`` runs them). Printed per carve: black-area and code-area mean depth, view
 also photographed from 3, 6 and 9% farther, :data:`protocols.report.FRAME_SCALES`: how firmly
 it reads), views read by each decoder, and wall time (carve, and for room its path
 confirmation). ``--plot FILE`` draws
-black-area mean depth against views read, one curve per shape.
+black-area mean depth against views read, one curve per shape. ``--diagnose`` says, for each
+view a room carve does not read, which part of the code the decoders miss
+(:func:`diagnose`).
 
 Without ``--full`` (``python -m bench``): the plate only, with a Version-1 code, 3 x 3
 samples and 32 rays (a minute or two).
@@ -120,13 +122,117 @@ def px_scan(result, payload: str, px=SCAN_PX, seeds: int = SCAN_SEEDS) -> dict:
     return reads
 
 
+#: ``--diagnose``: photographs a failing view is taken again in, at each of the check's scales
+#: (:data:`protocols.report.FRAME_SCALES` and its own), with this many noise seeds each.
+DIAGNOSE_SEEDS = 3
+#: The parts of the code :func:`diagnose` makes uniform, one at a time.
+DIAGNOSE_PARTS = ("finders", "timing", "alignment", "data", "all")
+
+
+def _part_masks(version: int) -> dict:
+    """(n, n) bool masks of :data:`DIAGNOSE_PARTS` (the finders with their separators)."""
+    from carve.qr import function_pattern_mask
+    from protocols.validate.grading import fixed_pattern_segments
+
+    seg = fixed_pattern_segments(version)
+    n = 4 * version + 17
+    finders = np.zeros((n, n), dtype=bool)
+    for name, mask in seg.items():
+        if name.startswith("finder"):
+            finders |= mask
+    return {"finders": finders, "timing": seg["timing"], "alignment": seg.get("alignment", np.zeros((n, n), bool)),
+            "data": ~function_pattern_mask(version), "all": np.ones((n, n), dtype=bool)}
+
+
+def _pixel_modules(mesh, placement, camera, n: int) -> np.ndarray:
+    """(H, W, 2) int: the (row, column) of the module each pixel of ``camera`` sees on the uncarved
+    ``mesh`` (its opening, whatever floor or wall the carved mesh shows there); -1 off the symbol."""
+    from sim.rays import engine_for
+
+    origins, directions = camera.rays(1)
+    hits = engine_for(mesh).first_hit(origins, directions)
+    out = np.full((len(origins), 2), -1, dtype=np.int64)
+    grid = placement.to_grid(hits.points[hits.hit])
+    m = placement.module_size
+    rc = np.stack([np.floor(n / 2 - grid[:, 1] / m), np.floor(grid[:, 0] / m + n / 2)], axis=1).astype(np.int64)
+    inside = np.all((rc >= 0) & (rc < n), axis=1)
+    where = np.flatnonzero(hits.hit)[inside]
+    out[where] = rc[inside]
+    return out.reshape(camera.height_px, camera.width_px, 2)
+
+
+def diagnose(mesh, result, views, payload: str, seed: int = 0) -> list[dict]:
+    """What decides each view of a room carve's path check that did not read.
+
+    The view is photographed again from the same path renders (the check's own, same seeds)
+    in every frame of the check (its scales, :data:`DIAGNOSE_SEEDS` noise seeds each), as
+    it is and with the black modules of one part of the code (:data:`DIAGNOSE_PARTS`: the
+    finder patterns, the timing patterns, the alignment patterns, the data modules, all) at
+    one gray, the median of the black modules' in that photograph: a part whose uniform
+    copy reads where the view as carved does not is what the decoders miss. ``mesh`` is the
+    uncarved mesh (which module each pixel looks into); ``views`` the check's rows.
+
+    Returns
+    -------
+    list of dict
+        One a failing view: ``view`` (lighting/camera/tilt), ``frames`` (of each), ``as_is``
+        and one count per part of the frames that meet the panel's requirement.
+    """
+    from carve.carving import view_camera
+    from carve.room import case_index, conditions_illumination, read_case, render_px
+    from protocols.report import CONDITIONS_LAMP_SPP, CONDITIONS_SKY_SPP, FRAME_SCALES, _path_fields
+    from sim.conditions import exposed_irradiance, photograph
+
+    panel = result.conditions
+    cases = panel.cases()
+    failing = [i for i, v in enumerate(views) if not v["met"]]
+    illumination = conditions_illumination(result.placement, panel)
+    px = render_px(panel.max_px_per_module)
+    n = result.symbol.size
+    black = np.asarray(result.matrix, dtype=bool)
+    parts = _part_masks(result.symbol.version)
+    fields = {}
+    out = []
+    for i in failing:
+        case = cases[i]
+        v_index = panel.views.index(case.view)
+        if v_index not in fields:  # as conditions_check renders the view, with its seed
+            camera, _ = view_camera(result.placement, n, result.mesh, px_per_module=px, tilt_deg=case.view.tilt_deg,
+                                    azimuth_deg=case.view.azimuth_deg)
+            fields[v_index] = (camera, _path_fields(result, camera, illumination.directions, sky_spp=CONDITIONS_SKY_SPP,
+                                                    lamp_spp=CONDITIONS_LAMP_SPP, seed=seed + 101 * v_index),
+                               _pixel_modules(mesh, result.placement, camera, n))
+        camera, (alpha, sky, lamps), rc = fields[v_index]
+        j = case_index(panel, case)
+        E = exposed_irradiance(sky, lamps[list(illumination.lamp_index[j])], case.lighting)
+        gray = alpha * np.clip(result.material.gray(E), 0.0, 1.0)
+        on = rc[..., 0] >= 0
+        module_black = on & black[np.clip(rc[..., 0], 0, n - 1), np.clip(rc[..., 1], 0, n - 1)]
+        level = float(np.median(gray[module_black]))
+        scale = case.camera.px_per_module / px
+
+        def frames(image):
+            return sum(panel.decoders.met_by(name for name, ok in read_case(
+                photograph(image, case.camera, scale=scale * f, seed=seed + 7 * i + 3 + 1000 * s), payload,
+                panel).items() if ok) for f in (1.0, *FRAME_SCALES) for s in range(DIAGNOSE_SEEDS))
+
+        row = {"view": f"{case.lighting.name}/{case.camera.name}/{case.view.tilt_deg:g}",
+               "frames": (1 + len(FRAME_SCALES)) * DIAGNOSE_SEEDS, "as_is": frames(gray)}
+        for name, part in parts.items():
+            mask = module_black & part[np.clip(rc[..., 0], 0, n - 1), np.clip(rc[..., 1], 0, n - 1)]
+            row[name] = frames(np.where(mask, level, gray))
+        out.append(row)
+    return out
+
+
 def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_rounds: int | None = None,
-        scan: bool = False, other: bool = False, other_px: float = 8.0) -> list[dict]:
+        scan: bool = False, other: bool = False, other_px: float = 8.0, diagnosis: bool = False) -> list[dict]:
     """Print the table; return its rows (one dict a shape and target). ``path_rounds``: re-carves
     of the room target after its path check (default :data:`protocols.report.PATH_ROUNDS`);
     ``scan``: also :func:`px_scan` of every carve (its row's ``px_scan``); ``other``: also the
     path check under :func:`other_panel` with its raw camera at ``other_px`` (its row's
-    ``other_views``, ``other_frames``)."""
+    ``other_views``, ``other_frames``); ``diagnosis``: also :func:`diagnose` of the room
+    carves' failing views (its row's ``diagnosis``)."""
     import dataclasses
 
     from bench.bench_carve import ECC, MODULE_MM, PAYLOAD, VERSION
@@ -181,6 +287,11 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_ro
             print(f"{shape:6s} {label:9s} {row['mean_depth_mm']:8.2f} {row['mean_depth_code_mm']:8.2f} "
                   f"{read:3d}/{len(views):<3d} {frames:>7s} " + " ".join(f"{per[n]:8d}" for n in names)
                   + f" {carve_s:8.1f} {check_s:8.1f}", flush=True)
+            if diagnosis and target == "room":
+                row["diagnosis"] = diagnose(mesh, result, views, payload, seed=seed)
+                for d in row["diagnosis"]:
+                    print(f"    not read: {d['view']}: frames read of {d['frames']}, as carved {d['as_is']}; with uniform "
+                          + ", ".join(f"{name} {d[name]}" for name in DIAGNOSE_PARTS), flush=True)
             if other:
                 panel = other_panel(other_px)
                 seen, _photos, _ = conditions_check(dataclasses.replace(result, conditions=panel), payload,
@@ -240,12 +351,15 @@ if __name__ == "__main__":  # pragma: no cover
                         help="also check every carve under a panel of room's kinds with other numbers (other_panel)")
     parser.add_argument("--other-px", type=float, default=8.0,
                         help="pixels a module of the other panel's raw camera (default 8)")
+    parser.add_argument("--diagnose", action="store_true",
+                        help="also say what decides each view a room carve does not read: its photographs with "
+                             "one part of the code (finders, timing, alignment, data) made uniform (diagnose)")
     parser.add_argument("--rows", type=Path, default=None,
                         help="append the rows to this JSON-lines file; the plot then draws every row in it "
                              "(so shapes and targets can run as separate commands)")
     args = parser.parse_args()
     table = run(full=args.full, shapes=args.shape, targets=tuple(args.target or TARGETS), path_rounds=args.path_rounds,
-                scan=args.px_scan, other=args.other, other_px=args.other_px)
+                scan=args.px_scan, other=args.other, other_px=args.other_px, diagnosis=args.diagnose)
     if args.rows is not None:
         import json
 
