@@ -69,6 +69,8 @@ READ_TARGET = "room"
 #: The ``room`` target's rules under each lighting of its conditions (camera-encoded gray):
 #: the paper's drops, a little more for data modules and SC against sensor noise and JPEG;
 #: the decoders in the loop ask for more where a view needs it (:mod:`carve.room`).
+#: (A function drop of 0.26, three check seeds on the bench's bunny, block and plate: one or two
+#: views of 72 more on each, within the seed spread, for 0.3-0.4 mm more depth.)
 ROOM_FUNCTION_DROP = 0.20
 ROOM_DATA_DROP = 0.14
 ROOM_MIN_SC = 0.22
@@ -78,7 +80,8 @@ ROOM_MIN_SC = 0.22
 #: edges glow reads as a dot, a finder ring as a thin line and a finder's centre as too
 #: small a blob, and the pattern finders miss them. (The bunny's room carve, lambertian-0.87:
 #: the mean rule read 12 of 24 views at 2.02 mm; 0.8 and 0.8 18 at 1.95 mm; 0.8 and 1 20 at
-#: 2.23 mm; 1 and 1 17 at 2.85 mm.)
+#: 2.23 mm; 1 and 1 17 at 2.85 mm. Function modules at 0.9, six check seeds on the bench's
+#: bunny, block and plate: 9% shallower on all three, 3% fewer views read.)
 ROOM_DATA_QUANTILE = 0.8
 ROOM_FUNCTION_QUANTILE = 1.0
 #: How a target reads gray: ``srgb`` = sRGB-encoded (camera gray), ``linear`` = reflectance.
