@@ -32,7 +32,7 @@ import numpy as np
 
 from sim.camera import Camera
 from sim.errors import InputError
-from sim.rays import default_threads, parallel_map
+from sim.rays import _slices, default_threads, parallel_map
 
 if TYPE_CHECKING:  # pragma: no cover
     import trimesh
@@ -159,8 +159,7 @@ def smooth_on_surfaces(
             norm += w
         return total, norm
 
-    edges = np.linspace(0, H, min(H, default_threads()) + 1).astype(int)
-    parts = parallel_map(band, [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a])
+    parts = parallel_map(band, _slices(H, default_threads(), min_per_thread=1))
     total = np.concatenate([t for t, _ in parts], axis=-2)
     norm = np.concatenate([w for _, w in parts], axis=0)
     out = np.where(norm > 0, total / np.maximum(norm, 1e-300), values)
