@@ -685,16 +685,17 @@ def evaluate_depths(
     max_depths = None if floors is None else module_max_depths(surface)
     carved = surface_pockets(mesh, surface.placement, depths, corner_depths=corner_depths, floors=floors,
                              max_depths=max_depths, connectors=connectors)
-    relief = deepest = None
+    relief = deepest = judged = None
     if floors is not None:
         mean, most = floors.mean_relief(depths, surface.placement.module_size, max_depths)
         relief, deepest = _frozen(np.where(depths > 0, mean, 0.0)), _frozen(np.where(depths > 0, depths + most, 0.0))
+        judged = floors.pocket_samples(depths > 0, surface.samples)
     if illumination is None:
         gray, E = simulate_gray(carved, surface, material, n_rays=n_rays, seed=seed, known_irradiance=known_irradiance)
         traced = (_frozen(E), np.zeros((0, *E.shape)))
         check = evaluate_target(
             gray, matrix, function_mask, target, sc_blur_samples=float(camera_blur_modules) * surface.samples,
-            goal_offset=goal_offset,
+            goal_offset=goal_offset, judged_samples=judged,
         )
         lit: tuple = ()
     else:
@@ -710,7 +711,7 @@ def evaluate_depths(
             lit.append(_frozen(g_L))
             checks.append(evaluate_target(
                 g_L, matrix, function_mask, target, sc_blur_samples=illumination.blur_modules * surface.samples,
-                goal_offset=goal_offset,
+                goal_offset=goal_offset, judged_samples=judged,
             ))
         check = worst_check(checks)
         margins = np.stack([np.where(np.isfinite(c.margin), c.margin, np.inf) for c in checks])

@@ -32,6 +32,7 @@ __all__ = [
     "relief_corners",
     "FLOOR_SLOPE",
     "FLOOR_SUBDIVISIONS",
+    "BLOB_INSET_MODULES",
     "FLOOR_SHAPES",
     "SlopedFloors",
     "floors_for",
@@ -404,10 +405,13 @@ def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float, floors: "S
     faces = _module_tool_mesh(k)
     w = np.linspace(0.0, 1.0, k + 1)
     wi, wj = np.meshgrid(w, w, indexing="ij")  # (k + 1, k + 1): down, along
+    boxes = () if floors is None else floors.inset_boxes(depths > 0)
     tools = []
     for r, c in zip(*np.nonzero(depths > 0)):
         top_xy = np.array([[c, -r], [c + 1, -r], [c + 1, -r - 1], [c, -r - 1]], dtype=np.float64)
         floor_xy = np.column_stack([(c + wj).ravel(), (-r - wi).ravel()])
+        if boxes:
+            top_xy, floor_xy = _inset_points(top_xy, boxes, floors.inset), _inset_points(floor_xy, boxes, floors.inset)
         tools.append(_prism(top_xy, floor_xy, z[r, c].ravel(), faces, top))
     return tools + _connector_tools(depths, corners, top)
 
@@ -538,6 +542,28 @@ def _grid_xy(X: np.ndarray, Y: np.ndarray, k: int) -> np.ndarray:
     return np.column_stack([X // k + w[X % k], -(Y // k) - w[Y % k]])
 
 
+def _inset_points(xy: np.ndarray, boxes, inset: float) -> np.ndarray:
+    """Grid points (x = column, y = -row, modules) of each box's pocket (row0, col0, row1, col1,
+    half-open) moved towards the box's centre, so that its outline lies ``inset`` modules inside
+    the box on every side (:meth:`SlopedFloors.inset_boxes`); other points as they are."""
+    xy = np.array(xy, dtype=np.float64)
+    tol = 1e-9
+    for r0, c0, r1, c1 in boxes:
+        x, y = xy[:, 0], xy[:, 1]
+        inside = (x >= c0 - tol) & (x <= c1 + tol) & (y >= -r1 - tol) & (y <= -r0 + tol)
+        cx, cy = 0.5 * (c0 + c1), -0.5 * (r0 + r1)
+        sx, sy = _squeeze((r0, c0, r1, c1), inset)
+        xy[inside, 0] = cx + (x[inside] - cx) * sx
+        xy[inside, 1] = cy + (y[inside] - cy) * sy
+    return xy
+
+
+def _squeeze(box, inset: float) -> tuple[float, float]:
+    """How much an inset box's pocket is narrowed along x (columns) and y (rows)."""
+    r0, c0, r1, c1 = box
+    return (c1 - c0 - 2.0 * inset) / (c1 - c0), (r1 - r0 - 2.0 * inset) / (r1 - r0)
+
+
 def _direct_tool(depths: np.ndarray, corners: np.ndarray, top: float, floors: "SlopedFloors | None" = None,
                  module_size: float = 1.0, max_depths=None):
     """The union of the module prisms of :func:`_prism_tools` (not the connectors) as one
@@ -591,6 +617,9 @@ def _direct_mesh(depths: np.ndarray, corners: np.ndarray, top: float, floors: "S
     first, vertex = _weld(keys, points[:, 2])
     faces = vertex[np.concatenate([_split_edges(floor_faces, *cuts), top_faces, wall_faces])]
     verts = points[first]
+    boxes = () if floors is None else floors.inset_boxes(carved)
+    if boxes:  # an inset blob has no carved module around it: none of its vertices is shared
+        verts[:, :2] = _inset_points(verts[:, :2], boxes, floors.inset)
     v = verts[faces]
     if np.einsum("ij,ij->", v[:, 0], np.cross(v[:, 1], v[:, 2])) < 0:
         faces = faces[:, ::-1]  # wound inward: not by the construction above, but cheap to be sure
@@ -899,6 +928,15 @@ def surface_pockets(
 FLOOR_SLOPE = 5.0
 #: Floor grid cells a module side of a sloped floor.
 FLOOR_SUBDIVISIONS = 6
+#: A wide blob's pocket (a finder's centre) is cut this far (modules) inside its modules'
+#: outline on every side (:meth:`SlopedFloors.inset_boxes`): a 3 x 3 centre opens 2.5 modules
+#: wide, and the light ring around it is 1.25. Post hoc on the bench's bunny room carve
+#: (six check seeds of the 24 views of ``room``): 127 of 144 views and 545 of 576 frames
+#: cut on the outline, 139 / 567 at 0.15, 144 / 574 at 0.25, 142 / 561 at 0.35; cut 0.15
+#: *outside* it instead, 77 of 96 frames where the outline read 90. The narrower opening
+#: shades more of its floor from a lamp, and the band a lamp lights along the top of the far
+#: face no longer joins the centre to the light ring in zxing-cpp's local threshold.
+BLOB_INSET_MODULES = 0.25
 
 
 @dataclass(frozen=True, eq=False)
@@ -915,7 +953,8 @@ class SlopedFloors:
     pits trap the sky's light as a deep pocket would, at a fraction of its volume. Finder,
     timing and alignment patterns (not in ``cells``) keep whole grooves and blobs, which
     decoders' pattern finders need solid; the depth loop carves each wide blob at one depth
-    (:meth:`blobs`), so that its floor is one pyramid.
+    (:meth:`blobs`), so that its floor is one pyramid, and a blob standing alone opens
+    ``inset`` modules inside its outline (:meth:`inset_boxes`).
 
     Parameters
     ----------
@@ -923,17 +962,23 @@ class SlopedFloors:
         Modules that sink to a pit of their own.
     slope : float > 0
     subdivisions : int >= 2
+    inset : float >= 0, modules
+        How far inside its outline a lone rectangular blob's pocket is cut
+        (:data:`BLOB_INSET_MODULES`); 0 cuts it on the outline.
     """
 
     cells: np.ndarray
     slope: float = FLOOR_SLOPE
     subdivisions: int = FLOOR_SUBDIVISIONS
+    inset: float = BLOB_INSET_MODULES
 
     def __post_init__(self):
         if not (np.isfinite(self.slope) and self.slope > 0):
             raise InputError(f"the floor slope must be > 0, got {self.slope!r}")
         if int(self.subdivisions) != self.subdivisions or self.subdivisions < 2:
             raise InputError(f"floor subdivisions must be an integer >= 2, got {self.subdivisions!r}")
+        if not (np.isfinite(self.inset) and 0 <= self.inset < 0.5):
+            raise InputError(f"the blob inset must be in [0, 0.5) modules, got {self.inset!r}")
         object.__setattr__(self, "cells", np.asarray(self.cells, dtype=bool))
 
     def relief(self, depths, module_size: float, max_depths=None) -> np.ndarray:
@@ -965,8 +1010,12 @@ class SlopedFloors:
             # each module's (k + 1) x (k + 1) corners; neighbours share their edge corners
             windows = np.lib.stride_tricks.sliding_window_view(grid, (k + 1, k + 1))[::k, ::k]
             mine = black & (self.cells == cells)
-            out[mine] = np.minimum(windows[mine], cap[mine][:, None, None])
-        return out
+            out[mine] = windows[mine]
+        for box in self.inset_boxes(black):
+            # narrowed, the pyramid sinks as much less, so its faces keep the slope
+            r0, c0, r1, c1 = box
+            out[r0:r1, c0:c1] *= min(_squeeze(box, self.inset))
+        return np.minimum(out, cap[:, :, None, None])
 
     def _grids(self, black: np.ndarray, module_size: float, max_depths) -> dict:
         """:func:`relief_corners` of the carved modules, with and without ``cells``, before
@@ -1015,13 +1064,61 @@ class SlopedFloors:
         return np.where(keep[labels], labels, 0)
 
     def mean_relief(self, depths, module_size: float, max_depths=None) -> tuple[np.ndarray, np.ndarray]:
-        """(n, n) float, mm, twice: the mean and the largest sinking of each module's floor
-        below its rim (0 for uncarved modules)."""
+        """(n, n) float, mm, twice: the mean over each module's area of how far its floor
+        sinks below its rim, and the largest sinking (0 for uncarved modules). The mean
+        counts the surface an inset blob leaves uncarved (:meth:`inset_boxes`) as 0 below the
+        surface, so that ``depths + mean`` is the pocket's volume over the module's area."""
+        depths = np.asarray(depths, dtype=np.float64)
         rel = self.relief(depths, module_size, max_depths)
         k = int(self.subdivisions)
         t = np.full(k + 1, 1.0 / k)
         t[[0, -1]] = 0.5 / k
-        return np.einsum("rcij,i,j->rc", rel, t, t), rel.max(axis=(2, 3))
+        mean = np.einsum("rcij,i,j->rc", rel, t, t)
+        for box in self.inset_boxes(depths > 0):
+            # the box's pocket covers sx sy of every module of it
+            r0, c0, r1, c1 = box
+            sx, sy = _squeeze(box, self.inset)
+            part = depths[r0:r1, c0:c1]
+            mean[r0:r1, c0:c1] = sx * sy * (part + mean[r0:r1, c0:c1]) - part
+        return mean, rel.max(axis=(2, 3))
+
+    def inset_boxes(self, black) -> tuple[tuple[int, int, int, int], ...]:
+        """The wide blobs (:meth:`blobs`) whose pocket opens :attr:`inset` modules inside their
+        outline, as (row0, col0, row1, col1), half-open: those that fill a rectangle and have
+        no carved module around them (a QR finder's centre), so that narrowing them moves no
+        wall another pocket shares. Empty with ``inset`` 0."""
+        black = np.asarray(black, dtype=bool)
+        if self.inset <= 0:
+            return ()
+        blobs = self.blobs(black)
+        padded = np.pad(black, 1, constant_values=False)
+        boxes = []
+        for label in np.unique(blobs[blobs > 0]):
+            rows, cols = np.nonzero(blobs == label)
+            r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+            if len(rows) != (r1 - r0) * (c1 - c0):
+                continue  # not a rectangle
+            around = padded[r0:r1 + 2, c0:c1 + 2].sum() - len(rows)
+            if around == 0:
+                boxes.append((int(r0), int(c0), int(r1), int(c1)))
+        return tuple(boxes)
+
+    def pocket_samples(self, black, samples: int) -> np.ndarray:
+        """(n, n, s, s) bool: the samples of the carved modules that lie over their pocket's
+        opening; False for those of an inset blob's modules on the surface it leaves uncarved
+        (:meth:`inset_boxes`), which the depth loop's rules do not judge. True elsewhere."""
+        black = np.asarray(black, dtype=bool)
+        n, s = black.shape[0], int(samples)
+        keep = np.ones((n, n, s, s), dtype=bool)
+        sub = (np.arange(s, dtype=np.float64) + 0.5) / s  # as carve.placement lays them out
+        for r0, c0, r1, c1 in self.inset_boxes(black):
+            # sample positions in modules from the box's top-left corner, down and along
+            down = (np.arange(r1 - r0)[:, None] + sub[None, :])  # (rows, s)
+            along = (np.arange(c1 - c0)[:, None] + sub[None, :])  # (cols, s)
+            ok_r = (down > self.inset) & (down < (r1 - r0) - self.inset)
+            ok_c = (along > self.inset) & (along < (c1 - c0) - self.inset)
+            keep[r0:r1, c0:c1] = ok_r[:, None, :, None] & ok_c[None, :, None, :]
+        return keep
 
 
 def floors_for(shape: str, function_mask) -> SlopedFloors | None:

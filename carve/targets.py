@@ -332,6 +332,7 @@ def evaluate_target(
     *,
     sc_blur_samples: float = 0.0,
     goal_offset: ArrayLike | None = None,
+    judged_samples: ArrayLike | None = None,
 ) -> TargetCheck:
     """Judge per-sample linear grays of a symbol against a named target.
 
@@ -353,6 +354,10 @@ def evaluate_target(
     goal_offset : (n, n) float >= 0, target units, optional
         Black modules must reach this much below the target's goal as well (a margin the
         decoders asked for: :mod:`carve.room`).
+    judged_samples : (n, n, s, s) bool, optional
+        The samples a black module's quantile rule (``data_quantile``, ``function_quantile``)
+        is taken over: those over its pocket (:meth:`carve.pockets.SlopedFloors.pocket_samples`
+        leaves out the surface beside an inset blob's opening). None: all of them.
 
     Returns
     -------
@@ -380,9 +385,17 @@ def evaluate_target(
     means = module_means_from_samples(values)
     gt = float(0.5 * (means.max() + means.min()))
     judged = means
+    ruled, quantile = values, np.quantile
+    if judged_samples is not None:
+        keep = np.asarray(judged_samples, dtype=bool)
+        if keep.shape != g.shape:
+            raise InputError(f"judged_samples must have the shape {g.shape} of gray, got {keep.shape}")
+        keep = keep | ~keep.any(axis=(2, 3), keepdims=True)  # a module with none judged keeps all
+        if not keep.all():
+            ruled, quantile = np.where(keep, values, np.nan), np.nanquantile
     for q, kind in ((t.data_quantile, ~func), (t.function_quantile, func)):
         if q is not None:
-            judged = np.where(black & kind, np.quantile(values, q, axis=(2, 3)), judged)
+            judged = np.where(black & kind, quantile(ruled, q, axis=(2, 3)), judged)
     flat = values.ravel()
     k = max(1, int(round(SC_FRACTION * flat.size)))
     white = float(np.partition(flat, flat.size - k)[flat.size - k :].mean())

@@ -5,6 +5,7 @@ import pytest
 
 import carve.pockets as pockets
 from carve.pockets import (
+    BLOB_INSET_MODULES,
     FLOOR_SLOPE,
     TOOL_CLEARANCE_MM,
     SlopedFloors,
@@ -74,8 +75,8 @@ def test_sloped_floors_stay_watertight_and_remove_what_they_report(plate):
     assert most[2, 2] == pytest.approx(apex)
     assert mean[2, 2] == pytest.approx(apex / 3, rel=0.03)
     # the whole blob sinks deeper than a lone module: at its centre, 1.5 modules from the
-    # white around it, as far as the thickness lets it
-    assert most[9, 7] == pytest.approx(min(FLOOR_SLOPE * 1.5 * M, MAX_D - 0.8))
+    # white around it less the inset of its opening, as far as the thickness lets it
+    assert most[9, 7] == pytest.approx(min(FLOOR_SLOPE * (1.5 - BLOB_INSET_MODULES) * M, MAX_D - 0.8))
     assert most[9, 7] > most[2, 2]
 
 
@@ -106,7 +107,7 @@ def test_a_pit_floor_crossing_a_blob_floor_carves_as_the_prisms_do(plate, monkey
 
 def test_the_deepest_point_is_inside_the_part(plate):
     mesh, pl = plate
-    depths = _depths(BLOB, 3.0)
+    depths = _depths(BLOB, 4.0)  # its pyramid (7.5 mm, inset) would reach below MAX_D
     floors = SlopedFloors(cells=np.zeros((N, N), bool))
     carved = surface_pockets(mesh, pl, depths, floors=floors, max_depths=np.full((N, N), MAX_D))
     assert carved.bounds[0, 2] == pytest.approx(0.0)  # the plate's bottom is untouched
@@ -216,6 +217,65 @@ def test_relief_kept_across_depth_changes_equals_a_fresh_search():
             window = grids[bool(cells[r, c])][r * k: r * k + k + 1, c * k: c * k + k + 1]
             np.testing.assert_allclose(got[r, c], np.minimum(window, max_d[r, c] - depths[r, c]), atol=1e-12)
         assert not got[~black].any()
+
+
+def _hit_depths(mesh, pl, x, y):
+    """Depth below the plate's top of the first hit straight down at grid-plane points (mm)."""
+    origins = pl.to_world(np.asarray(x, float), np.asarray(y, float), np.full(np.shape(x), -1.0))
+    hits = engine_for(mesh).first_hit(origins.reshape(-1, 3), np.broadcast_to(pl.d, (np.size(x), 3)))
+    return hits.distance - 1.0
+
+
+def test_a_lone_blob_opens_inside_its_outline(plate):
+    """A finder centre (a 3 x 3 blob with nothing carved around it) is cut BLOB_INSET_MODULES
+    inside its outline: the band along its edge is the uncarved surface, the opening inside
+    it is carved, the part stays closed and removes what mean_relief reports; a blob with a
+    carved neighbour keeps its outline, and inset 0 is the outline."""
+    mesh, pl = plate
+    depths = _depths(BLOB, 0.8)
+    func = np.zeros((N, N), bool)
+    func[8:11, 6:9] = True
+    floors, max_d = SlopedFloors(cells=~func), np.full((N, N), MAX_D)
+    assert floors.inset_boxes(depths > 0) == ((8, 6, 11, 9),)
+    carved = surface_pockets(mesh, pl, depths, floors=floors, max_depths=max_d)
+    assert carved.is_watertight and carved.is_volume and carved.body_count == 1
+    mean, _ = floors.mean_relief(depths, M, max_d)
+    removed = mesh.volume - carved.volume
+    assert removed == pytest.approx(((depths + mean) * (depths > 0)).sum() * M * M, rel=1e-6)
+    # the blob's left edge is column 6 (x = (6 - N / 2) M); the middle row 9
+    left, y = (6 - N / 2) * M, (N / 2 - 9.5) * M
+    band, opening = left + 0.5 * BLOB_INSET_MODULES * M, left + 1.5 * BLOB_INSET_MODULES * M
+    d_band, d_open = _hit_depths(carved, pl, [band, opening], [y, y])
+    assert d_band == pytest.approx(0.0, abs=1e-4)
+    assert d_open >= 0.8 - 1e-4
+    outline = SlopedFloors(cells=~func, inset=0.0)
+    assert outline.inset_boxes(depths > 0) == ()
+    whole = surface_pockets(mesh, pl, depths, floors=outline, max_depths=max_d)
+    assert _hit_depths(whole, pl, [band], [y])[0] >= 0.8 - 1e-4
+    assert mesh.volume - whole.volume > removed
+    touched = depths.copy()
+    touched[7, 5] = 0.8  # a diagonal neighbour: its wall corner is shared
+    assert floors.inset_boxes(touched > 0) == ()
+
+
+def test_the_samples_beside_an_inset_opening_are_not_judged():
+    black = _depths(BLOB + LONE, 1.0) > 0
+    func = np.zeros((N, N), bool)
+    func[8:11, 6:9] = True
+    keep = SlopedFloors(cells=~func).pocket_samples(black, 5)  # samples at 0.1, 0.3, ... of a module
+    assert keep[~black].all() and keep[2, 2].all()
+    # the blob's outer ring of samples (0.1 module from its edge) lies on the surface; 0.3 is inside
+    assert not keep[8, 7, 0].any() and keep[8, 7, 1:].all()
+    assert not keep[9, 6][:, 0].any() and keep[9, 6][:, 1:].all()
+    assert keep[9, 7].all()
+    assert int((~keep).sum()) == 15 * 15 - 13 * 13  # one sample deep round the blob's 15 x 15
+    assert SlopedFloors(cells=~func, inset=0.0).pocket_samples(black, 5).all()
+
+
+def test_a_bad_inset_is_refused():
+    for bad in (-0.1, 0.5, float("nan")):
+        with pytest.raises(InputError, match="inset"):
+            SlopedFloors(cells=np.zeros((3, 3), bool), inset=bad)
 
 
 def test_blobs_are_the_wide_runs_outside_the_cells():

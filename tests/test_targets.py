@@ -179,6 +179,28 @@ def test_room_judges_a_black_module_by_its_lighter_samples_not_its_centre():
     np.testing.assert_allclose(glowing.modulation * glowing.sc, paper.modulation * paper.sc)
 
 
+def test_room_judges_a_module_over_the_samples_of_its_pocket():
+    """A function module whose edge samples lie on the surface beside an inset opening
+    (white) fails room's lightest-sample rule over all its samples and meets it over the
+    samples it is judged on; the modules' means, and so the threshold, are those of all."""
+    matrix, func = _masks()
+    gray = _grid(float(srgb_decode(0.9)))
+    for m in ((0, 0), (1, 1), (2, 2)):
+        gray[m] = float(srgb_decode(0.2))
+    gray[0, 0, 0, :] = float(srgb_decode(0.9))  # its top row of samples: the uncarved band
+    judged = np.ones(gray.shape, bool)
+    judged[0, 0, 0, :] = False
+    assert not evaluate_target(gray, matrix, func, "room").module_ok[0, 0]
+    inset = evaluate_target(gray, matrix, func, "room", judged_samples=judged)
+    assert inset.module_ok[0, 0] and inset.module_means[0, 0] == pytest.approx(0.2, abs=1e-9)
+    assert inset.threshold == pytest.approx(evaluate_target(gray, matrix, func, "room").threshold)
+    # a module none of whose samples is judged is judged on all of them
+    judged[0, 0] = False
+    assert not evaluate_target(gray, matrix, func, "room", judged_samples=judged).module_ok[0, 0]
+    with pytest.raises(InputError, match="judged_samples"):
+        evaluate_target(gray, matrix, func, "room", judged_samples=judged[:2])
+
+
 @pytest.mark.parametrize("field", ["data_quantile", "function_quantile"])
 @pytest.mark.parametrize("q", [0.0, 1.5, float("nan")])
 def test_a_quantile_outside_0_1_is_refused(field, q):
