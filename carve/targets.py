@@ -385,17 +385,19 @@ def evaluate_target(
     means = module_means_from_samples(values)
     gt = float(0.5 * (means.max() + means.min()))
     judged = means
-    ruled, quantile = values, np.quantile
+    partial = None
     if judged_samples is not None:
         keep = np.asarray(judged_samples, dtype=bool)
         if keep.shape != g.shape:
             raise InputError(f"judged_samples must have the shape {g.shape} of gray, got {keep.shape}")
         keep = keep | ~keep.any(axis=(2, 3), keepdims=True)  # a module with none judged keeps all
-        if not keep.all():
-            ruled, quantile = np.where(keep, values, np.nan), np.nanquantile
+        partial = np.nonzero(~keep.all(axis=(2, 3)))
     for q, kind in ((t.data_quantile, ~func), (t.function_quantile, func)):
         if q is not None:
-            judged = np.where(black & kind, quantile(ruled, q, axis=(2, 3)), judged)
+            quantile = np.quantile(values, q, axis=(2, 3))
+            if partial is not None and len(partial[0]):
+                quantile[partial] = [np.quantile(v[k], q) for v, k in zip(values[partial], keep[partial])]
+            judged = np.where(black & kind, quantile, judged)
     flat = values.ravel()
     k = max(1, int(round(SC_FRACTION * flat.size)))
     white = float(np.partition(flat, flat.size - k)[flat.size - k :].mean())

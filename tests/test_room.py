@@ -12,7 +12,7 @@ import trimesh
 from carve.carving import carve
 from carve.conditions import Conditions, DecoderRequirement, conditions_to_toml
 from carve.placement import placement_for
-from carve.pockets import floors_for
+from carve.pockets import BLOB_INSET_MODULES, floors_for
 from carve.settings import CarveSettings, SymbolSettings, TargetSettings
 from protocols.cli import main
 from protocols.report import FRAME_SCALES, conditions_check, confirm_on_path
@@ -105,6 +105,7 @@ def test_cli_room_carve_writes_views_and_rows(tmp_path, capsys):
     report = json.loads((out / "report.json").read_text())
     assert report["target"] == "room"
     assert report["floors"] == "sloped"  # the room target's floors; the mean is the pockets' true depth
+    assert report["blob_inset_modules"] == BLOB_INSET_MODULES > 0  # the finders' centres open inside their outline
     assert report["mean_depth_mm"] > report["mean_rim_depth_mm"] > 0
     assert len(report["views"]) == len(PANEL.cases())
     assert {"lighting", "camera", "tilt_deg", "decoded_by", "met", "validator_margin", "wrong_modules"} <= set(report["views"][0])
