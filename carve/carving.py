@@ -78,6 +78,7 @@ __all__ = [
     "CAMERA_STANDOFF_MM",
     "CAMERA_MARGIN_MODULES",
     "CarveResult",
+    "carve_floors",
     "PlaneDeviation",
     "plane_deviation",
     "check_closed",
@@ -99,6 +100,13 @@ CAMERA_STANDOFF_MM = 10.0
 #: with the modules, and exactly aligned ones defeat zxing-cpp's 8 x 8 px block binarizer
 #: (every block inside one module is uniform): it read none of the bunny's renders so.
 CAMERA_MARGIN_MODULES = 0.5
+
+
+
+def carve_floors(shape: str, function_mask, conditions=None) -> SlopedFloors | None:
+    """The pocket floors of a carve: :func:`carve.pockets.floors_for` for the cameras of its
+    viewing conditions (their largest tilt off axis; none without conditions)."""
+    return floors_for(shape, function_mask, tilt_deg=0.0 if conditions is None else conditions.max_tilt_deg)
 
 
 @dataclass(frozen=True, eq=False)
@@ -154,6 +162,11 @@ class CarveResult:
     conditions: object | None = None
     predicted_reads: tuple = ()
     floors: str = "flat"
+
+    @property
+    def pocket_floors(self) -> SlopedFloors | None:
+        """The floors carved, as :func:`carve_floors` made them (None: flat)."""
+        return carve_floors(self.floors, self.symbol.function_mask, self.conditions)
 
     # --- numbers of the report -----------------------------------------------------------
 
@@ -371,7 +384,7 @@ def carve(
     job = _DepthJob(mesh=mesh, payload=payload, placement=placement, surface=surface, matrix=matrix,
                     function_mask=symbol.function_mask, corners=corners, settings=s, progress=progress,
                     extra_margins=extra_margins, initial_depths=initial_depths,
-                    floors=floors_for(s.floor_shape, symbol.function_mask))
+                    floors=carve_floors(s.floor_shape, symbol.function_mask, s.target.conditions))
     depth, reads, more = DEPTH_METHODS[s.depth_method](job)
     timings["depths"] = time.perf_counter() - t
     timings.update(more)

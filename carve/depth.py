@@ -689,7 +689,7 @@ def evaluate_depths(
     if floors is not None:
         mean, most = floors.mean_relief(depths, surface.placement.module_size, max_depths)
         relief, deepest = _frozen(np.where(depths > 0, mean, 0.0)), _frozen(np.where(depths > 0, depths + most, 0.0))
-        judged = floors.pocket_samples(depths > 0, surface.samples)
+        judged = floors.pocket_samples(depths, surface.placement.module_size, surface.samples)
     if illumination is None:
         gray, E = simulate_gray(carved, surface, material, n_rays=n_rays, seed=seed, known_irradiance=known_irradiance)
         traced = (_frozen(E), np.zeros((0, *E.shape)))

@@ -33,6 +33,7 @@ __all__ = [
     "FLOOR_SLOPE",
     "FLOOR_SUBDIVISIONS",
     "BLOB_INSET_MODULES",
+    "BLOB_SEEN_FLOOR_MODULES",
     "FLOOR_SHAPES",
     "SlopedFloors",
     "floors_for",
@@ -405,13 +406,13 @@ def _prism_tools(depths: np.ndarray, corners: np.ndarray, top: float, floors: "S
     faces = _module_tool_mesh(k)
     w = np.linspace(0.0, 1.0, k + 1)
     wi, wj = np.meshgrid(w, w, indexing="ij")  # (k + 1, k + 1): down, along
-    boxes = () if floors is None else floors.inset_boxes(depths > 0)
+    insets = () if floors is None else floors.insets(depths, module_size)
     tools = []
     for r, c in zip(*np.nonzero(depths > 0)):
         top_xy = np.array([[c, -r], [c + 1, -r], [c + 1, -r - 1], [c, -r - 1]], dtype=np.float64)
         floor_xy = np.column_stack([(c + wj).ravel(), (-r - wi).ravel()])
-        if boxes:
-            top_xy, floor_xy = _inset_points(top_xy, boxes, floors.inset), _inset_points(floor_xy, boxes, floors.inset)
+        if insets:
+            top_xy, floor_xy = _inset_points(top_xy, insets), _inset_points(floor_xy, insets)
         tools.append(_prism(top_xy, floor_xy, z[r, c].ravel(), faces, top))
     return tools + _connector_tools(depths, corners, top)
 
@@ -542,26 +543,27 @@ def _grid_xy(X: np.ndarray, Y: np.ndarray, k: int) -> np.ndarray:
     return np.column_stack([X // k + w[X % k], -(Y // k) - w[Y % k]])
 
 
-def _inset_points(xy: np.ndarray, boxes, inset: float) -> np.ndarray:
-    """Grid points (x = column, y = -row, modules) of each box's pocket (row0, col0, row1, col1,
-    half-open) moved towards the box's centre, so that its outline lies ``inset`` modules inside
-    the box on every side (:meth:`SlopedFloors.inset_boxes`); other points as they are."""
+def _inset_points(xy: np.ndarray, insets) -> np.ndarray:
+    """Grid points (x = column, y = -row, modules) of each box's pocket moved towards the box's
+    centre, so that its outline lies its insets inside the box (:meth:`SlopedFloors.insets`:
+    (box, a side along the columns, a side along the rows)); other points as they are."""
     xy = np.array(xy, dtype=np.float64)
     tol = 1e-9
-    for r0, c0, r1, c1 in boxes:
+    for box, ex, ey in insets:
+        r0, c0, r1, c1 = box
         x, y = xy[:, 0], xy[:, 1]
         inside = (x >= c0 - tol) & (x <= c1 + tol) & (y >= -r1 - tol) & (y <= -r0 + tol)
         cx, cy = 0.5 * (c0 + c1), -0.5 * (r0 + r1)
-        sx, sy = _squeeze((r0, c0, r1, c1), inset)
+        sx, sy = _squeeze(box, ex, ey)
         xy[inside, 0] = cx + (x[inside] - cx) * sx
         xy[inside, 1] = cy + (y[inside] - cy) * sy
     return xy
 
 
-def _squeeze(box, inset: float) -> tuple[float, float]:
-    """How much an inset box's pocket is narrowed along x (columns) and y (rows)."""
+def _squeeze(box, ex: float, ey: float) -> tuple[float, float]:
+    """How much an inset box's pocket is narrowed along x (columns, ``ex`` a side) and y (rows)."""
     r0, c0, r1, c1 = box
-    return (c1 - c0 - 2.0 * inset) / (c1 - c0), (r1 - r0 - 2.0 * inset) / (r1 - r0)
+    return (c1 - c0 - 2.0 * ex) / (c1 - c0), (r1 - r0 - 2.0 * ey) / (r1 - r0)
 
 
 def _direct_tool(depths: np.ndarray, corners: np.ndarray, top: float, floors: "SlopedFloors | None" = None,
@@ -617,9 +619,9 @@ def _direct_mesh(depths: np.ndarray, corners: np.ndarray, top: float, floors: "S
     first, vertex = _weld(keys, points[:, 2])
     faces = vertex[np.concatenate([_split_edges(floor_faces, *cuts), top_faces, wall_faces])]
     verts = points[first]
-    boxes = () if floors is None else floors.inset_boxes(carved)
-    if boxes:  # an inset blob has no carved module around it: none of its vertices is shared
-        verts[:, :2] = _inset_points(verts[:, :2], boxes, floors.inset)
+    insets = () if floors is None else floors.insets(depths, module_size)
+    if insets:  # an inset blob has no carved module around it: none of its vertices is shared
+        verts[:, :2] = _inset_points(verts[:, :2], insets)
     v = verts[faces]
     if np.einsum("ij,ij->", v[:, 0], np.cross(v[:, 1], v[:, 2])) < 0:
         faces = faces[:, ::-1]  # wound inward: not by the construction above, but cheap to be sure
@@ -928,15 +930,20 @@ def surface_pockets(
 FLOOR_SLOPE = 5.0
 #: Floor grid cells a module side of a sloped floor.
 FLOOR_SUBDIVISIONS = 6
-#: A wide blob's pocket (a finder's centre) is cut this far (modules) inside its modules'
-#: outline on every side (:meth:`SlopedFloors.inset_boxes`): a 3 x 3 centre opens 2.5 modules
-#: wide, and the light ring around it is 1.25. Post hoc on the bench's bunny room carve
-#: (six check seeds of the 24 views of ``room``): 127 of 144 views and 545 of 576 frames
-#: cut on the outline, 139 / 567 at 0.15, 144 / 574 at 0.25, 142 / 561 at 0.35; cut 0.15
-#: *outside* it instead, 77 of 96 frames where the outline read 90. The narrower opening
-#: shades more of its floor from a lamp, and the band a lamp lights along the top of the far
-#: face no longer joins the centre to the light ring in zxing-cpp's local threshold.
+#: A wide blob's pocket (a finder's centre) is cut up to this far (modules) inside its
+#: modules' outline on every side (:meth:`SlopedFloors.insets`): a 3 x 3 centre opens 2.5
+#: modules wide, and the light ring around it is 1.25. Post hoc on the bench's room carves
+#: (six check seeds of the 24 views of ``room``, views of 144): the bunny 127 cut on the
+#: outline, 139 at 0.15, 144 at 0.25, 142 at 0.35 (0.15 *outside* it lost 13 of 96 frames);
+#: the demo block 126 -> 144 and the plate 132 -> 144 at 0.25.
 BLOB_INSET_MODULES = 0.25
+#: ... but no further than leaves a camera ``tilt_deg`` off axis this much (modules) of the
+#: opening's floor to see past the wall down to the rim (``rim tan(tilt)`` of it): narrowing a
+#: deep opening hides its floor behind the wall. The plate's centres (9 mm rims, 3.6 mm wide,
+#: the room panel's 10 degrees) keep 0.24 of a module and gain as above; the default profile's
+#: demo block carves them to its limit (12-14 mm rims), where 0.25 lost 5 views of 144 and
+#: this keeps about none.
+BLOB_SEEN_FLOOR_MODULES = 1.2
 
 
 @dataclass(frozen=True, eq=False)
@@ -954,7 +961,7 @@ class SlopedFloors:
     timing and alignment patterns (not in ``cells``) keep whole grooves and blobs, which
     decoders' pattern finders need solid; the depth loop carves each wide blob at one depth
     (:meth:`blobs`), so that its floor is one pyramid, and a blob standing alone opens
-    ``inset`` modules inside its outline (:meth:`inset_boxes`).
+    inside its outline (:meth:`insets`).
 
     Parameters
     ----------
@@ -963,14 +970,19 @@ class SlopedFloors:
     slope : float > 0
     subdivisions : int >= 2
     inset : float >= 0, modules
-        How far inside its outline a lone rectangular blob's pocket is cut
+        How far inside its outline a lone rectangular blob's pocket is cut at most
         (:data:`BLOB_INSET_MODULES`); 0 cuts it on the outline.
+    tilt_deg : float in [0, 90), degrees
+        The largest tilt off the view direction of a camera that must read the code (a
+        panel's :meth:`~carve.conditions.Conditions.max_tilt_deg`): the inset leaves such a
+        camera :data:`BLOB_SEEN_FLOOR_MODULES` of the opening's floor to see.
     """
 
     cells: np.ndarray
     slope: float = FLOOR_SLOPE
     subdivisions: int = FLOOR_SUBDIVISIONS
     inset: float = BLOB_INSET_MODULES
+    tilt_deg: float = 0.0
 
     def __post_init__(self):
         if not (np.isfinite(self.slope) and self.slope > 0):
@@ -979,6 +991,8 @@ class SlopedFloors:
             raise InputError(f"floor subdivisions must be an integer >= 2, got {self.subdivisions!r}")
         if not (np.isfinite(self.inset) and 0 <= self.inset < 0.5):
             raise InputError(f"the blob inset must be in [0, 0.5) modules, got {self.inset!r}")
+        if not (np.isfinite(self.tilt_deg) and 0 <= self.tilt_deg < 90):
+            raise InputError(f"the floors' camera tilt must be in [0, 90) degrees, got {self.tilt_deg!r}")
         object.__setattr__(self, "cells", np.asarray(self.cells, dtype=bool))
 
     def relief(self, depths, module_size: float, max_depths=None) -> np.ndarray:
@@ -1011,10 +1025,10 @@ class SlopedFloors:
             windows = np.lib.stride_tricks.sliding_window_view(grid, (k + 1, k + 1))[::k, ::k]
             mine = black & (self.cells == cells)
             out[mine] = windows[mine]
-        for box in self.inset_boxes(black):
+        for box, ex, ey in self.insets(depths, module_size):
             # narrowed, the pyramid sinks as much less, so its faces keep the slope
             r0, c0, r1, c1 = box
-            out[r0:r1, c0:c1] *= min(_squeeze(box, self.inset))
+            out[r0:r1, c0:c1] *= min(_squeeze(box, ex, ey))
         return np.minimum(out, cap[:, :, None, None])
 
     def _grids(self, black: np.ndarray, module_size: float, max_depths) -> dict:
@@ -1066,7 +1080,7 @@ class SlopedFloors:
     def mean_relief(self, depths, module_size: float, max_depths=None) -> tuple[np.ndarray, np.ndarray]:
         """(n, n) float, mm, twice: the mean over each module's area of how far its floor
         sinks below its rim, and the largest sinking (0 for uncarved modules). The mean
-        counts the surface an inset blob leaves uncarved (:meth:`inset_boxes`) as 0 below the
+        counts the surface an inset blob leaves uncarved (:meth:`insets`) as 0 below the
         surface, so that ``depths + mean`` is the pocket's volume over the module's area."""
         depths = np.asarray(depths, dtype=np.float64)
         rel = self.relief(depths, module_size, max_depths)
@@ -1074,22 +1088,29 @@ class SlopedFloors:
         t = np.full(k + 1, 1.0 / k)
         t[[0, -1]] = 0.5 / k
         mean = np.einsum("rcij,i,j->rc", rel, t, t)
-        for box in self.inset_boxes(depths > 0):
+        for box, ex, ey in self.insets(depths, module_size):
             # the box's pocket covers sx sy of every module of it
             r0, c0, r1, c1 = box
-            sx, sy = _squeeze(box, self.inset)
+            sx, sy = _squeeze(box, ex, ey)
             part = depths[r0:r1, c0:c1]
             mean[r0:r1, c0:c1] = sx * sy * (part + mean[r0:r1, c0:c1]) - part
         return mean, rel.max(axis=(2, 3))
 
-    def inset_boxes(self, black) -> tuple[tuple[int, int, int, int], ...]:
-        """The wide blobs (:meth:`blobs`) whose pocket opens :attr:`inset` modules inside their
-        outline, as (row0, col0, row1, col1), half-open: those that fill a rectangle and have
-        no carved module around them (a QR finder's centre), so that narrowing them moves no
-        wall another pocket shares. Empty with ``inset`` 0."""
-        black = np.asarray(black, dtype=bool)
+    def insets(self, depths, module_size: float) -> tuple:
+        """The wide blobs (:meth:`blobs`) whose pocket opens inside their outline, each as
+        ``((row0, col0, row1, col1), ex, ey)``: its box (half-open) and how far inside it the
+        pocket's sides lie along the columns and along the rows (modules), those that fill a
+        rectangle and have no carved module around them (a QR finder's centre), so that
+        narrowing them moves no wall another pocket shares. Each side lies :attr:`inset` inside,
+        or less where a camera :attr:`tilt_deg` off axis, which sees ``rim tan(tilt)`` of the
+        wall (the box's deepest rim), would see less than :data:`BLOB_SEEN_FLOOR_MODULES` of the
+        floor across the opening; sides of no inset are left out. Empty with ``inset`` 0."""
+        depths = np.asarray(depths, dtype=np.float64)
+        black = depths > 0
         if self.inset <= 0:
             return ()
+        m = check_module_size(module_size)
+        wall = np.tan(np.radians(self.tilt_deg)) / m  # modules of wall seen per mm of rim
         blobs = self.blobs(black)
         padded = np.pad(black, 1, constant_values=False)
         boxes = []
@@ -1098,31 +1119,38 @@ class SlopedFloors:
             r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
             if len(rows) != (r1 - r0) * (c1 - c0):
                 continue  # not a rectangle
-            around = padded[r0:r1 + 2, c0:c1 + 2].sum() - len(rows)
-            if around == 0:
-                boxes.append((int(r0), int(c0), int(r1), int(c1)))
+            if padded[r0:r1 + 2, c0:c1 + 2].sum() != len(rows):
+                continue  # a carved module beside it
+            seen = float(depths[r0:r1, c0:c1].max()) * wall
+            ex, ey = (float(np.clip((w - seen - BLOB_SEEN_FLOOR_MODULES) / 2.0, 0.0, self.inset))
+                      for w in (c1 - c0, r1 - r0))
+            if ex > 0 or ey > 0:
+                boxes.append(((int(r0), int(c0), int(r1), int(c1)), ex, ey))
         return tuple(boxes)
 
-    def pocket_samples(self, black, samples: int) -> np.ndarray:
+    def pocket_samples(self, depths, module_size: float, samples: int) -> np.ndarray:
         """(n, n, s, s) bool: the samples of the carved modules that lie over their pocket's
         opening; False for those of an inset blob's modules on the surface it leaves uncarved
-        (:meth:`inset_boxes`), which the depth loop's rules do not judge. True elsewhere."""
-        black = np.asarray(black, dtype=bool)
-        n, s = black.shape[0], int(samples)
+        (:meth:`insets`), which the depth loop's rules do not judge. True elsewhere."""
+        depths = np.asarray(depths, dtype=np.float64)
+        n, s = depths.shape[0], int(samples)
         keep = np.ones((n, n, s, s), dtype=bool)
         sub = (np.arange(s, dtype=np.float64) + 0.5) / s  # as carve.placement lays them out
-        for r0, c0, r1, c1 in self.inset_boxes(black):
+        for (r0, c0, r1, c1), ex, ey in self.insets(depths, module_size):
             # sample positions in modules from the box's top-left corner, down and along
             down = (np.arange(r1 - r0)[:, None] + sub[None, :])  # (rows, s)
             along = (np.arange(c1 - c0)[:, None] + sub[None, :])  # (cols, s)
-            ok_r = (down > self.inset) & (down < (r1 - r0) - self.inset)
-            ok_c = (along > self.inset) & (along < (c1 - c0) - self.inset)
+            ok_r = (down > ey) & (down < (r1 - r0) - ey)
+            ok_c = (along > ex) & (along < (c1 - c0) - ex)
             keep[r0:r1, c0:c1] = ok_r[:, None, :, None] & ok_c[None, :, None, :]
         return keep
 
 
-def floors_for(shape: str, function_mask) -> SlopedFloors | None:
-    """The floors of a shape name (:data:`FLOOR_SHAPES`) for a symbol: None for ``flat``."""
+def floors_for(shape: str, function_mask, tilt_deg: float = 0.0) -> SlopedFloors | None:
+    """The floors of a shape name (:data:`FLOOR_SHAPES`) for a symbol, for cameras up to
+    ``tilt_deg`` off axis (:attr:`SlopedFloors.tilt_deg`): None for ``flat``."""
     if shape not in FLOOR_SHAPES:
         raise InputError(f"unknown floor shape {shape!r}; use one of {', '.join(FLOOR_SHAPES)}")
-    return None if shape == "flat" else SlopedFloors(cells=~np.asarray(function_mask, dtype=bool))
+    if shape == "flat":
+        return None
+    return SlopedFloors(cells=~np.asarray(function_mask, dtype=bool), tilt_deg=float(tilt_deg))

@@ -57,8 +57,8 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
         ``shadowqr_version`` (:func:`sim.versions.stamp`), the symbol (payload,
         version, ecc, mask, modules, module size), profile, material, target, method,
         ``flipped_modules``, ``plane_deviation_mm``, ``floors`` (flat or sloped),
-        ``blob_inset_modules`` (how far inside its outline a finder's centre opens: 0 with flat
-        floors, :data:`carve.pockets.BLOB_INSET_MODULES` with sloped), ``mean_depth_mm`` (mean pocket depth over the black modules' area),
+        ``blob_inset_modules`` (how far inside its outline each finder centre opens, modules:
+        :meth:`carve.pockets.SlopedFloors.insets`; empty with flat floors), ``mean_depth_mm`` (mean pocket depth over the black modules' area),
         ``mean_rim_depth_mm`` (where the walls end: the floors' top, less than the mean with
         sloped floors), ``mean_depth_code_mm`` (whole code, white 0), ``max_depth_mm``,
         ``removed_volume_mm3``, ``sc_simulated``, ``sc_path``, ``rms_path``,
@@ -66,10 +66,9 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
         ``decoded_by`` (decoder name -> bool), the render's settings, the mesh's
         watertightness, bodies and volume, ``timings_s``.
     """
-    from carve.pockets import floors_for
     from protocols.validate import grade_module_samples
 
-    floors = floors_for(result.floors, result.symbol.function_mask)
+    floors = result.pocket_floors
     # the validator's own grading (local threshold, per codeword, the flips counted as errors)
     grades = grade_module_samples(np.asarray(result.predicted_gray), result.symbol, payload)
     dev = result.plane_deviation
@@ -92,7 +91,8 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
         "plane_deviation_mm": {"rms": dev.rms_mm, "peak": dev.peak_mm,
                                "bend_modules_at_20_deg": dev.bend_modules(20.0)},
         "floors": result.floors,
-        "blob_inset_modules": 0.0 if floors is None else float(floors.inset),
+        "blob_inset_modules": [] if floors is None else [
+            round(min(ex, ey), 6) for _box, ex, ey in floors.insets(result.depths, result.placement.module_size)],
         "mean_depth_mm": result.mean_depth_mm,
         "mean_rim_depth_mm": float(result.depths[result.carved].mean()) if result.carved.any() else 0.0,
         "mean_depth_code_mm": result.mean_depth_code_mm,

@@ -6,6 +6,7 @@ import pytest
 import carve.pockets as pockets
 from carve.pockets import (
     BLOB_INSET_MODULES,
+    BLOB_SEEN_FLOOR_MODULES,
     FLOOR_SLOPE,
     TOOL_CLEARANCE_MM,
     SlopedFloors,
@@ -236,7 +237,7 @@ def test_a_lone_blob_opens_inside_its_outline(plate):
     func = np.zeros((N, N), bool)
     func[8:11, 6:9] = True
     floors, max_d = SlopedFloors(cells=~func), np.full((N, N), MAX_D)
-    assert floors.inset_boxes(depths > 0) == ((8, 6, 11, 9),)
+    assert floors.insets(depths, M) == (((8, 6, 11, 9), BLOB_INSET_MODULES, BLOB_INSET_MODULES),)
     carved = surface_pockets(mesh, pl, depths, floors=floors, max_depths=max_d)
     assert carved.is_watertight and carved.is_volume and carved.body_count == 1
     mean, _ = floors.mean_relief(depths, M, max_d)
@@ -249,33 +250,58 @@ def test_a_lone_blob_opens_inside_its_outline(plate):
     assert d_band == pytest.approx(0.0, abs=1e-4)
     assert d_open >= 0.8 - 1e-4
     outline = SlopedFloors(cells=~func, inset=0.0)
-    assert outline.inset_boxes(depths > 0) == ()
+    assert outline.insets(depths, M) == ()
     whole = surface_pockets(mesh, pl, depths, floors=outline, max_depths=max_d)
     assert _hit_depths(whole, pl, [band], [y])[0] >= 0.8 - 1e-4
     assert mesh.volume - whole.volume > removed
     touched = depths.copy()
     touched[7, 5] = 0.8  # a diagonal neighbour: its wall corner is shared
-    assert floors.inset_boxes(touched > 0) == ()
+    assert floors.insets(touched, M) == ()
 
 
 def test_the_samples_beside_an_inset_opening_are_not_judged():
     black = _depths(BLOB + LONE, 1.0) > 0
     func = np.zeros((N, N), bool)
     func[8:11, 6:9] = True
-    keep = SlopedFloors(cells=~func).pocket_samples(black, 5)  # samples at 0.1, 0.3, ... of a module
+    keep = SlopedFloors(cells=~func).pocket_samples(black * 1.0, M, 5)  # samples at 0.1, 0.3, ... of a module
     assert keep[~black].all() and keep[2, 2].all()
     # the blob's outer ring of samples (0.1 module from its edge) lies on the surface; 0.3 is inside
     assert not keep[8, 7, 0].any() and keep[8, 7, 1:].all()
     assert not keep[9, 6][:, 0].any() and keep[9, 6][:, 1:].all()
     assert keep[9, 7].all()
     assert int((~keep).sum()) == 15 * 15 - 13 * 13  # one sample deep round the blob's 15 x 15
-    assert SlopedFloors(cells=~func, inset=0.0).pocket_samples(black, 5).all()
+    assert SlopedFloors(cells=~func, inset=0.0).pocket_samples(black * 1.0, M, 5).all()
 
 
-def test_a_bad_inset_is_refused():
+def test_a_deep_opening_gives_way_to_what_a_tilted_camera_sees_of_its_floor():
+    """Seen ``tilt`` off axis, a rim ``D`` deep hides ``D tan(tilt)`` of the floor behind its
+    wall: the inset is no more than leaves BLOB_SEEN_FLOOR_MODULES of the 3-module opening's
+    floor in view, and none once the wall hides that much of it; without a tilt, all of it."""
+    func = np.zeros((N, N), bool)
+    func[8:11, 6:9] = True
+    tilted = SlopedFloors(cells=~func, tilt_deg=10.0)
+    seen = np.tan(np.radians(10.0)) / M  # modules of wall a mm of rim shows
+    for rim in (1.0, 6.0, 9.0, 11.0, 14.0):
+        insets = tilted.insets(_depths(BLOB, rim), M)
+        want = min(BLOB_INSET_MODULES, max(0.0, (3.0 - rim * seen - BLOB_SEEN_FLOOR_MODULES) / 2))
+        assert insets == ((((8, 6, 11, 9), want, want),) if want > 0 else ())
+    assert tilted.insets(_depths(BLOB, 6.0), M)[0][1] == BLOB_INSET_MODULES  # shallow: all of it
+    assert 0 < tilted.insets(_depths(BLOB, 9.0), M)[0][1] < BLOB_INSET_MODULES
+    assert tilted.insets(_depths(BLOB, 14.0), M) == ()
+    assert SlopedFloors(cells=~func).insets(_depths(BLOB, 14.0), M)[0][1] == BLOB_INSET_MODULES
+    # the box's deepest rim decides
+    uneven = _depths(BLOB, 6.0)
+    uneven[9, 7] = 14.0
+    assert tilted.insets(uneven, M) == ()
+
+
+def test_a_bad_inset_or_tilt_is_refused():
     for bad in (-0.1, 0.5, float("nan")):
         with pytest.raises(InputError, match="inset"):
             SlopedFloors(cells=np.zeros((3, 3), bool), inset=bad)
+    for bad in (-1.0, 90.0, float("inf")):
+        with pytest.raises(InputError, match="tilt"):
+            SlopedFloors(cells=np.zeros((3, 3), bool), tilt_deg=bad)
 
 
 def test_blobs_are_the_wide_runs_outside_the_cells():

@@ -105,7 +105,8 @@ def test_cli_room_carve_writes_views_and_rows(tmp_path, capsys):
     report = json.loads((out / "report.json").read_text())
     assert report["target"] == "room"
     assert report["floors"] == "sloped"  # the room target's floors; the mean is the pockets' true depth
-    assert report["blob_inset_modules"] == BLOB_INSET_MODULES > 0  # the finders' centres open inside their outline
+    # the three finders' centres open inside their outline (the plate is thin: by all of the inset)
+    assert report["blob_inset_modules"] == [BLOB_INSET_MODULES] * 3
     assert report["mean_depth_mm"] > report["mean_rim_depth_mm"] > 0
     assert len(report["views"]) == len(PANEL.cases())
     assert {"lighting", "camera", "tilt_deg", "decoded_by", "met", "validator_margin", "wrong_modules"} <= set(report["views"][0])
