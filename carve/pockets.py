@@ -34,6 +34,7 @@ __all__ = [
     "FLOOR_SUBDIVISIONS",
     "BLOB_INSET_MODULES",
     "BLOB_SEEN_FLOOR_MODULES",
+    "BLOB_MIN_INSET_MODULES",
     "FLOOR_SHAPES",
     "SlopedFloors",
     "floors_for",
@@ -941,9 +942,14 @@ BLOB_INSET_MODULES = 0.25
 #: opening's floor to see past the wall down to the rim (``rim tan(tilt)`` of it): narrowing a
 #: deep opening hides its floor behind the wall. The plate's centres (9 mm rims, 3.6 mm wide,
 #: the room panel's 10 degrees) keep 0.24 of a module and gain as above; the default profile's
-#: demo block carves them to its limit (12-14 mm rims), where 0.25 lost 5 views of 144 and
-#: this keeps about none.
+#: demo block carves them to its limit (12-14 mm rims), where 0.25 lost 5 views of 144 and 30
+#: frames of 576 against the outline, and this keeps the least below.
 BLOB_SEEN_FLOOR_MODULES = 1.2
+#: ... and never less than this (modules), however deep: a tenth of a module costs such a camera
+#: 0.12 mm of floor and keeps part of the shade. Post hoc, six check seeds, on the default
+#: profile's carves whose centres reach their part's limit: the demo block 125 of 144 views and
+#: 522 of 576 frames against 122 and 475 on the outline, the bunny 115 / 483 against 116 / 491.
+BLOB_MIN_INSET_MODULES = 0.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -1104,7 +1110,8 @@ class SlopedFloors:
         narrowing them moves no wall another pocket shares. Each side lies :attr:`inset` inside,
         or less where a camera :attr:`tilt_deg` off axis, which sees ``rim tan(tilt)`` of the
         wall (the box's deepest rim), would see less than :data:`BLOB_SEEN_FLOOR_MODULES` of the
-        floor across the opening; sides of no inset are left out. Empty with ``inset`` 0."""
+        floor across the opening, but never less than :data:`BLOB_MIN_INSET_MODULES` (or
+        ``inset``, if smaller). Empty with ``inset`` 0."""
         depths = np.asarray(depths, dtype=np.float64)
         black = depths > 0
         if self.inset <= 0:
@@ -1122,10 +1129,10 @@ class SlopedFloors:
             if padded[r0:r1 + 2, c0:c1 + 2].sum() != len(rows):
                 continue  # a carved module beside it
             seen = float(depths[r0:r1, c0:c1].max()) * wall
-            ex, ey = (float(np.clip((w - seen - BLOB_SEEN_FLOOR_MODULES) / 2.0, 0.0, self.inset))
+            least = min(BLOB_MIN_INSET_MODULES, self.inset)
+            ex, ey = (float(np.clip((w - seen - BLOB_SEEN_FLOOR_MODULES) / 2.0, least, self.inset))
                       for w in (c1 - c0, r1 - r0))
-            if ex > 0 or ey > 0:
-                boxes.append(((int(r0), int(c0), int(r1), int(c1)), ex, ey))
+            boxes.append(((int(r0), int(c0), int(r1), int(c1)), ex, ey))
         return tuple(boxes)
 
     def pocket_samples(self, depths, module_size: float, samples: int) -> np.ndarray:

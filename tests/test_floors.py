@@ -6,6 +6,7 @@ import pytest
 import carve.pockets as pockets
 from carve.pockets import (
     BLOB_INSET_MODULES,
+    BLOB_MIN_INSET_MODULES,
     BLOB_SEEN_FLOOR_MODULES,
     FLOOR_SLOPE,
     TOOL_CLEARANCE_MM,
@@ -276,23 +277,26 @@ def test_the_samples_beside_an_inset_opening_are_not_judged():
 def test_a_deep_opening_gives_way_to_what_a_tilted_camera_sees_of_its_floor():
     """Seen ``tilt`` off axis, a rim ``D`` deep hides ``D tan(tilt)`` of the floor behind its
     wall: the inset is no more than leaves BLOB_SEEN_FLOOR_MODULES of the 3-module opening's
-    floor in view, and none once the wall hides that much of it; without a tilt, all of it."""
+    floor in view, and BLOB_MIN_INSET_MODULES once the wall hides that much of it; without a
+    tilt, all of it."""
     func = np.zeros((N, N), bool)
     func[8:11, 6:9] = True
     tilted = SlopedFloors(cells=~func, tilt_deg=10.0)
     seen = np.tan(np.radians(10.0)) / M  # modules of wall a mm of rim shows
     for rim in (1.0, 6.0, 9.0, 11.0, 14.0):
         insets = tilted.insets(_depths(BLOB, rim), M)
-        want = min(BLOB_INSET_MODULES, max(0.0, (3.0 - rim * seen - BLOB_SEEN_FLOOR_MODULES) / 2))
-        assert insets == ((((8, 6, 11, 9), want, want),) if want > 0 else ())
+        want = min(BLOB_INSET_MODULES, max(BLOB_MIN_INSET_MODULES, (3.0 - rim * seen - BLOB_SEEN_FLOOR_MODULES) / 2))
+        assert insets == (((8, 6, 11, 9), want, want),)
     assert tilted.insets(_depths(BLOB, 6.0), M)[0][1] == BLOB_INSET_MODULES  # shallow: all of it
-    assert 0 < tilted.insets(_depths(BLOB, 9.0), M)[0][1] < BLOB_INSET_MODULES
-    assert tilted.insets(_depths(BLOB, 14.0), M) == ()
+    assert BLOB_MIN_INSET_MODULES < tilted.insets(_depths(BLOB, 9.0), M)[0][1] < BLOB_INSET_MODULES
+    assert tilted.insets(_depths(BLOB, 14.0), M)[0][1] == BLOB_MIN_INSET_MODULES
     assert SlopedFloors(cells=~func).insets(_depths(BLOB, 14.0), M)[0][1] == BLOB_INSET_MODULES
     # the box's deepest rim decides
     uneven = _depths(BLOB, 6.0)
     uneven[9, 7] = 14.0
-    assert tilted.insets(uneven, M) == ()
+    assert tilted.insets(uneven, M)[0][1] == BLOB_MIN_INSET_MODULES
+    # an inset asked below the least is the inset
+    assert SlopedFloors(cells=~func, inset=0.05, tilt_deg=10.0).insets(_depths(BLOB, 14.0), M)[0][1] == 0.05
 
 
 def test_a_bad_inset_or_tilt_is_refused():
