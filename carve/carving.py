@@ -102,7 +102,6 @@ CAMERA_STANDOFF_MM = 10.0
 CAMERA_MARGIN_MODULES = 0.5
 
 
-
 def carve_floors(shape: str, function_mask, conditions=None) -> SlopedFloors | None:
     """The pocket floors of a carve: :func:`carve.pockets.floors_for` for the cameras of its
     viewing conditions (their largest tilt off axis; none without conditions)."""

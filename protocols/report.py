@@ -58,7 +58,8 @@ def build_report(result, *, payload, profile, render, decoded, sc_path, rms_path
         version, ecc, mask, modules, module size), profile, material, target, method,
         ``flipped_modules``, ``plane_deviation_mm``, ``floors`` (flat or sloped),
         ``blob_inset_modules`` (how far inside its outline each finder centre opens, modules:
-        :meth:`carve.pockets.SlopedFloors.insets`; empty with flat floors), ``mean_depth_mm`` (mean pocket depth over the black modules' area),
+        :meth:`carve.pockets.SlopedFloors.insets`; empty with flat floors), ``mean_depth_mm``
+        (mean pocket depth over the black modules' area),
         ``mean_rim_depth_mm`` (where the walls end: the floors' top, less than the mean with
         sloped floors), ``mean_depth_code_mm`` (whole code, white 0), ``max_depth_mm``,
         ``removed_volume_mm3``, ``sc_simulated``, ``sc_path``, ``rms_path``,
