@@ -144,23 +144,6 @@ def _part_masks(version: int) -> dict:
             "data": ~function_pattern_mask(version), "all": np.ones((n, n), dtype=bool)}
 
 
-def _pixel_modules(mesh, placement, camera, n: int) -> np.ndarray:
-    """(H, W, 2) int: the (row, column) of the module each pixel of ``camera`` sees on the uncarved
-    ``mesh`` (its opening, whatever floor or wall the carved mesh shows there); -1 off the symbol."""
-    from sim.rays import engine_for
-
-    origins, directions = camera.rays(1)
-    hits = engine_for(mesh).first_hit(origins, directions)
-    out = np.full((len(origins), 2), -1, dtype=np.int64)
-    grid = placement.to_grid(hits.points[hits.hit])
-    m = placement.module_size
-    rc = np.stack([np.floor(n / 2 - grid[:, 1] / m), np.floor(grid[:, 0] / m + n / 2)], axis=1).astype(np.int64)
-    inside = np.all((rc >= 0) & (rc < n), axis=1)
-    where = np.flatnonzero(hits.hit)[inside]
-    out[where] = rc[inside]
-    return out.reshape(camera.height_px, camera.width_px, 2)
-
-
 def diagnose(mesh, result, views, payload: str, seed: int = 0) -> list[dict]:
     """What decides each view of a room carve's path check that did not read.
 
@@ -178,7 +161,7 @@ def diagnose(mesh, result, views, payload: str, seed: int = 0) -> list[dict]:
         One a failing view: ``view`` (lighting/camera/tilt), ``frames`` (of each), ``as_is``
         and one count per part of the frames that meet the panel's requirement.
     """
-    from carve.carving import view_camera
+    from carve.carving import modules_seen, view_camera
     from carve.room import case_index, conditions_illumination, read_case, render_px
     from protocols.report import CONDITIONS_LAMP_SPP, CONDITIONS_SKY_SPP, FRAME_SCALES, _path_fields
     from sim.conditions import exposed_irradiance, photograph
@@ -201,7 +184,8 @@ def diagnose(mesh, result, views, payload: str, seed: int = 0) -> list[dict]:
                                     azimuth_deg=case.view.azimuth_deg)
             fields[v_index] = (camera, _path_fields(result, camera, illumination.directions, sky_spp=CONDITIONS_SKY_SPP,
                                                     lamp_spp=CONDITIONS_LAMP_SPP, seed=seed + 101 * v_index),
-                               _pixel_modules(mesh, result.placement, camera, n))
+                               modules_seen(mesh, result.placement, camera, n)[1].reshape(
+                                   camera.height_px, camera.width_px, 2))
         camera, (alpha, sky, lamps), rc = fields[v_index]
         j = case_index(panel, case)
         E = exposed_irradiance(sky, lamps[list(illumination.lamp_index[j])], case.lighting)

@@ -87,6 +87,7 @@ __all__ = [
     "view_camera",
     "predicted_image",
     "printed_image",
+    "modules_seen",
 ]
 
 #: ``carve(uniform=...)`` of earlier versions: now ``CarveSettings(depth="shallowest")``.
@@ -600,25 +601,40 @@ def printed_image(mesh: trimesh.Trimesh, result: CarveResult, camera: Camera, *,
     """
     from skimage.transform import downscale_local_mean
 
-    from sim.rays import engine_for
     from sim.checks import check_positive_int
 
     k = check_positive_int(supersample, "supersample")
-    p = result.placement
     n = result.symbol.size
     check_mesh(mesh)
-    uncarved = mesh
-    origins, directions = camera.rays(k)
-    hits = engine_for(uncarved).first_hit(origins, directions)
+    hit, rc = modules_seen(mesh, result.placement, camera, n, supersample=k)
     white = float(np.clip(result.material.gray(1.0), 0.0, 1.0))
-    gray = np.where(hits.hit, white, 0.0)
-    grid = p.to_grid(hits.points[hits.hit])
-    col = np.floor(grid[:, 0] / p.module_size + n / 2.0).astype(np.int64)
-    row = np.floor(n / 2.0 - grid[:, 1] / p.module_size).astype(np.int64)
-    inside = (col >= 0) & (col < n) & (row >= 0) & (row < n)
-    black = np.zeros(len(col), dtype=bool)
-    black[inside] = np.asarray(result.matrix, dtype=bool)[row[inside], col[inside]]
-    values = gray[hits.hit]
-    values[black] = 0.0
-    gray[hits.hit] = values
+    gray = np.where(hit, white, 0.0)
+    inside = rc[:, 0] >= 0
+    black = np.zeros(len(gray), dtype=bool)
+    black[inside] = np.asarray(result.matrix, dtype=bool)[rc[inside, 0], rc[inside, 1]]
+    gray[black] = 0.0
     return downscale_local_mean(gray.reshape(camera.height_px * k, camera.width_px * k), (k, k))
+
+
+def modules_seen(mesh: trimesh.Trimesh, placement, camera: Camera, n: int, *, supersample: int = 1):
+    """Which module of an ``n`` x ``n`` symbol each of ``camera``'s rays meets on ``mesh`` (the
+    uncarved one: a pocket's opening, whatever floor or wall the carved mesh shows there).
+
+    Returns
+    -------
+    hit : (r,) bool
+        The ray meets the mesh (``camera.rays(supersample)`` order).
+    rc : (r, 2) int
+        (row, column) of the module there; -1 off the symbol or off the mesh.
+    """
+    from sim.rays import engine_for
+
+    origins, directions = camera.rays(supersample)
+    hits = engine_for(mesh).first_hit(origins, directions)
+    grid = placement.to_grid(hits.points[hits.hit])
+    m = placement.module_size
+    rc = np.stack([np.floor(n / 2.0 - grid[:, 1] / m), np.floor(grid[:, 0] / m + n / 2.0)], axis=1).astype(np.int64)
+    inside = np.all((rc >= 0) & (rc < n), axis=1)
+    out = np.full((len(origins), 2), -1, dtype=np.int64)
+    out[np.flatnonzero(hits.hit)[inside]] = rc[inside]
+    return np.asarray(hits.hit, dtype=bool), out
