@@ -250,7 +250,7 @@ def run(full: bool = False, shapes=None, targets=TARGETS, seed: int = 0, path_ro
             carve_s = time.perf_counter() - t
             t = time.perf_counter()
             if target == "room":
-                result, views, _photos = confirm_on_path(result, lambda extra, start: carve(
+                result, views, _photos, _fields = confirm_on_path(result, lambda extra, start: carve(
                     mesh, payload, placement, settings, extra_margins=extra, initial_depths=start), payload, seed=seed,
                     rounds=PATH_ROUNDS if path_rounds is None else path_rounds)
             else:

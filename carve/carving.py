@@ -290,6 +290,7 @@ def carve(
     stage: Callable[[str], None] | None = None,
     extra_margins: np.ndarray | None = None,
     initial_depths: np.ndarray | None = None,
+    predicted_views: bool = True,
     **keywords,
 ) -> CarveResult:
     """Carve a QR code of ``payload`` into ``mesh`` at ``placement``.
@@ -318,6 +319,11 @@ def carve(
         misread (:func:`protocols.report.conditions_check`); conditioned targets only.
     initial_depths : (n, n) float, mm, optional
         Where the depth loop starts (e.g. the depths of an earlier carve of the same code).
+    predicted_views : bool
+        Conditioned targets: decode every case of the panel photographed from the prediction
+        (:func:`carve.room.refine_for_conditions`; ``predicted_reads``, and ``meets_target``
+        asks them all to read). False leaves them out (1.5 s on the bench's bunny), for a caller
+        that confirms the carve on path renders of every case anyway, as ``shadowqr carve`` does.
     **keywords
         Deprecated: the settings as the keyword arguments of earlier versions (``material``,
         ``target``, ``version``, ``ecc``, ``mask``, ``layer_height``, ``uniform``,
@@ -384,7 +390,8 @@ def carve(
     job = _DepthJob(mesh=mesh, payload=payload, placement=placement, surface=surface, matrix=matrix,
                     function_mask=symbol.function_mask, corners=corners, settings=s, progress=progress,
                     extra_margins=extra_margins, initial_depths=initial_depths,
-                    floors=carve_floors(s.floor_shape, symbol.function_mask, s.target.conditions))
+                    floors=carve_floors(s.floor_shape, symbol.function_mask, s.target.conditions),
+                    predicted_views=bool(predicted_views))
     depth, reads, more = DEPTH_METHODS[s.depth_method](job)
     timings["depths"] = time.perf_counter() - t
     timings.update(more)
@@ -445,6 +452,7 @@ class _DepthJob:
     extra_margins: np.ndarray | None
     initial_depths: np.ndarray | None
     floors: SlopedFloors | None = None
+    predicted_views: bool = True
 
     def common(self) -> dict:
         """Keyword arguments every depth function of :mod:`carve.depth` takes."""
@@ -468,6 +476,8 @@ def _optimized_depths(job: _DepthJob) -> tuple[DepthResult, tuple, dict]:
     first = optimize_depths(*args, **job.common(), **loop, illumination=illumination, goal_offset=offset,
                             initial=job.initial_depths, repair_share=REPAIR_SHARE)
     depths_s = time.perf_counter() - t
+    if not job.predicted_views:
+        return first, (), {"depths": depths_s}
     t = time.perf_counter()
     payload = job.payload if isinstance(job.payload, str) else job.payload.decode()
     refined = refine_for_conditions(

@@ -20,7 +20,8 @@ from sim.versions import SCHEMA_VERSION, stamp
 
 __all__ = [
     "SCHEMA_VERSION", "RENDER_SPP", "RENDER_BLUR_PX", "TILT_AZIMUTHS_DEG", "final_render", "tilt_check", "build_report",
-    "CONDITIONS_SKY_SPP", "CONDITIONS_LAMP_SPP", "PATH_ROUNDS", "FRAME_SCALES", "carved_margin", "conditions_check", "confirm_on_path", "contact_sheet",
+    "CONDITIONS_SKY_SPP", "CONDITIONS_LAMP_SPP", "PATH_ROUNDS", "FRAME_SCALES", "carved_margin", "path_view_fields",
+    "conditions_check", "confirm_on_path", "straight_sky", "contact_sheet",
 ]
 
 #: Gaussian blur (px, at 8 px a module) of the final render before decoding and measuring: a
@@ -137,11 +138,17 @@ def final_render(
     tilt_deg: float = 0.0,
     azimuth_deg: float = 0.0,
     noise_sigma: float = 0.0,
+    traced: tuple | None = None,
 ):
     """The render along ``d`` (optionally tilted towards ``azimuth_deg``, with sensor noise), its SC and RMS.
 
     ``engine`` 'path' (default: the material's physics, Mitsuba) or 'ao' (sim.render's
     own, faster); ``spp`` is its samples a pixel (rays a point for 'ao').
+
+    ``traced``: (camera, (alpha, E)), this very path render's trace made already, denoised as
+    here (:func:`straight_sky` of a conditions check); it is finished as
+    :func:`sim.render.render` would finish it (gray, blur, noise), not traced again. Its camera
+    must be the one this render has.
 
     ``blur_sigma_px`` None: the camera blur the optimizer predicted SC under,
     ``carve.depth.CAMERA_BLUR_MODULES * px_per_module`` (:data:`RENDER_BLUR_PX` at 8 px a module).
@@ -165,13 +172,21 @@ def final_render(
         symbol_pixels,
     )
     from sim.denoise import PATH_DENOISE_PX
-    from sim.render import render
+    from sim.render import path_render_of, render
 
     if blur_sigma_px is None:
         blur_sigma_px = CAMERA_BLUR_MODULES * px_per_module
     camera, origin = camera_along(result, px_per_module=px_per_module, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg)
-    image = render(result.mesh, camera, engine=engine, material=result.material, spp=spp, n_rays=spp, seed=seed,
-                   background=0.0, blur_sigma_px=blur_sigma_px, noise_sigma=noise_sigma, denoise_px=PATH_DENOISE_PX)
+    if traced is None:
+        image = render(result.mesh, camera, engine=engine, material=result.material, spp=spp, n_rays=spp, seed=seed,
+                       background=0.0, blur_sigma_px=blur_sigma_px, noise_sigma=noise_sigma,
+                       denoise_px=PATH_DENOISE_PX)
+    else:
+        seen_by, (alpha, E) = traced
+        if engine != "path" or seen_by != camera:
+            raise ValueError("final_render: the trace given was not made by this render's path camera")
+        image = path_render_of(E, alpha, camera, material=result.material, spp=spp, seed=seed, background=0.0,
+                               blur_sigma_px=blur_sigma_px, noise_sigma=noise_sigma, denoise_px=PATH_DENOISE_PX)
     n = result.symbol.size
     values = to_target_units(image.gray, result.target)
     sc_path = float(symbol_contrast(symbol_pixels(values, origin, px_per_module, (n, n))))
@@ -269,7 +284,7 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
     """
     from sim.denoise import PATH_DENOISE_PX, smooth_on_surfaces, surface_guide
     from sim.path import path_radiance
-    from sim.render import DirectionalLight
+    from sim.render import DirectionalLight, path_irradiance
 
     albedo = result.material.albedo
     bounces = result.material.bounces
@@ -278,8 +293,7 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
         r = path_radiance(result.mesh, camera, albedo=albedo, ambient=ambient, light=light, bounces=bounces,
                           spp=spp, seed=s)
         a = r.alpha.astype(np.float64)
-        E = np.where(a > 0, np.maximum(r.radiance, 0.0) / (albedo * np.maximum(a, 1e-9)), 0.0)
-        return a, E
+        return a, path_irradiance(r.radiance, a, albedo)
 
     alpha, sky = field(1.0, None, sky_spp, seed)
     lamps = [field(0.0, DirectionalLight(tuple(d), irradiance=1.0), lamp_spp, seed + 1 + j)[1]
@@ -289,6 +303,28 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
     # one pass for all the fields: the filter's weights are the same for every light
     smooth = smooth_on_surfaces(np.concatenate([sky[None], lamps]), guide, sigma_px=PATH_DENOISE_PX, weight=alpha)
     return alpha, smooth[0], smooth[1:]
+
+
+def path_view_fields(result, *, seed: int = 0, sky_spp: int = CONDITIONS_SKY_SPP,
+                     lamp_spp: int = CONDITIONS_LAMP_SPP) -> dict:
+    """The path renders of every view of a conditioned carve's panel, as :func:`conditions_check`
+    makes them: view -> (camera, (alpha, sky, lamps)) of :func:`_path_fields`, at the panel's
+    largest pixels a module (:func:`carve.room.render_px`), view ``i`` seeded ``seed + 101 i``."""
+    from carve.carving import view_camera
+    from carve.room import conditions_illumination, render_px
+
+    panel = result.conditions
+    if panel is None:
+        raise ValueError("conditions_check needs a carve made under viewing conditions (the room target)")
+    directions = conditions_illumination(result.placement, panel).directions
+    px = render_px(panel.max_px_per_module)
+    fields = {}
+    for v_index, view in enumerate(panel.views):
+        camera, _origin = view_camera(result.placement, result.symbol.size, result.mesh, px_per_module=px,
+                                      tilt_deg=view.tilt_deg, azimuth_deg=view.azimuth_deg)
+        fields[view] = (camera, _path_fields(result, camera, directions, sky_spp=sky_spp, lamp_spp=lamp_spp,
+                                             seed=seed + 101 * v_index))
+    return fields
 
 
 def carved_margin(validation, carved) -> tuple[float | None, int | None]:
@@ -326,7 +362,8 @@ def carved_margin(validation, carved) -> tuple[float | None, int | None]:
 
 
 def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = CONDITIONS_SKY_SPP,
-                     lamp_spp: int = CONDITIONS_LAMP_SPP, measure: bool = True, frames: bool = True):
+                     lamp_spp: int = CONDITIONS_LAMP_SPP, measure: bool = True, frames: bool = True,
+                     fields: dict | None = None):
     """Confirm a conditioned carve on ``path`` renders of every case of its conditions.
 
     Per view of the panel, one path render under the sky and one under each lamp alone,
@@ -337,7 +374,8 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
     every camera also photographs each case from a little farther (:data:`FRAME_SCALES`), and
     the row counts the frames, its own included, whose decoders meet the panel's requirement:
     how firmly the view reads, where the single frame's ``met`` can flip with a pixel's worth
-    of distance.
+    of distance. ``fields``: the views' path renders (:func:`path_view_fields` of the same
+    ``seed`` and spp), when the caller made them already.
 
     Returns
     -------
@@ -355,7 +393,6 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
         Black modules that a failing case's photograph reads on the wrong side of its
         threshold or near it (:func:`carve.room.misread_modules`): where deeper pockets help.
     """
-    from carve.carving import view_camera
     from carve.room import (
         case_index,
         conditions_illumination,
@@ -367,22 +404,16 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
     )
     from sim.conditions import exposed_irradiance, photograph
 
+    if fields is None:
+        fields = path_view_fields(result, seed=seed, sky_spp=sky_spp, lamp_spp=lamp_spp)
     panel = result.conditions
-    if panel is None:
-        raise ValueError("conditions_check needs a carve made under viewing conditions (the room target)")
     illumination = conditions_illumination(result.placement, panel)
     px = render_px(panel.max_px_per_module)
     centre = module_centres(result.surface, result.pocket_depths)
     black = np.asarray(result.matrix, dtype=bool)
     rows, photos = [], []
     misread = np.zeros(black.shape, dtype=bool)
-    fields = {}
     located = {}  # (view, camera) -> where the modules lie in that camera's photographs
-    for v_index, view in enumerate(panel.views):
-        camera, _origin = view_camera(result.placement, result.symbol.size, result.mesh, px_per_module=px,
-                                      tilt_deg=view.tilt_deg, azimuth_deg=view.azimuth_deg)
-        fields[view] = (camera, _path_fields(result, camera, illumination.directions, sky_spp=sky_spp,
-                                             lamp_spp=lamp_spp, seed=seed + 101 * v_index))
     for i, case in enumerate(panel.cases()):
         camera, (alpha, sky, lamps) = fields[case.view]
         j = case_index(panel, case)
@@ -436,25 +467,37 @@ def confirm_on_path(result, recarve, payload: str, *, seed: int = 0, rounds: int
 
     Returns
     -------
-    result, rows, photos
-        The carve chosen and its :func:`protocols.report.conditions_check` rows and photos.
+    result, rows, photos, fields
+        The carve chosen, its :func:`protocols.report.conditions_check` rows and photos, and
+        the path renders of its views (:func:`path_view_fields`).
     """
     from carve.room import DECODE_STEP
 
-    rows, photos, misread = conditions_check(result, payload, seed=seed)
-    best = (sum(r["met"] for r in rows), result, rows, photos)
+    fields = path_view_fields(result, seed=seed)
+    rows, photos, misread = conditions_check(result, payload, seed=seed, fields=fields)
+    best = (sum(r["met"] for r in rows), result, rows, photos, fields)
     extra = np.zeros(result.matrix.shape)
     for _ in range(rounds):
         if best[0] == len(rows) or not misread.any():
             break
         extra = extra + np.where(misread, 2 * DECODE_STEP, 0.0)
         again = recarve(extra, result.depths)
-        rows2, photos2, misread = conditions_check(again, payload, seed=seed)
+        fields = path_view_fields(again, seed=seed)
+        rows2, photos2, misread = conditions_check(again, payload, seed=seed, fields=fields)
         n = sum(r["met"] for r in rows2)
         if n > best[0]:  # a tie keeps the shallower, earlier carve
-            best = (n, again, rows2, photos2)
+            best = (n, again, rows2, photos2, fields)
         result = again
-    return best[1], best[2], best[3]
+    return best[1:]
+
+
+def straight_sky(fields: dict):
+    """Of :func:`path_view_fields`, the view straight along ``d`` under the sky alone: (camera,
+    (alpha, E)) for :func:`final_render`'s ``traced``, or None where the panel has no such view."""
+    for view, (camera, (alpha, sky, _lamps)) in fields.items():
+        if view.tilt_deg == 0.0:
+            return camera, (alpha, sky)
+    return None
 
 
 def contact_sheet(photos, rows, *, tile: int = SHEET_TILE_PX, columns: int | None = None) -> np.ndarray:

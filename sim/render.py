@@ -56,6 +56,8 @@ __all__ = [
     "BOUNCES_FROM_MATERIAL",
     "NOISE_STREAM",
     "render",
+    "path_render_of",
+    "path_irradiance",
     "shade_ao",
     "shade_path",
     "resolve_material",
@@ -257,14 +259,27 @@ def shade_path(
         mesh, camera, albedo=material.albedo, ambient=ambient, light=light, bounces=bounces, spp=spp, seed=seed
     )
     alpha = result.alpha.astype(np.float64)
-    covered = alpha > 0
-    # radiance is premultiplied by coverage; E relative to the open sky is radiance / albedo
-    E = np.zeros_like(alpha)
-    E[covered] = np.maximum(result.radiance[covered], 0.0) / (material.albedo * alpha[covered])
+    E = path_irradiance(result.radiance, alpha, material.albedo)
     if denoise_px > 0:
         from sim.denoise import smooth_on_surfaces, surface_guide
 
         E = smooth_on_surfaces(E, surface_guide(mesh, camera), sigma_px=denoise_px, weight=alpha)
+    return _shaded_path(E, alpha, material, background)
+
+
+def path_irradiance(radiance: np.ndarray, alpha: np.ndarray, albedo: float) -> np.ndarray:
+    """Irradiance relative to the open sky per pixel of a path trace (:func:`sim.path.path_radiance`):
+    its radiance is premultiplied by coverage, so E = radiance / (albedo * alpha); 0 off the mesh."""
+    alpha = np.asarray(alpha, dtype=np.float64)
+    covered = alpha > 0
+    E = np.zeros_like(alpha)
+    E[covered] = np.maximum(np.asarray(radiance)[covered], 0.0) / (albedo * alpha[covered])
+    return E
+
+
+def _shaded_path(E: np.ndarray, alpha: np.ndarray, material: Material, background: float) -> ShadedImage:
+    """The material's gray of irradiance ``E``, the background mixed in by coverage ``alpha``."""
+    covered = alpha > 0
     gray = np.full_like(alpha, float(background))
     gray[covered] = alpha[covered] * material.gray(E[covered]) + (1.0 - alpha[covered]) * background
     return ShadedImage(gray=gray, coverage=alpha)
@@ -376,6 +391,60 @@ def render(
         mesh, camera, material=mat, ambient=ambient, light=light, bounces=bounces,
         supersample=supersample, n_rays=n_rays, spp=spp, background=background, seed=seed, denoise_px=denoise_px,
     )
+    return _finished(shaded, start, engine=engine, camera=camera, material=mat, ambient=ambient, light=light,
+                     bounces=bounces, supersample=supersample, samples=n_rays if engine == "ao" else spp,
+                     noise_sigma=noise_sigma, blur_sigma_px=blur_sigma_px, background=background, seed=seed,
+                     denoise_px=denoise_px)
+
+
+def path_render_of(
+    irradiance: np.ndarray,
+    coverage: np.ndarray,
+    camera: Camera,
+    *,
+    material,
+    spp: int,
+    seed: int = 0,
+    ambient: float = 1.0,
+    light: DirectionalLight | None = None,
+    noise_sigma: float = 0.0,
+    blur_sigma_px: float = 0.0,
+    background: float = 0.0,
+    denoise_px: float = 0.0,
+) -> Render:
+    """The :class:`Render` that :func:`render` with ``engine="path"`` makes, of a path trace made already.
+
+    ``irradiance`` (H, W) is the trace's E per pixel (:func:`path_irradiance`), smoothed by
+    ``denoise_px`` already if that is given; ``coverage`` its alpha; ``camera``, ``spp``,
+    ``seed``, ``ambient`` and ``light`` what it was traced with (reported in the settings).
+    Then as :func:`render`: the material's gray, blur, noise, clipping. For a caller that
+    traced the fields of several lights at once (:func:`protocols.report.conditions_check`)
+    and wants the render under one of them without tracing it again.
+    """
+    start = time.perf_counter()
+    mat = resolve_material(material)
+    E = np.asarray(irradiance, dtype=np.float64)
+    alpha = np.asarray(coverage, dtype=np.float64)
+    if not isinstance(camera, Camera):
+        raise InputError(f"camera must be a sim.camera.Camera, got {type(camera).__name__}")
+    if E.shape != alpha.shape or E.shape != camera.shape:
+        raise InputError(f"irradiance and coverage must have the camera's {camera.shape} pixels, "
+                         f"got {E.shape} and {alpha.shape}")
+    background = _nonneg(background, "background")
+    if background > 1:
+        raise InputError(f"background must be a gray in [0, 1], got {background!r}")
+    shaded = _shaded_path(E, alpha, mat, background)
+    return _finished(shaded, start, engine="path", camera=camera, material=mat, ambient=_nonneg(ambient, "ambient"),
+                     light=light, bounces=mat.bounces, supersample=1, samples=check_positive_int(spp, "spp"),
+                     noise_sigma=_nonneg(noise_sigma, "noise_sigma"),
+                     blur_sigma_px=_nonneg(blur_sigma_px, "blur_sigma_px"), background=background,
+                     seed=check_seed(seed), denoise_px=_nonneg(denoise_px, "denoise_px"))
+
+
+def _finished(shaded: ShadedImage, start: float, *, engine: str, camera: Camera, material: Material, ambient: float,
+              light, bounces, supersample: int, samples: int, noise_sigma: float, blur_sigma_px: float,
+              background: float, seed: int, denoise_px: float) -> Render:
+    """An engine's shaded image blurred, with sensor noise, clipped, and its settings: the :class:`Render`."""
     gray = shaded.gray
     if blur_sigma_px > 0:
         from scipy.ndimage import gaussian_filter
@@ -402,9 +471,9 @@ def render(
         coverage=shaded.coverage,
         engine=engine,
         camera=camera,
-        material=mat,
+        material=material,
         bounces=bounces,
-        samples=n_rays if engine == "ao" else spp,
+        samples=samples,
         seconds=time.perf_counter() - start,
         settings=settings,
     )

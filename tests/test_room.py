@@ -9,13 +9,22 @@ import numpy as np
 import pytest
 import trimesh
 
-from carve.carving import carve
+from carve.carving import CAMERA_MARGIN_MODULES, carve
 from carve.conditions import Conditions, DecoderRequirement, conditions_to_toml
 from carve.placement import placement_for
 from carve.pockets import BLOB_INSET_MODULES, floors_for
-from carve.settings import CarveSettings, SymbolSettings, TargetSettings
+from carve.room import render_px
+from carve.settings import DEFAULT_QUIET_ZONE, CarveSettings, SymbolSettings, TargetSettings
 from protocols.cli import main
-from protocols.report import FRAME_SCALES, conditions_check, confirm_on_path
+from protocols.report import (
+    CONDITIONS_SKY_SPP,
+    FRAME_SCALES,
+    conditions_check,
+    confirm_on_path,
+    final_render,
+    path_view_fields,
+    straight_sky,
+)
 from sim.conditions import CameraModel, Lamp, Lighting, View
 from sim.path import mitsuba_available
 
@@ -72,7 +81,7 @@ def test_room_carve_reads_under_a_60_degree_lamp_where_paper_does_not(shape):
     def recarve(extra, start):
         return carve(mesh, PAYLOAD, placement, room_settings, extra_margins=extra, initial_depths=start)
 
-    room, rows, photos = confirm_on_path(first, recarve, PAYLOAD, rounds=PATH_ROUNDS)
+    room, rows, photos, _fields = confirm_on_path(first, recarve, PAYLOAD, rounds=PATH_ROUNDS)
     assert room.mesh.is_watertight and room.mesh.body_count == 1
     # each finder's centre is one pocket at one depth (no terraces), but where the part is thinner
     blobs = floors_for("sloped", room.symbol.function_mask).blobs(room.matrix)
@@ -118,6 +127,46 @@ def test_cli_room_carve_writes_views_and_rows(tmp_path, capsys):
     assert f"{report['conditions']['frames_read']} of {frames} frames" in text
     assert (out / "views.png").is_file()
     assert code == (0 if n == len(PANEL.cases()) else 1)
+    # the final render is the check's straight view under the sky (9 px a module, finer than the
+    # 8 asked for, and its samples): not traced again
+    side = (21 + 2 * DEFAULT_QUIET_ZONE) * 9 + 2 * round(CAMERA_MARGIN_MODULES * 9)
+    assert report["render"]["pixels"] == [side, side] and report["render"]["spp"] == CONDITIONS_SKY_SPP
+
+
+def test_a_carve_confirmed_on_path_renders_may_leave_out_its_predicted_views():
+    mesh = _plate()
+    placement = placement_for(mesh, (0.0, 0.0, 4.0), module_size=1.2, samples=SAMPLES)
+    settings = CarveSettings(target=TargetSettings("room", PANEL), **FAST)
+    full = carve(mesh, PAYLOAD, placement, settings)
+    lean = carve(mesh, PAYLOAD, placement, settings, predicted_views=False)
+    assert len(full.predicted_reads) == len(PANEL.cases()) and "decode_loop" in full.timings_s
+    assert lean.predicted_reads == () and "decode_loop" not in lean.timings_s
+    # the same carve: the reads decide nothing (carve.room.DECODE_ROUNDS is 0)
+    np.testing.assert_array_equal(lean.depths, full.depths)
+    assert lean.meets_target == full.depth.meets_target
+
+
+@needs_path
+def test_the_final_render_from_the_checks_trace_is_the_render_itself():
+    """:func:`protocols.report.final_render` given the conditions check's straight view under the sky
+    makes, without tracing, the very image it traces itself with that camera, samples and seed."""
+    mesh = _plate()
+    placement = placement_for(mesh, (0.0, 0.0, 4.0), module_size=1.2, samples=SAMPLES)
+    result = carve(mesh, PAYLOAD, placement, CarveSettings(target=TargetSettings("room", PANEL), **FAST))
+    fields = path_view_fields(result, seed=3)
+    px = render_px(PANEL.max_px_per_module)
+    given, sc_given, rms_given = final_render(result, px_per_module=px, spp=CONDITIONS_SKY_SPP, seed=3,
+                                              traced=straight_sky(fields))
+    traced, sc_traced, rms_traced = final_render(result, px_per_module=px, spp=CONDITIONS_SKY_SPP, seed=3)
+    np.testing.assert_array_equal(given.gray, traced.gray)
+    assert (sc_given, rms_given) == (sc_traced, rms_traced) and given.settings == traced.settings
+    # a trace of another camera is refused
+    with pytest.raises(ValueError, match="camera"):
+        final_render(result, px_per_module=px + 1, spp=CONDITIONS_SKY_SPP, seed=3, traced=straight_sky(fields))
+    # a panel without a straight view has none to give
+    tilted = dataclasses.replace(PANEL, views=(View(10.0, 45.0),))
+    assert straight_sky(path_view_fields(dataclasses.replace(result, conditions=tilted), sky_spp=4,
+                                         lamp_spp=1)) is None
 
 
 def test_conditions_only_with_the_room_target(tmp_path, capsys):

@@ -59,7 +59,14 @@ from protocols.commands.options import (
     scale_factor,
     vector3,
 )
-from protocols.report import build_report, confirm_on_path, final_render, tilt_check
+from protocols.report import (
+    CONDITIONS_SKY_SPP,
+    build_report,
+    confirm_on_path,
+    final_render,
+    straight_sky,
+    tilt_check,
+)
 from sim.files import atomic_write_bytes, atomic_write_json, png_bytes
 
 __all__ = [
@@ -322,7 +329,7 @@ def carve_into(files, mesh, job: CarveJob, bar, *, t0: float, timings: dict) -> 
     timings = dict(timings)
     placement, where = _place(mesh, job, bar, timings)
     result, rooms = _carve_confirmed(mesh, placement, job, bar, timings)
-    check = _final_check(mesh, result, job, bar)
+    check = _final_check(mesh, result, job, bar, rooms)
     bar.stage("write")
     _write_files(files, result, job, check, rooms)
     timings.update(result.timings_s)
@@ -343,10 +350,12 @@ def carve_into(files, mesh, job: CarveJob, bar, *, t0: float, timings: dict) -> 
 
 @dataclass(frozen=True, eq=False)
 class _RoomCheck:
-    """The path-rendered views of a conditioned carve: one row and photo a view."""
+    """The path-rendered views of a conditioned carve: one row and photo a case, and the renders
+    of its views (:func:`protocols.report.path_view_fields`)."""
 
     rows: list
     photos: list
+    fields: dict
 
     @property
     def n_read(self) -> int:
@@ -400,8 +409,10 @@ def _carve_confirmed(mesh, placement, job: CarveJob, bar, timings: dict):
     s, payload = job.settings, job.payload
 
     def do(placement, **more):
+        # a conditioned carve is confirmed on path renders of every view below: the decoding of
+        # its predicted views would only be reported
         return carve(mesh, payload, placement, s, symbol=job.symbol, progress=bar.iteration,
-                     stage=bar.library_stage, **more)
+                     stage=bar.library_stage, predicted_views=job.conditions is None, **more)
 
     result = do(placement)
     if result.conditions is None:
@@ -409,22 +420,30 @@ def _carve_confirmed(mesh, placement, job: CarveJob, bar, timings: dict):
     # "met" means read on path renders of every view
     bar.stage("path views")
     t = time.perf_counter()
-    result, rows, photos = confirm_on_path(result, lambda extra, start: do(
+    result, rows, photos, fields = confirm_on_path(result, lambda extra, start: do(
         result.placement, extra_margins=extra, initial_depths=start), payload, seed=s.seed)
     timings["path_views"] = time.perf_counter() - t
-    return result, _RoomCheck(rows=rows, photos=photos)
+    return result, _RoomCheck(rows=rows, photos=photos, fields=fields)
 
 
-def _final_check(mesh, result, job: CarveJob, bar) -> _FinalCheck:
-    """Path-render the carve along ``d``, decode it with every decoder, and the tilt check if asked."""
+def _final_check(mesh, result, job: CarveJob, bar, rooms: _RoomCheck | None) -> _FinalCheck:
+    """Path-render the carve along ``d``, decode it with every decoder, and the tilt check if asked.
+
+    A conditioned carve's render is its check's straight view under the sky where that one is
+    at least as fine (pixels a module, samples a pixel) as the render asked for: the same
+    trace, finished as the render, not traced again."""
     from carve.decoders import decode_all
+    from carve.room import render_px
 
     s, payload = job.settings, job.payload
     seconds = {}
     bar.stage("path render")
     t = time.perf_counter()
-    image, sc_path, rms = final_render(result, px_per_module=s.render.px_per_module, spp=s.render.spp,
-                                      seed=s.seed)
+    px, spp, traced = s.render.px_per_module, s.render.spp, None
+    straight = None if rooms is None else straight_sky(rooms.fields)
+    if straight is not None and render_px(result.conditions.max_px_per_module) >= px and CONDITIONS_SKY_SPP >= spp:
+        px, spp, traced = render_px(result.conditions.max_px_per_module), CONDITIONS_SKY_SPP, straight
+    image, sc_path, rms = final_render(result, px_per_module=px, spp=spp, seed=s.seed, traced=traced)
     seconds["render"] = time.perf_counter() - t
     photo = image.to_uint8()
     bar.stage("decode")
