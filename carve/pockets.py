@@ -871,7 +871,9 @@ def surface_pockets(
         wide, which no ray of the simulation resolves: the depth loop leaves them out of the
         meshes it only traces (a third of the cut on a V4 code) and cuts them into the one it
         keeps; without them two pockets meeting diagonally share an edge, which a file that
-        merges vertices by position (STL) turns into an edge of four faces.
+        merges vertices by position (STL) turns into an edge of four faces. A mesh without
+        them is not simplified either (:data:`SIMPLIFY_TOLERANCE_MM`: a file's concern, and
+        0.1 s of each of the loop's cuts on the bench's bunny; its depths move by 0.5% at most).
 
     Returns
     -------
@@ -909,9 +911,11 @@ def surface_pockets(
     origin = placement.center + (-n / 2.0) * m * u + (n / 2.0) * m * v
     affine = np.column_stack([m * u, m * v, d, origin])  # (3, 4)
     tool = tool.transform(affine.tolist())
-    # coplanar overlapping floors leave vertices 1e-8 mm apart: collapse them, or a file
-    # in float32 (STL) merges them into edges of four faces
-    carved = (body - tool).simplify(SIMPLIFY_TOLERANCE_MM)
+    carved = body - tool
+    if connectors:
+        # coplanar overlapping floors leave vertices 1e-8 mm apart: collapse them, or a file in
+        # float32 (STL) merges them into edges of four faces (a mesh only traced keeps them)
+        carved = carved.simplify(SIMPLIFY_TOLERANCE_MM)
     status = carved.status()
     if status != manifold3d.Error.NoError or carved.is_empty():
         raise MeshError(

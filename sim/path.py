@@ -25,6 +25,10 @@ Scene choices that matter (DESIGN.md):
   under the uniform environment); ``bounces = None`` is ``max_depth = -1`` with Russian
   roulette from depth :data:`RR_DEPTH`, unbiased and converged.
 
+Several lamps at once: :func:`path_lamps_radiance` traces each directional lamp's light alone
+on one set of camera paths (a Python integrator Dr.Jit compiles: a shadow ray a vertex and
+lamp, each lamp's radiance an image channel), as a trace of each would give it.
+
 Units: a constant environment of radiance ``ambient`` gives an open flat surface the
 irradiance ``pi * ambient`` and the radiance ``albedo * ambient``. Irradiance relative to
 the open sky, as everywhere in shadowqr, is therefore ``radiance / albedo``; a directional
@@ -65,6 +69,8 @@ __all__ = [
     "max_depth_for",
     "mitsuba_scene",
     "path_radiance",
+    "LampsRadiance",
+    "path_lamps_radiance",
 ]
 
 #: The Mitsuba variant used where no usable LLVM library is installed.
@@ -324,3 +330,164 @@ def path_radiance(
         max_depth=max_depth_for(bounces),
         seconds=time.perf_counter() - start,
     )
+
+
+@dataclass(frozen=True)
+class LampsRadiance:
+    """What :func:`path_lamps_radiance` returns.
+
+    Attributes
+    ----------
+    radiance : (m, H, W) float32
+        Each lamp's radiance alone, premultiplied by coverage, as :class:`PathRadiance`'s.
+    alpha : (H, W) float32 in [0, 1]
+    spp, max_depth : int
+    joint : bool
+        Whether one trace gave every lamp (a JIT variant), or one standard trace a lamp did.
+    seconds : float
+    """
+
+    radiance: np.ndarray
+    alpha: np.ndarray
+    spp: int
+    max_depth: int
+    joint: bool
+    seconds: float
+
+
+def path_lamps_radiance(
+    mesh: "trimesh.Trimesh",
+    camera: Camera,
+    directions,
+    *,
+    albedo: float,
+    bounces: int | None = None,
+    spp: int = 64,
+    seed: int = 0,
+) -> LampsRadiance:
+    """Each of ``m`` directional lamps' radiance alone (unit irradiance, relative to the sky; no
+    sky), as ``m`` traces of :func:`path_radiance` would give it, on one set of camera paths.
+
+    A lamp's light is next-event estimation at every vertex of a path (a shadow ray towards
+    it), and paths bounce by the same rules whatever the lamp (cosine-sampled diffuse
+    bounces, Russian roulette from :data:`RR_DEPTH` as Mitsuba's ``path`` integrator), so one
+    path serves every lamp: each vertex casts one shadow ray a lamp it faces. Each lamp's
+    estimate has the distribution a trace of it alone has (``tests/test_path.py`` checks them
+    against such traces); the lamps' noise is correlated, which no sum of a single lamp
+    sees. On the bench's bunny, five lamps at 8 spp: 1.0 s against 3.6 s for five traces.
+    This is a Python integrator that Dr.Jit compiles; in ``scalar_rgb``, where it would run in
+    Python sample by sample, the lamps are traced one by one (seeds ``seed + j``).
+
+    Parameters
+    ----------
+    directions : (m, 3) float
+        Towards each lamp (normalised here).
+    albedo, bounces, spp, seed
+        As :func:`path_radiance`.
+    """
+    start = time.perf_counter()
+    mi = load_mitsuba()
+    dirs = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    length = np.linalg.norm(dirs, axis=1)
+    if not (np.all(np.isfinite(dirs)) and np.all(length > 1e-12)):
+        raise InputError("lamp directions must be finite, non-zero vectors (towards each lamp)")
+    dirs = dirs / length[:, None]
+    spp = check_positive_int(spp, "spp")
+    seed = check_seed(seed)
+    if not mi.variant().startswith(("llvm", "cuda")) or len(dirs) == 0:
+        return _lamps_one_by_one(mesh, camera, dirs, albedo=albedo, bounces=bounces, spp=spp, seed=seed, start=start)
+    if seed > MAX_PATH_SEED:
+        raise InputError(f"seed must be at most {MAX_PATH_SEED} (2^32 - 1) for the path engine, got {seed}")
+    scene = mitsuba_scene(mesh, camera, albedo=albedo, ambient=0.0, bounces=bounces, spp=spp)
+    integrator = _lamps_integrator(mi)(dirs, float(albedo), max_depth_for(bounces))
+    with watch_sigint("the path render was interrupted"):
+        image = np.array(mi.render(scene, integrator=integrator, spp=spp, seed=seed), dtype=np.float32)
+    image = image.reshape(camera.height_px, camera.width_px, -1)
+    # channels: luminance (0, nothing lit it), alpha, then one a lamp
+    return LampsRadiance(
+        radiance=np.ascontiguousarray(np.moveaxis(image[..., 2:2 + len(dirs)], -1, 0)),
+        alpha=np.clip(np.ascontiguousarray(image[..., 1]), 0.0, 1.0),
+        spp=spp,
+        max_depth=max_depth_for(bounces),
+        joint=True,
+        seconds=time.perf_counter() - start,
+    )
+
+
+def _lamps_one_by_one(mesh, camera, dirs, *, albedo, bounces, spp, seed, start) -> LampsRadiance:
+    """:func:`path_lamps_radiance` as ``m`` traces of :func:`path_radiance`, lamp ``j`` seeded ``seed + j``."""
+    from sim.render import DirectionalLight
+
+    traces = [path_radiance(mesh, camera, albedo=albedo, ambient=0.0, light=DirectionalLight(tuple(d), irradiance=1.0),
+                            bounces=bounces, spp=spp, seed=seed + j) for j, d in enumerate(dirs)]
+    alpha = traces[0].alpha if traces else np.zeros(camera.shape, dtype=np.float32)
+    return LampsRadiance(
+        radiance=np.array([t.radiance for t in traces], dtype=np.float32).reshape(len(dirs), *camera.shape),
+        alpha=alpha,
+        spp=spp,
+        max_depth=max_depth_for(bounces),
+        joint=False,
+        seconds=time.perf_counter() - start,
+    )
+
+
+_LAMPS_INTEGRATOR = {}
+
+
+def _lamps_integrator(mi):
+    """The integrator class of :func:`path_lamps_radiance` for ``mi``'s variant (made once)."""
+    variant = mi.variant()
+    if variant in _LAMPS_INTEGRATOR:
+        return _LAMPS_INTEGRATOR[variant]
+    import drjit as dr
+
+    class LampsIntegrator(mi.SamplingIntegrator):
+        """Diffuse paths with a shadow ray a vertex and lamp; each lamp's radiance an AOV."""
+
+        def __init__(self, directions, albedo: float, max_depth: int):
+            super().__init__(mi.Properties())
+            self.directions = [mi.Vector3f(*(float(c) for c in d)) for d in directions]
+            self.albedo = float(albedo)
+            self.max_depth = int(max_depth) if max_depth >= 0 else 2**31  # -1: unbounded, as Mitsuba's
+            self.modules = (mi, dr)  # dr.syntax compiles sample() anew, without this closure
+
+        def aov_names(self):
+            return [f"lamp{j}" for j in range(len(self.directions))]
+
+        @dr.syntax
+        def sample(self, scene, sampler, ray, medium=None, active=True):
+            mi, dr = self.modules
+            ray = mi.Ray3f(ray)
+            weight = mi.Float(1.0)  # throughput: albedo ** vertices, over roulette's survival
+            lamps = [mi.Float(0.0) for _ in self.directions]
+            depth = mi.UInt32(0)
+            si = scene.ray_intersect(ray, active)
+            valid = si.is_valid()
+            active = mi.Bool(active) & valid
+            while active:
+                # two-sided: the normal on the side the ray came from
+                n = dr.select(dr.dot(si.n, ray.d) > 0, -si.n, si.n)
+                more = active & (depth + 1 < self.max_depth)
+                for j in range(len(self.directions)):
+                    cos = dr.dot(n, self.directions[j])
+                    faces = more & (cos > 0)
+                    seen = faces & ~scene.ray_test(si.spawn_ray(self.directions[j]), faces)
+                    # a lamp of unit relative irradiance is pi; the diffuse BSDF albedo / pi
+                    lamps[j] = dr.select(seen, lamps[j] + weight * self.albedo * cos, lamps[j])
+                # the next vertex: a cosine-weighted bounce, whose weight is the albedo
+                wo = mi.Frame3f(n).to_world(mi.warp.square_to_cosine_hemisphere(sampler.next_2d()))
+                weight = weight * self.albedo
+                ray = si.spawn_ray(wo)
+                depth += 1
+                # Russian roulette as Mitsuba's path integrator: from RR_DEPTH, survival min(weight, 0.95)
+                roulette = depth >= RR_DEPTH
+                survive = dr.minimum(weight, 0.95)
+                lives = sampler.next_1d() < survive
+                weight = dr.select(roulette, weight / survive, weight)
+                active = more & (~roulette | lives) & (depth + 1 < self.max_depth)
+                si = scene.ray_intersect(ray, active)
+                active &= si.is_valid()
+            return mi.Spectrum(0.0), valid, lamps
+
+    _LAMPS_INTEGRATOR[variant] = LampsIntegrator
+    return LampsIntegrator

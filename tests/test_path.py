@@ -28,7 +28,15 @@ from carve.pockets import Pocket, pocketed_plate
 from sim import irradiance
 from sim.camera import Camera
 from sim.errors import InputError
-from sim.path import max_depth_for, mitsuba_available, mitsuba_scene, path_radiance
+from sim.path import (
+    _lamps_one_by_one,
+    load_mitsuba,
+    max_depth_for,
+    mitsuba_available,
+    mitsuba_scene,
+    path_lamps_radiance,
+    path_radiance,
+)
 from sim.rays import engine_for
 from sim.render import DirectionalLight, render
 
@@ -202,3 +210,43 @@ def test_bad_scene_settings_raise():
         mitsuba_scene(PLATE, VIEW, albedo=ALBEDO, bounces=-2)
     with pytest.raises(InputError):
         path_radiance(PLATE, VIEW, albedo=ALBEDO, spp=0)
+
+
+#: (elevation, azimuth) degrees of the lamps traced on one set of paths; two light the floors.
+LAMPS_DEG = ((70.0, 0.0), (55.0, 120.0), (30.0, 240.0))
+
+
+def _towards(elevation, azimuth):
+    el, az = np.radians(elevation), np.radians(azimuth)
+    return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+
+
+@pytest.mark.parametrize("bounces", [0, None])
+def test_lamps_on_one_set_of_paths_are_each_lamps_own_trace(floors, bounces):
+    """path_lamps_radiance: each lamp's image as a trace of that lamp alone gives it (floor by floor
+    within the noise of both), exact on the open top, where a lamp's light is its cosine."""
+    points, regions = floors
+    dirs = np.array([_towards(*lamp) for lamp in LAMPS_DEG])
+    spp = 64
+    joint = path_lamps_radiance(PLATE, VIEW, dirs, albedo=ALBEDO, bounces=bounces, spp=spp, seed=3)
+    alone = _lamps_one_by_one(PLATE, VIEW, dirs, albedo=ALBEDO, bounces=bounces, spp=spp, seed=7, start=0.0)
+    assert joint.joint == load_mitsuba().variant().startswith("llvm") and not alone.joint
+    assert joint.radiance.shape == (len(dirs), *VIEW.shape)
+    np.testing.assert_array_equal(joint.alpha, alone.alpha)  # every pixel fully in the plate
+    top = (np.abs(points[:, 2] - THICKNESS) < 1e-6).reshape(VIEW.shape)
+    top = binary_erosion(top, np.ones((3, 3), bool))
+    lit_floors = 0
+    for j, d in enumerate(dirs):
+        np.testing.assert_allclose(joint.radiance[j][top], ALBEDO * d[2], atol=FLOAT32_TOL)
+        for region in regions:
+            a, b = joint.radiance[j].ravel()[region], alone.radiance[j].ravel()[region]
+            se = np.hypot(a.std(ddof=1), b.std(ddof=1)) / np.sqrt(len(region))
+            assert abs(a.mean() - b.mean()) <= Z * se + FLOAT32_TOL, (LAMPS_DEG[j], bounces)
+            lit_floors += b.mean() > 0.05
+    assert lit_floors >= 2  # the comparison is not only of dark floors
+
+
+def test_lamp_directions_must_be_vectors():
+    for bad in ([0.0, 0.0, 0.0], [[np.nan, 0.0, 1.0]]):
+        with pytest.raises(InputError):
+            path_lamps_radiance(PLATE, VIEW, bad, albedo=ALBEDO, spp=1)
