@@ -274,8 +274,9 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
     """Per-pixel irradiance of a path render under the unit sky and under each lamp alone.
 
     A path trace is linear in its lights, so every lighting of a panel is a weighted sum
-    of these fields (:func:`sim.conditions.exposed_irradiance`). The lamps are traced on one
-    set of paths (:func:`sim.path.path_lamps_radiance`; five lamps cost a third of five traces).
+    of these fields (:func:`sim.conditions.exposed_irradiance`). They are traced as
+    :func:`sim.path.path_light_fields` traces a diffuse mesh (the sky where a bounce escapes,
+    every lamp on one set of paths), as Mitsuba's ``path`` traces of each light would be, faster.
 
     Returns
     -------
@@ -284,18 +285,19 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
     lamps : (m, H, W) float, E under each lamp at unit irradiance
     """
     from sim.denoise import PATH_DENOISE_PX, smooth_on_surfaces, surface_guide
-    from sim.path import path_lamps_radiance, path_radiance
+    from sim.path import path_light_fields
     from sim.render import path_irradiance
 
     albedo = result.material.albedo
     bounces = result.material.bounces
-    r = path_radiance(result.mesh, camera, albedo=albedo, ambient=1.0, bounces=bounces, spp=sky_spp, seed=seed)
-    alpha = r.alpha.astype(np.float64)
-    sky = path_irradiance(r.radiance, alpha, albedo)
-    # every lamp on one set of paths (its own trace where Mitsuba runs scalar)
-    lit = path_lamps_radiance(result.mesh, camera, np.asarray(directions).reshape(-1, 3), albedo=albedo,
-                              bounces=bounces, spp=lamp_spp, seed=seed + 1)
-    lamps = np.array([path_irradiance(radiance, lit.alpha, albedo) for radiance in lit.radiance])
+    under_sky = path_light_fields(result.mesh, camera, albedo=albedo, ambient=1.0, bounces=bounces, spp=sky_spp,
+                                  seed=seed)
+    alpha = under_sky.alpha.astype(np.float64)
+    sky = path_irradiance(under_sky.sky, alpha, albedo)
+    # every lamp on one set of paths, at fewer samples (a lamp adds a third of the sky or less)
+    lit = path_light_fields(result.mesh, camera, np.asarray(directions).reshape(-1, 3), albedo=albedo, bounces=bounces,
+                            spp=lamp_spp, seed=seed + 1)
+    lamps = np.array([path_irradiance(radiance, lit.alpha, albedo) for radiance in lit.lamps])
     lamps = lamps.reshape(-1, *sky.shape)
     guide = surface_guide(result.mesh, camera)
     # one pass for all the fields: the filter's weights are the same for every light
@@ -365,7 +367,7 @@ def conditions_check(result, payload: str, *, seed: int = 0, sky_spp: int = COND
     """Confirm a conditioned carve on ``path`` renders of every case of its conditions.
 
     Per view of the panel, one path render under the sky and one of every lamp alone (one set
-    of paths for all the lamps: :func:`sim.path.path_lamps_radiance`),
+    of paths for all the lamps: :func:`sim.path.path_light_fields`),
     at the panel's largest pixels a module; every lighting is their sum, exposed for the
     open surface; every camera takes its photograph of it (resampled to its pixels a
     module, blur, noise, sRGB, JPEG: :func:`sim.conditions.photograph`), which every

@@ -308,16 +308,27 @@ def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int
         point_of = np.repeat(ids[s], n_rays)
         path_base = point_of * n_rays  # a path's id is this plus its ray
         pos, dirs = _first_rays(engine, pts[s], nrm[s], local32)
-        tri, tfar = engine.intersect_block(pos, dirs)
-        value = (tri < 0).astype(np.float64)
-        lamp_value = np.zeros((m, len(value)))
-        live = np.flatnonzero(tri >= 0)
-        ray = live % n_rays  # which of the point's paths: picks its direction at every bounce
         throughput = albedo
         if k_bounce < n_rays:
-            keep = np.flatnonzero(_in_window(ray, np.take(point_of, live), k_bounce, n_rays, n_rays))
-            live, ray = np.take(live, keep), np.take(ray, keep)
+            # only the paths that go on need their first hit; the others whether they escape
+            # (an occlusion query, a third cheaper: the same verdict on the same ray)
+            goes_on = _in_window(np.arange(len(pos)) % n_rays, point_of, k_bounce, n_rays, n_rays)
+            on = np.flatnonzero(goes_on)
+            off = np.flatnonzero(~goes_on)
+            tri = np.full(len(pos), -1, dtype=np.int32)
+            tfar = np.zeros(len(pos), dtype=np.float32)
+            tri[on], tfar[on] = engine.intersect_block(np.take(pos, on, axis=0), np.take(dirs, on, axis=0))
+            blocked = engine.occluded_block(np.take(pos, off, axis=0), np.take(dirs, off, axis=0))
+            value = (tri < 0).astype(np.float64)
+            value[off] = ~blocked
+            live = on[tri[on] >= 0]
             throughput = albedo * n_rays / k_bounce
+        else:
+            tri, tfar = engine.intersect_block(pos, dirs)
+            value = (tri < 0).astype(np.float64)
+            live = np.flatnonzero(tri >= 0)
+        lamp_value = np.zeros((m, len(value)))
+        ray = live % n_rays  # which of the point's paths: picks its direction at every bounce
         tri = np.take(tri, live)
         pos = np.take(pos, live, axis=0)
         dirs = np.take(dirs, live, axis=0)

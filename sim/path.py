@@ -25,9 +25,10 @@ Scene choices that matter (DESIGN.md):
   under the uniform environment); ``bounces = None`` is ``max_depth = -1`` with Russian
   roulette from depth :data:`RR_DEPTH`, unbiased and converged.
 
-Several lamps at once: :func:`path_lamps_radiance` traces each directional lamp's light alone
-on one set of camera paths (a Python integrator Dr.Jit compiles: a shadow ray a vertex and
-lamp, each lamp's radiance an image channel), as a trace of each would give it.
+Several lights at once: :func:`path_light_fields` traces the sky's light and each directional
+lamp's alone on one set of diffuse camera paths (a Python integrator Dr.Jit compiles: the sky
+where a bounce escapes, a shadow ray a vertex and lamp, each lamp's radiance an image channel),
+as a trace of each would give it, and faster.
 
 Units: a constant environment of radiance ``ambient`` gives an open flat surface the
 irradiance ``pi * ambient`` and the radiance ``albedo * ambient``. Irradiance relative to
@@ -69,8 +70,9 @@ __all__ = [
     "max_depth_for",
     "mitsuba_scene",
     "path_radiance",
-    "LampsRadiance",
-    "path_lamps_radiance",
+    "SKY_FIRST_RAYS",
+    "LightFields",
+    "path_light_fields",
 ]
 
 #: The Mitsuba variant used where no usable LLVM library is installed.
@@ -332,58 +334,85 @@ def path_radiance(
     )
 
 
+
+#: Rays that estimate the sky's light at a path's first vertex in :func:`path_light_fields`
+#: (the bounce ray and ``k - 1`` more, each weighted 1 / k), by whether the material has
+#: inter-reflection: without (ambient occlusion, e.g. pla-white-measured) no path goes on and
+#: a second ray halves the variance of a pocket's floor for 40% more time; with bounces the
+#: bounce ray's escape-or-go-on is itself the better estimator (a second ray adds noise).
+#: Measured on the bench's bunny, room carves, 377 x 377 px at 32 spp, E's pixel error
+#: against 256 spp of Mitsuba's ``path`` (all pixels / pocket floors, E < 0.3), that
+#: reference's own noise included: pla-white-measured Mitsuba 0.052 / 0.025 in 1.26 s, k = 2
+#: 0.035 / 0.021 in 1.27 s; lambertian-0.87 Mitsuba 0.055 / 0.069 in 2.8 s, k = 1 0.042 /
+#: 0.071 in 1.7 s.
+SKY_FIRST_RAYS = {False: 2, True: 1}
+
+
 @dataclass(frozen=True)
-class LampsRadiance:
-    """What :func:`path_lamps_radiance` returns.
+class LightFields:
+    """What :func:`path_light_fields` returns.
 
     Attributes
     ----------
-    radiance : (m, H, W) float32
-        Each lamp's radiance alone, premultiplied by coverage, as :class:`PathRadiance`'s.
+    sky : (H, W) float32
+        Radiance under the sky of radiance ``ambient`` alone, premultiplied by coverage, as
+        :class:`PathRadiance`'s (0 for ``ambient = 0``).
+    lamps : (m, H, W) float32
+        Each lamp's radiance alone (unit irradiance relative to the sky), likewise.
     alpha : (H, W) float32 in [0, 1]
     spp, max_depth : int
-    joint : bool
-        Whether one trace gave every lamp (a JIT variant), or one standard trace a lamp did.
+    integrator : str
+        ``"diffuse-paths"`` (this module's, compiled by Dr.Jit) or ``"path"`` (Mitsuba's own,
+        one trace a light, where Mitsuba runs scalar).
     seconds : float
     """
 
-    radiance: np.ndarray
+    sky: np.ndarray
+    lamps: np.ndarray
     alpha: np.ndarray
     spp: int
     max_depth: int
-    joint: bool
+    integrator: str
     seconds: float
 
 
-def path_lamps_radiance(
+def path_light_fields(
     mesh: "trimesh.Trimesh",
     camera: Camera,
-    directions,
+    directions=(),
     *,
     albedo: float,
+    ambient: float = 0.0,
     bounces: int | None = None,
     spp: int = 64,
     seed: int = 0,
-) -> LampsRadiance:
-    """Each of ``m`` directional lamps' radiance alone (unit irradiance, relative to the sky; no
-    sky), as ``m`` traces of :func:`path_radiance` would give it, on one set of camera paths.
+) -> LightFields:
+    """A diffuse mesh's radiance under the uniform sky and, apart, under each of ``m`` directional
+    lamps, on one set of camera paths: what a :func:`path_radiance` trace of each light gives.
 
-    A lamp's light is next-event estimation at every vertex of a path (a shadow ray towards
-    it), and paths bounce by the same rules whatever the lamp (cosine-sampled diffuse
-    bounces, Russian roulette from :data:`RR_DEPTH` as Mitsuba's ``path`` integrator), so one
-    path serves every lamp: each vertex casts one shadow ray a lamp it faces. Each lamp's
-    estimate has the distribution a trace of it alone has (``tests/test_path.py`` checks them
-    against such traces); the lamps' noise is correlated, which no sum of a single lamp
-    sees. On the bench's bunny, five lamps at 8 spp: 1.0 s against 3.6 s for five traces.
-    This is a Python integrator that Dr.Jit compiles; in ``scalar_rgb``, where it would run in
-    Python sample by sample, the lamps are traced one by one (seeds ``seed + j``).
+    The paths are a diffuse material's: cosine-weighted bounces (whose weight is the albedo),
+    Russian roulette from :data:`RR_DEPTH` as in Mitsuba's ``path`` integrator, the mesh
+    two-sided. The sky's light is the bounce that escapes (cosine sampling is the ideal
+    importance sampling of a uniform sky on a diffuse surface; Mitsuba's ``path`` adds a
+    shadow ray towards a direction drawn on the whole sphere), at the first vertex
+    averaged over :data:`SKY_FIRST_RAYS` cosine rays; a lamp's is a shadow ray towards it
+    from every vertex that faces it, so one path serves every lamp. Each light's estimate is
+    unbiased, as its own trace's (``tests/test_path.py``: against Mitsuba's ``path``, floor
+    by floor; exact on an open flat surface); the lights' noise is correlated, which no
+    single lighting sees. On the bench's bunny (room carve, 377 x 377 px): the sky at 32 spp
+    in 1.7 s against 2.8 s for Mitsuba's ``path``, with less noise; five lamps at 8 spp in
+    1.0 s against 3.6 s for five traces. A Python integrator Dr.Jit compiles; in
+    ``scalar_rgb``, where it would run in Python sample by sample, every light is a
+    :func:`path_radiance` trace of its own (lamp ``j`` seeded ``seed + 1 + j``).
 
     Parameters
     ----------
     directions : (m, 3) float
-        Towards each lamp (normalised here).
+        Towards each lamp (normalised here); () for none.
     albedo, bounces, spp, seed
         As :func:`path_radiance`.
+    ambient : float >= 0
+        The sky's radiance (1: the open sky); 0 traces the lamps alone.
     """
     start = time.perf_counter()
     mi = load_mitsuba()
@@ -392,63 +421,72 @@ def path_lamps_radiance(
     if not (np.all(np.isfinite(dirs)) and np.all(length > 1e-12)):
         raise InputError("lamp directions must be finite, non-zero vectors (towards each lamp)")
     dirs = dirs / length[:, None]
+    if not (math.isfinite(ambient) and ambient >= 0):
+        raise InputError(f"ambient must be >= 0, got {ambient!r}")
     spp = check_positive_int(spp, "spp")
     seed = check_seed(seed)
-    if not mi.variant().startswith(("llvm", "cuda")) or len(dirs) == 0:
-        return _lamps_one_by_one(mesh, camera, dirs, albedo=albedo, bounces=bounces, spp=spp, seed=seed, start=start)
     if seed > MAX_PATH_SEED:
         raise InputError(f"seed must be at most {MAX_PATH_SEED} (2^32 - 1) for the path engine, got {seed}")
+    if not mi.variant().startswith(("llvm", "cuda")):
+        return _fields_one_by_one(mesh, camera, dirs, albedo=albedo, ambient=float(ambient), bounces=bounces, spp=spp,
+                                  seed=seed, start=start)
     scene = mitsuba_scene(mesh, camera, albedo=albedo, ambient=0.0, bounces=bounces, spp=spp)
-    integrator = _lamps_integrator(mi)(dirs, float(albedo), max_depth_for(bounces))
+    sky_rays = SKY_FIRST_RAYS[bounces is None or bounces > 0] if ambient > 0 else 1
+    integrator = _diffuse_paths(mi)(float(ambient), dirs, float(albedo), max_depth_for(bounces), sky_rays)
     with watch_sigint("the path render was interrupted"):
         image = np.array(mi.render(scene, integrator=integrator, spp=spp, seed=seed), dtype=np.float32)
     image = image.reshape(camera.height_px, camera.width_px, -1)
-    # channels: luminance (0, nothing lit it), alpha, then one a lamp
-    return LampsRadiance(
-        radiance=np.ascontiguousarray(np.moveaxis(image[..., 2:2 + len(dirs)], -1, 0)),
+    # channels: luminance (the sky), alpha, then one a lamp
+    return LightFields(
+        sky=np.ascontiguousarray(image[..., 0]),
+        lamps=np.ascontiguousarray(np.moveaxis(image[..., 2:2 + len(dirs)], -1, 0)),
         alpha=np.clip(np.ascontiguousarray(image[..., 1]), 0.0, 1.0),
         spp=spp,
         max_depth=max_depth_for(bounces),
-        joint=True,
+        integrator="diffuse-paths",
         seconds=time.perf_counter() - start,
     )
 
 
-def _lamps_one_by_one(mesh, camera, dirs, *, albedo, bounces, spp, seed, start) -> LampsRadiance:
-    """:func:`path_lamps_radiance` as ``m`` traces of :func:`path_radiance`, lamp ``j`` seeded ``seed + j``."""
+def _fields_one_by_one(mesh, camera, dirs, *, albedo, ambient, bounces, spp, seed, start) -> LightFields:
+    """:func:`path_light_fields` as one :func:`path_radiance` trace a light (lamp ``j`` seeded ``seed + 1 + j``)."""
     from sim.render import DirectionalLight
 
-    traces = [path_radiance(mesh, camera, albedo=albedo, ambient=0.0, light=DirectionalLight(tuple(d), irradiance=1.0),
-                            bounces=bounces, spp=spp, seed=seed + j) for j, d in enumerate(dirs)]
-    alpha = traces[0].alpha if traces else np.zeros(camera.shape, dtype=np.float32)
-    return LampsRadiance(
-        radiance=np.array([t.radiance for t in traces], dtype=np.float32).reshape(len(dirs), *camera.shape),
-        alpha=alpha,
+    sky = path_radiance(mesh, camera, albedo=albedo, ambient=ambient, bounces=bounces, spp=spp, seed=seed)
+    lamps = [path_radiance(mesh, camera, albedo=albedo, ambient=0.0, light=DirectionalLight(tuple(d), irradiance=1.0),
+                           bounces=bounces, spp=spp, seed=seed + 1 + j).radiance for j, d in enumerate(dirs)]
+    return LightFields(
+        sky=sky.radiance,
+        lamps=np.array(lamps, dtype=np.float32).reshape(len(dirs), *camera.shape),
+        alpha=sky.alpha,
         spp=spp,
         max_depth=max_depth_for(bounces),
-        joint=False,
+        integrator="path",
         seconds=time.perf_counter() - start,
     )
 
 
-_LAMPS_INTEGRATOR = {}
+_DIFFUSE_PATHS = {}
 
 
-def _lamps_integrator(mi):
-    """The integrator class of :func:`path_lamps_radiance` for ``mi``'s variant (made once)."""
+def _diffuse_paths(mi):
+    """The integrator class of :func:`path_light_fields` for ``mi``'s variant (made once)."""
     variant = mi.variant()
-    if variant in _LAMPS_INTEGRATOR:
-        return _LAMPS_INTEGRATOR[variant]
+    if variant in _DIFFUSE_PATHS:
+        return _DIFFUSE_PATHS[variant]
     import drjit as dr
 
-    class LampsIntegrator(mi.SamplingIntegrator):
-        """Diffuse paths with a shadow ray a vertex and lamp; each lamp's radiance an AOV."""
+    class DiffusePaths(mi.SamplingIntegrator):
+        """Diffuse paths: the sky where a bounce escapes (at the first vertex the mean of
+        ``sky_rays`` cosine rays), a shadow ray a vertex and lamp; each lamp's radiance an AOV."""
 
-        def __init__(self, directions, albedo: float, max_depth: int):
+        def __init__(self, ambient: float, directions, albedo: float, max_depth: int, sky_rays: int):
             super().__init__(mi.Properties())
+            self.ambient = float(ambient)
             self.directions = [mi.Vector3f(*(float(c) for c in d)) for d in directions]
             self.albedo = float(albedo)
             self.max_depth = int(max_depth) if max_depth >= 0 else 2**31  # -1: unbounded, as Mitsuba's
+            self.sky_rays = int(sky_rays)
             self.modules = (mi, dr)  # dr.syntax compiles sample() anew, without this closure
 
         def aov_names(self):
@@ -459,6 +497,7 @@ def _lamps_integrator(mi):
             mi, dr = self.modules
             ray = mi.Ray3f(ray)
             weight = mi.Float(1.0)  # throughput: albedo ** vertices, over roulette's survival
+            sky = mi.Float(0.0)
             lamps = [mi.Float(0.0) for _ in self.directions]
             depth = mi.UInt32(0)
             si = scene.ray_intersect(ray, active)
@@ -467,27 +506,35 @@ def _lamps_integrator(mi):
             while active:
                 # two-sided: the normal on the side the ray came from
                 n = dr.select(dr.dot(si.n, ray.d) > 0, -si.n, si.n)
+                frame = mi.Frame3f(n)
                 more = active & (depth + 1 < self.max_depth)
                 for j in range(len(self.directions)):
                     cos = dr.dot(n, self.directions[j])
                     faces = more & (cos > 0)
                     seen = faces & ~scene.ray_test(si.spawn_ray(self.directions[j]), faces)
-                    # a lamp of unit relative irradiance is pi; the diffuse BSDF albedo / pi
+                    # a lamp of unit relative irradiance is pi, the diffuse BSDF albedo / pi
                     lamps[j] = dr.select(seen, lamps[j] + weight * self.albedo * cos, lamps[j])
+                # the first vertex's sky: the bounce and sky_rays - 1 more cosine rays, each 1 / sky_rays
+                first = more & (depth == 0)
+                share = dr.select(first, 1.0 / self.sky_rays, 1.0)
+                for _ in range(self.sky_rays - 1):
+                    d = frame.to_world(mi.warp.square_to_cosine_hemisphere(sampler.next_2d()))
+                    free = first & ~scene.ray_test(si.spawn_ray(d), first)
+                    sky = dr.select(free, sky + weight * self.albedo * self.ambient * share, sky)
                 # the next vertex: a cosine-weighted bounce, whose weight is the albedo
-                wo = mi.Frame3f(n).to_world(mi.warp.square_to_cosine_hemisphere(sampler.next_2d()))
+                wo = frame.to_world(mi.warp.square_to_cosine_hemisphere(sampler.next_2d()))
                 weight = weight * self.albedo
                 ray = si.spawn_ray(wo)
+                si = scene.ray_intersect(ray, more)
+                sky = dr.select(more & ~si.is_valid(), sky + weight * self.ambient * share, sky)
                 depth += 1
                 # Russian roulette as Mitsuba's path integrator: from RR_DEPTH, survival min(weight, 0.95)
                 roulette = depth >= RR_DEPTH
                 survive = dr.minimum(weight, 0.95)
                 lives = sampler.next_1d() < survive
                 weight = dr.select(roulette, weight / survive, weight)
-                active = more & (~roulette | lives) & (depth + 1 < self.max_depth)
-                si = scene.ray_intersect(ray, active)
-                active &= si.is_valid()
-            return mi.Spectrum(0.0), valid, lamps
+                active = more & si.is_valid() & (~roulette | lives)
+            return mi.Spectrum(sky), valid, lamps
 
-    _LAMPS_INTEGRATOR[variant] = LampsIntegrator
-    return LampsIntegrator
+    _DIFFUSE_PATHS[variant] = DiffusePaths
+    return DiffusePaths

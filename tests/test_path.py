@@ -29,12 +29,13 @@ from sim import irradiance
 from sim.camera import Camera
 from sim.errors import InputError
 from sim.path import (
-    _lamps_one_by_one,
+    SKY_FIRST_RAYS,
+    _fields_one_by_one,
     load_mitsuba,
     max_depth_for,
     mitsuba_available,
     mitsuba_scene,
-    path_lamps_radiance,
+    path_light_fields,
     path_radiance,
 )
 from sim.rays import engine_for
@@ -222,31 +223,40 @@ def _towards(elevation, azimuth):
 
 
 @pytest.mark.parametrize("bounces", [0, None])
-def test_lamps_on_one_set_of_paths_are_each_lamps_own_trace(floors, bounces):
-    """path_lamps_radiance: each lamp's image as a trace of that lamp alone gives it (floor by floor
-    within the noise of both), exact on the open top, where a lamp's light is its cosine."""
+def test_light_fields_are_each_lights_own_trace(floors, bounces):
+    """path_light_fields: the sky's image and each lamp's, as Mitsuba's ``path`` traces each light
+    alone (floor by floor within the noise of both), exact on the open top, where the sky's light is
+    the albedo and a lamp's its cosine times the albedo."""
     points, regions = floors
     dirs = np.array([_towards(*lamp) for lamp in LAMPS_DEG])
     spp = 64
-    joint = path_lamps_radiance(PLATE, VIEW, dirs, albedo=ALBEDO, bounces=bounces, spp=spp, seed=3)
-    alone = _lamps_one_by_one(PLATE, VIEW, dirs, albedo=ALBEDO, bounces=bounces, spp=spp, seed=7, start=0.0)
-    assert joint.joint == load_mitsuba().variant().startswith("llvm") and not alone.joint
-    assert joint.radiance.shape == (len(dirs), *VIEW.shape)
+    joint = path_light_fields(PLATE, VIEW, dirs, albedo=ALBEDO, ambient=0.5, bounces=bounces, spp=spp, seed=3)
+    alone = _fields_one_by_one(PLATE, VIEW, dirs, albedo=ALBEDO, ambient=0.5, bounces=bounces, spp=spp, seed=7,
+                               start=0.0)
+    assert joint.integrator == ("diffuse-paths" if load_mitsuba().variant().startswith("llvm") else "path")
+    assert alone.integrator == "path" and SKY_FIRST_RAYS[bounces is None] == (1 if bounces is None else 2)
+    assert joint.lamps.shape == (len(dirs), *VIEW.shape) and joint.sky.shape == VIEW.shape
     np.testing.assert_array_equal(joint.alpha, alone.alpha)  # every pixel fully in the plate
     top = (np.abs(points[:, 2] - THICKNESS) < 1e-6).reshape(VIEW.shape)
     top = binary_erosion(top, np.ones((3, 3), bool))
+    if joint.integrator == "diffuse-paths":  # Mitsuba's own samples the sky's direction too: not exact
+        np.testing.assert_allclose(joint.sky[top], ALBEDO * 0.5, atol=FLOAT32_TOL)
     lit_floors = 0
-    for j, d in enumerate(dirs):
-        np.testing.assert_allclose(joint.radiance[j][top], ALBEDO * d[2], atol=FLOAT32_TOL)
+    for j, image in enumerate([joint.sky, *joint.lamps]):
+        if j:
+            np.testing.assert_allclose(image[top], ALBEDO * dirs[j - 1][2], atol=FLOAT32_TOL)
+        other = [alone.sky, *alone.lamps][j]
         for region in regions:
-            a, b = joint.radiance[j].ravel()[region], alone.radiance[j].ravel()[region]
+            a, b = image.ravel()[region], other.ravel()[region]
             se = np.hypot(a.std(ddof=1), b.std(ddof=1)) / np.sqrt(len(region))
-            assert abs(a.mean() - b.mean()) <= Z * se + FLOAT32_TOL, (LAMPS_DEG[j], bounces)
-            lit_floors += b.mean() > 0.05
-    assert lit_floors >= 2  # the comparison is not only of dark floors
+            assert abs(a.mean() - b.mean()) <= Z * se + FLOAT32_TOL, (j, bounces)
+            lit_floors += j > 0 and b.mean() > 0.05
+    assert lit_floors >= 2  # the lamps' comparison is not only of dark floors
 
 
-def test_lamp_directions_must_be_vectors():
+def test_light_fields_refuse_bad_lights():
     for bad in ([0.0, 0.0, 0.0], [[np.nan, 0.0, 1.0]]):
         with pytest.raises(InputError):
-            path_lamps_radiance(PLATE, VIEW, bad, albedo=ALBEDO, spp=1)
+            path_light_fields(PLATE, VIEW, bad, albedo=ALBEDO, spp=1)
+    with pytest.raises(InputError):
+        path_light_fields(PLATE, VIEW, albedo=ALBEDO, ambient=-1.0, spp=1)

@@ -163,6 +163,29 @@ def test_path_engine_flat_plate_is_uniform_within_its_noise():
     assert abs(out.gray.mean() - 0.87) < Z * pixel_sd / np.sqrt(out.gray.size)
 
 
+@needs_mitsuba
+@pytest.mark.parametrize("material", ["pla-white-measured", "lambertian-0.87"])
+def test_a_path_trace_made_already_is_finished_as_render_finishes_it(material):
+    """sim.render.path_render_of: the trace render() makes, given to it, gives render()'s image to the bit."""
+    from sim.denoise import smooth_on_surfaces, surface_guide
+    from sim.path import path_radiance
+    from sim.render import path_irradiance, path_render_of
+
+    mat = get_material(material)
+    kw = dict(spp=16, seed=4, blur_sigma_px=0.8, noise_sigma=0.01, background=0.2)
+    made = render(POCKETED, POCKET_VIEW, engine="path", material=mat, denoise_px=2.0, **kw)
+    trace = path_radiance(POCKETED, POCKET_VIEW, albedo=mat.albedo, bounces=mat.bounces, spp=16, seed=4)
+    alpha = trace.alpha.astype(np.float64)
+    E = smooth_on_surfaces(path_irradiance(trace.radiance, alpha, mat.albedo), surface_guide(POCKETED, POCKET_VIEW),
+                           sigma_px=2.0, weight=alpha)
+    given = path_render_of(E, alpha, POCKET_VIEW, material=mat, denoise_px=2.0, **kw)
+    np.testing.assert_array_equal(given.gray, made.gray)
+    np.testing.assert_array_equal(given.coverage, made.coverage)
+    assert given.settings == made.settings and (given.engine, given.samples) == (made.engine, made.samples)
+    with pytest.raises(InputError):
+        path_render_of(E[:-1], alpha[:-1], POCKET_VIEW, material=mat, spp=16)
+
+
 def test_engines_are_named():
     assert set(RENDER_ENGINES) == {"ao", "path"}
 
