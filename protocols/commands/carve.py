@@ -8,7 +8,9 @@ pockets (manifold3d), then renders the carve with the path engine looking along 
 direction and decodes the render with every available decoder.
 
 DIR gets carved.stl, carved.3mf, placement.json, report.json, simulated.png (the
-optimizer's predicted image) and render.png (the path render, sRGB 8-bit), as one set:
+optimizer's predicted image) and render.png (the path render, sRGB 8-bit; for the room
+target the path check's view straight along the view direction under the sky, traced once
+for both), as one set:
 report.json comes last, and an interrupted run leaves the previous set as it was. The
 input is never overwritten. On a terminal the stages show as a progress line (not with
 --json).
