@@ -38,16 +38,24 @@ PROFILE_TOP = 25
 
 @dataclass(frozen=True)
 class Cost:
-    """Wall and CPU seconds of one piece of work and the Embree rays it cast."""
+    """Wall and CPU seconds of one piece of work and the Embree rays it cast (``path_*``: those of
+    :func:`sim.path.path_light_fields` on Mitsuba's ray tracer; Mitsuba's own ``path`` renders
+    are not counted)."""
 
     wall_s: float
     cpu_s: float
     occluded: int
     intersect: int
+    path_intersect: int = 0
+    path_occluded: int = 0
+
+    @property
+    def path(self) -> int:
+        return self.path_intersect + self.path_occluded
 
     @property
     def rays(self) -> int:
-        return self.occluded + self.intersect
+        return self.occluded + self.intersect + self.path
 
 
 def measure(func):
@@ -57,7 +65,8 @@ def measure(func):
     out = func()
     wall, cpu = time.perf_counter() - t, time.process_time() - c
     after = ray_tally().snapshot()
-    return out, Cost(wall, cpu, after["occluded"] - before["occluded"], after["intersect"] - before["intersect"])
+    return out, Cost(wall, cpu, *(after[k] - before[k] for k in ("occluded", "intersect", "path_intersect",
+                                                                 "path_occluded")))
 
 
 def profile(func, top: int = PROFILE_TOP):
@@ -84,7 +93,8 @@ def raw_embree_seconds(mesh, surface, cost: Cost) -> float:
     advance and traced by ``scene.run`` over contiguous slices on the library's thread
     pool: once as OCCLUDED queries and once as intersections, each the best of
     :data:`RAW_REPEATS`; the carve's occlusion and intersection rays are priced at
-    those rates.
+    those rates, and so are its path renders' (their shadow rays as occlusion queries, their
+    camera and bounce rays as intersections).
     """
     engine = engine_for(mesh)
     points, normals = _hit_samples(mesh, surface)
@@ -101,12 +111,14 @@ def raw_embree_seconds(mesh, surface, cost: Cost) -> float:
 
     per_occluded = best(lambda o, d: engine.scene.run(o, d, query="OCCLUDED"))
     per_intersect = best(lambda o, d: engine.scene.run(o, d, output=1))
-    return cost.occluded * per_occluded + cost.intersect * per_intersect
+    occluded, intersect = cost.occluded + cost.path_occluded, cost.intersect + cost.path_intersect
+    return occluded * per_occluded + intersect * per_intersect
 
 
 def cost_line(label: str, cost: Cost, raw_s: float, extra: str = "") -> str:
     """One printed row: wall, CPU, rays, raw Embree seconds and wall / raw."""
     ratio = cost.wall_s / raw_s if raw_s > 0 else float("inf")
     return (f"{label:28s} wall {cost.wall_s:6.1f} s  cpu {cost.cpu_s:6.1f} s  rays {cost.rays / 1e6:7.2f} M "
-            f"(occluded {cost.occluded / 1e6:.2f} M, intersect {cost.intersect / 1e6:.2f} M)  "
+            f"(occluded {cost.occluded / 1e6:.2f} M, intersect {cost.intersect / 1e6:.2f} M, "
+            f"path {cost.path / 1e6:.2f} M)  "
             f"raw embree {raw_s:5.2f} s  wall/raw {ratio:5.1f}{extra}")

@@ -53,6 +53,7 @@ from sim.camera import Camera
 from sim.errors import BackendUnavailable, InputError
 from sim.interrupts import watch_sigint
 from sim.checks import check_mesh, check_positive_int, check_seed
+from sim.rays import ray_tally
 
 if TYPE_CHECKING:  # pragma: no cover
     import trimesh
@@ -364,6 +365,10 @@ class LightFields:
     integrator : str
         ``"diffuse-paths"`` (this module's, compiled by Dr.Jit) or ``"path"`` (Mitsuba's own,
         one trace a light, where Mitsuba runs scalar).
+    rays : (int, int) or None
+        (camera and bounce rays, shadow rays) traced, counted by ``"diffuse-paths"`` (added to
+        :func:`sim.rays.ray_tally`'s ``path_intersect`` and ``path_occluded``); None for
+        Mitsuba's own.
     seconds : float
     """
 
@@ -373,6 +378,7 @@ class LightFields:
     spp: int
     max_depth: int
     integrator: str
+    rays: tuple[int, int] | None
     seconds: float
 
 
@@ -436,7 +442,13 @@ def path_light_fields(
     with watch_sigint("the path render was interrupted"):
         image = np.array(mi.render(scene, integrator=integrator, spp=spp, seed=seed), dtype=np.float32)
     image = image.reshape(camera.height_px, camera.width_px, -1)
-    # channels: luminance (the sky), alpha, then one a lamp
+    # channels: luminance (the sky), alpha, one a lamp, then the camera and bounce rays and the
+    # shadow rays a sample cast: a pixel holds the mean of its samples (box filter), so spp
+    # times their sum is every ray
+    rays = tuple(int(round(float(image[..., c].astype(np.float64).sum()) * spp))
+                 for c in (2 + len(dirs), 3 + len(dirs)))
+    ray_tally().add("path_intersect", rays[0])
+    ray_tally().add("path_occluded", rays[1])
     return LightFields(
         sky=np.ascontiguousarray(image[..., 0]),
         lamps=np.ascontiguousarray(np.moveaxis(image[..., 2:2 + len(dirs)], -1, 0)),
@@ -444,6 +456,7 @@ def path_light_fields(
         spp=spp,
         max_depth=max_depth_for(bounces),
         integrator="diffuse-paths",
+        rays=rays,
         seconds=time.perf_counter() - start,
     )
 
@@ -462,6 +475,7 @@ def _fields_one_by_one(mesh, camera, dirs, *, albedo, ambient, bounces, spp, see
         spp=spp,
         max_depth=max_depth_for(bounces),
         integrator="path",
+        rays=None,
         seconds=time.perf_counter() - start,
     )
 
@@ -490,7 +504,7 @@ def _diffuse_paths(mi):
             self.modules = (mi, dr)  # dr.syntax compiles sample() anew, without this closure
 
         def aov_names(self):
-            return [f"lamp{j}" for j in range(len(self.directions))]
+            return [f"lamp{j}" for j in range(len(self.directions))] + ["rays", "shadow_rays"]
 
         @dr.syntax
         def sample(self, scene, sampler, ray, medium=None, active=True):
@@ -501,6 +515,8 @@ def _diffuse_paths(mi):
             lamps = [mi.Float(0.0) for _ in self.directions]
             depth = mi.UInt32(0)
             si = scene.ray_intersect(ray, active)
+            rays = mi.Float(1.0)  # the camera ray, then the bounces
+            shadow_rays = mi.Float(0.0)
             valid = si.is_valid()
             active = mi.Bool(active) & valid
             while active:
@@ -512,6 +528,7 @@ def _diffuse_paths(mi):
                     cos = dr.dot(n, self.directions[j])
                     faces = more & (cos > 0)
                     seen = faces & ~scene.ray_test(si.spawn_ray(self.directions[j]), faces)
+                    shadow_rays = dr.select(faces, shadow_rays + 1.0, shadow_rays)
                     # a lamp of unit relative irradiance is pi, the diffuse BSDF albedo / pi
                     lamps[j] = dr.select(seen, lamps[j] + weight * self.albedo * cos, lamps[j])
                 # the first vertex's sky: the bounce and sky_rays - 1 more cosine rays, each 1 / sky_rays
@@ -520,12 +537,14 @@ def _diffuse_paths(mi):
                 for _ in range(self.sky_rays - 1):
                     d = frame.to_world(mi.warp.square_to_cosine_hemisphere(sampler.next_2d()))
                     free = first & ~scene.ray_test(si.spawn_ray(d), first)
+                    shadow_rays = dr.select(first, shadow_rays + 1.0, shadow_rays)
                     sky = dr.select(free, sky + weight * self.albedo * self.ambient * share, sky)
                 # the next vertex: a cosine-weighted bounce, whose weight is the albedo
                 wo = frame.to_world(mi.warp.square_to_cosine_hemisphere(sampler.next_2d()))
                 weight = weight * self.albedo
                 ray = si.spawn_ray(wo)
                 si = scene.ray_intersect(ray, more)
+                rays = dr.select(more, rays + 1.0, rays)
                 sky = dr.select(more & ~si.is_valid(), sky + weight * self.ambient * share, sky)
                 depth += 1
                 # Russian roulette as Mitsuba's path integrator: from RR_DEPTH, survival min(weight, 0.95)
@@ -534,7 +553,7 @@ def _diffuse_paths(mi):
                 lives = sampler.next_1d() < survive
                 weight = dr.select(roulette, weight / survive, weight)
                 active = more & si.is_valid() & (~roulette | lives)
-            return mi.Spectrum(sky), valid, lamps
+            return mi.Spectrum(sky), valid, [*lamps, rays, shadow_rays]
 
     _DIFFUSE_PATHS[variant] = DiffusePaths
     return DiffusePaths

@@ -64,24 +64,29 @@ class RayTally:
 
     Counted where rays reach Embree (:meth:`RayEngine.occluded_block`,
     :meth:`RayEngine.intersect_block`), so every query of the library is in it, whatever
-    called it; Mitsuba's rays are not. Read it before and after a piece of work
-    (:meth:`snapshot`) to know what that work cast: ``bench carve`` compares the wall
-    time of a carve with what raw Embree needs for the same number of rays.
+    called it; ``path_intersect`` and ``path_occluded``: the rays (camera and bounce rays,
+    shadow rays) :func:`sim.path.path_light_fields` traced on Mitsuba's ray tracer (each camera
+    sample counts its own); Mitsuba's own ``path`` integrator's are not counted. Read it
+    before and after a piece of work (:meth:`snapshot`) to know what that work cast: ``bench
+    carve`` compares the wall time of a carve with what raw Embree needs for the same rays.
     """
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self.occluded = 0
         self.intersect = 0
+        self.path_intersect = 0
+        self.path_occluded = 0
 
     def add(self, query: str, n: int) -> None:
         with self._lock:
             setattr(self, query, getattr(self, query) + int(n))
 
     def snapshot(self) -> dict[str, int]:
-        """``{'occluded': rays, 'intersect': rays}`` so far."""
+        """Rays so far: ``{'occluded', 'intersect', 'path_intersect', 'path_occluded'}`` -> count."""
         with self._lock:
-            return {"occluded": self.occluded, "intersect": self.intersect}
+            return {"occluded": self.occluded, "intersect": self.intersect, "path_intersect": self.path_intersect,
+                    "path_occluded": self.path_occluded}
 
 
 #: The process-wide tally (:class:`RayTally`).

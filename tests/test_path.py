@@ -254,6 +254,28 @@ def test_light_fields_are_each_lights_own_trace(floors, bounces):
     assert lit_floors >= 2  # the lamps' comparison is not only of dark floors
 
 
+@pytest.mark.parametrize("bounces", [0, None])
+def test_light_fields_count_the_rays_they_trace(bounces):
+    """On an open strip of the plate every camera sample casts its camera ray, a shadow ray a lamp
+    (both face up), the first vertex's extra sky rays and one bounce, which escapes; the count goes
+    to the ray tally's ``path``."""
+    from sim.rays import ray_tally
+
+    if not load_mitsuba().variant().startswith("llvm"):
+        pytest.skip("Mitsuba's own path integrator counts no rays")
+    cam = Camera.look_at((3.0, 3.0, 10.0), (3.0, 0.5, THICKNESS), width_mm=0.8, resolution=(16, 16))  # open strip
+    dirs = np.array([_towards(70.0, 0.0), _towards(40.0, 200.0)])
+    spp = 8
+    before = ray_tally().snapshot()
+    out = path_light_fields(PLATE, cam, dirs, albedo=ALBEDO, ambient=1.0, bounces=bounces, spp=spp, seed=1)
+    after = ray_tally().snapshot()
+    samples = cam.width_px * cam.height_px * spp
+    assert out.rays == (2 * samples, (len(dirs) + SKY_FIRST_RAYS[bounces is None] - 1) * samples)
+    assert (after["path_intersect"] - before["path_intersect"], after["path_occluded"] - before["path_occluded"]) \
+        == out.rays
+    assert (after["occluded"], after["intersect"]) == (before["occluded"], before["intersect"])
+
+
 def test_light_fields_refuse_bad_lights():
     for bad in ([0.0, 0.0, 0.0], [[np.nan, 0.0, 1.0]]):
         with pytest.raises(InputError):
