@@ -142,8 +142,9 @@ def final_render(
 ):
     """The render along ``d`` (optionally tilted towards ``azimuth_deg``, with sensor noise), its SC and RMS.
 
-    ``engine`` 'path' (default: the material's physics, Mitsuba) or 'ao' (sim.render's
-    own, faster); ``spp`` is its samples a pixel (rays a point for 'ao').
+    ``engine`` 'path' (default: the material's physics on Mitsuba's ray tracer, traced as the
+    conditions check traces its views, :func:`sim.path.path_light_fields`, and denoised) or
+    'ao' (sim.render's own, faster); ``spp`` is its samples a pixel (rays a point for 'ao').
 
     ``traced``: (camera, (alpha, E)), this very path render's trace made already, denoised as
     here (:func:`straight_sky` of a conditions check); it is finished as
@@ -177,13 +178,18 @@ def final_render(
     if blur_sigma_px is None:
         blur_sigma_px = CAMERA_BLUR_MODULES * px_per_module
     camera, origin = camera_along(result, px_per_module=px_per_module, tilt_deg=tilt_deg, azimuth_deg=azimuth_deg)
-    if traced is None:
+    if engine != "path":
+        if traced is not None:
+            raise ValueError("final_render: a trace is given for the path engine only")
         image = render(result.mesh, camera, engine=engine, material=result.material, spp=spp, n_rays=spp, seed=seed,
-                       background=0.0, blur_sigma_px=blur_sigma_px, noise_sigma=noise_sigma,
-                       denoise_px=PATH_DENOISE_PX)
+                       background=0.0, blur_sigma_px=blur_sigma_px, noise_sigma=noise_sigma)
     else:
+        if traced is None:
+            # traced as the conditions check traces its views (the sky alone: no lamps)
+            alpha, E, _lamps = _path_fields(result, camera, np.zeros((0, 3)), sky_spp=spp, lamp_spp=1, seed=seed)
+            traced = (camera, (alpha, E))
         seen_by, (alpha, E) = traced
-        if engine != "path" or seen_by != camera:
+        if seen_by != camera:
             raise ValueError("final_render: the trace given was not made by this render's path camera")
         image = path_render_of(E, alpha, camera, material=result.material, spp=spp, seed=seed, background=0.0,
                                blur_sigma_px=blur_sigma_px, noise_sigma=noise_sigma, denoise_px=PATH_DENOISE_PX)
@@ -295,10 +301,12 @@ def _path_fields(result, camera, directions, *, sky_spp: int, lamp_spp: int, see
     alpha = under_sky.alpha.astype(np.float64)
     sky = path_irradiance(under_sky.sky, alpha, albedo)
     # every lamp on one set of paths, at fewer samples (a lamp adds a third of the sky or less)
-    lit = path_light_fields(result.mesh, camera, np.asarray(directions).reshape(-1, 3), albedo=albedo, bounces=bounces,
-                            spp=lamp_spp, seed=seed + 1)
-    lamps = np.array([path_irradiance(radiance, lit.alpha, albedo) for radiance in lit.lamps])
-    lamps = lamps.reshape(-1, *sky.shape)
+    directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    lamps = np.zeros((0, *sky.shape))
+    if len(directions):
+        lit = path_light_fields(result.mesh, camera, directions, albedo=albedo, bounces=bounces, spp=lamp_spp,
+                                seed=seed + 1)
+        lamps = np.array([path_irradiance(radiance, lit.alpha, albedo) for radiance in lit.lamps])
     guide = surface_guide(result.mesh, camera)
     # one pass for all the fields: the filter's weights are the same for every light
     smooth = smooth_on_surfaces(np.concatenate([sky[None], lamps]), guide, sigma_px=PATH_DENOISE_PX, weight=alpha)

@@ -45,10 +45,8 @@ PANEL = Conditions(
 )
 
 needs_path = pytest.mark.skipif(not mitsuba_available(), reason="the path engine needs Mitsuba 3")
-#: The final render from the check's trace against a render of its own (32 spp each, blurred,
-#: denoised): symbol contrast (target units) and mean |gray| difference, both Monte Carlo noise
-#: (four seeds: at most 0.004 and 0.006).
-SC_AGREEMENT = 0.015
+#: The final render against one by Mitsuba's own ``path`` (32 spp each, blurred, denoised): mean
+#: |gray| difference, Monte Carlo noise (four seeds: at most 0.006).
 MEAN_GRAY_AGREEMENT = 0.012
 
 
@@ -152,28 +150,33 @@ def test_a_carve_confirmed_on_path_renders_may_leave_out_its_predicted_views():
 
 
 @needs_path
-def test_the_final_render_from_the_checks_trace_reads_as_a_render_of_its_own():
+def test_the_final_render_is_the_checks_straight_view_and_reads_as_mitsubas_own():
     """:func:`protocols.report.final_render` given the conditions check's straight view under the sky
-    (traced by sim.path.path_light_fields) renders nothing more, and gives the image a render of its own
-    (Mitsuba's ``path``) gives, within the noise of both: the same symbol contrast, the same decoders."""
+    renders nothing more and makes the very image it traces itself with that camera, samples and
+    seed (sim.path.path_light_fields); that image reads as a render by Mitsuba's own ``path``
+    integrator does, within the noise of both: the same symbol contrast, the same decoders."""
     from carve.decoders import decode_all
+    from sim.render import render
 
     mesh = _plate()
     placement = placement_for(mesh, (0.0, 0.0, 4.0), module_size=1.2, samples=SAMPLES)
     result = carve(mesh, PAYLOAD, placement, CarveSettings(target=TargetSettings("room", PANEL), **FAST))
     fields = path_view_fields(result, seed=3)
     px = render_px(PANEL.max_px_per_module)
-    given, sc_given, _rms = final_render(result, px_per_module=px, spp=CONDITIONS_SKY_SPP, seed=3,
-                                         traced=straight_sky(fields))
-    traced, sc_traced, _rms = final_render(result, px_per_module=px, spp=CONDITIONS_SKY_SPP, seed=3)
-    assert given.gray.shape == traced.gray.shape and given.settings == traced.settings
-    assert abs(sc_given - sc_traced) < SC_AGREEMENT
-    assert np.abs(given.gray - traced.gray).mean() < MEAN_GRAY_AGREEMENT
+    given, sc_given, rms_given = final_render(result, px_per_module=px, spp=CONDITIONS_SKY_SPP, seed=3,
+                                              traced=straight_sky(fields))
+    own, sc_own, rms_own = final_render(result, px_per_module=px, spp=CONDITIONS_SKY_SPP, seed=3)
+    np.testing.assert_array_equal(given.gray, own.gray)
+    assert (sc_given, rms_given) == (sc_own, rms_own) and given.settings == own.settings
+    mitsuba = render(result.mesh, own.camera, engine="path", material=result.material, spp=CONDITIONS_SKY_SPP,
+                     seed=3, blur_sigma_px=own.settings["blur_sigma_px"], denoise_px=own.settings["denoise_px"])
+    assert mitsuba.settings == own.settings
+    assert np.abs(own.gray - mitsuba.gray).mean() < MEAN_GRAY_AGREEMENT
 
     def readers(image):
         return {name for name, r in decode_all(image.to_uint8()).items() if r.text == PAYLOAD}
 
-    assert readers(given) == readers(traced) and readers(given)
+    assert readers(own) == readers(mitsuba) and readers(own)
     # a trace of another camera is refused
     with pytest.raises(ValueError, match="camera"):
         final_render(result, px_per_module=px + 1, spp=CONDITIONS_SKY_SPP, seed=3, traced=straight_sky(fields))
