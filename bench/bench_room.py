@@ -161,9 +161,9 @@ def diagnose(mesh, result, views, payload: str, seed: int = 0) -> list[dict]:
         One a failing view: ``view`` (lighting/camera/tilt), ``frames`` (of each), ``as_is``
         and one count per part of the frames that meet the panel's requirement.
     """
-    from carve.carving import modules_seen, view_camera
+    from carve.carving import modules_seen
     from carve.room import case_index, conditions_illumination, read_case, render_px
-    from protocols.report import CONDITIONS_LAMP_SPP, CONDITIONS_SKY_SPP, FRAME_SCALES, _path_fields
+    from protocols.report import FRAME_SCALES, path_view_fields
     from sim.conditions import exposed_irradiance, photograph
 
     panel = result.conditions
@@ -174,19 +174,16 @@ def diagnose(mesh, result, views, payload: str, seed: int = 0) -> list[dict]:
     n = result.symbol.size
     black = np.asarray(result.matrix, dtype=bool)
     parts = _part_masks(result.symbol.version)
-    fields = {}
+    # the views as conditions_check renders them, with its seeds
+    fields = path_view_fields(result, seed=seed) if failing else {}
+    seen = {}  # view -> (row, column) of the module each pixel sees on the uncarved mesh
     out = []
     for i in failing:
         case = cases[i]
-        v_index = panel.views.index(case.view)
-        if v_index not in fields:  # as conditions_check renders the view, with its seed
-            camera, _ = view_camera(result.placement, n, result.mesh, px_per_module=px, tilt_deg=case.view.tilt_deg,
-                                    azimuth_deg=case.view.azimuth_deg)
-            fields[v_index] = (camera, _path_fields(result, camera, illumination.directions, sky_spp=CONDITIONS_SKY_SPP,
-                                                    lamp_spp=CONDITIONS_LAMP_SPP, seed=seed + 101 * v_index),
-                               modules_seen(mesh, result.placement, camera, n)[1].reshape(
-                                   camera.height_px, camera.width_px, 2))
-        camera, (alpha, sky, lamps), rc = fields[v_index]
+        camera, (alpha, sky, lamps) = fields[case.view]
+        if case.view not in seen:
+            seen[case.view] = modules_seen(mesh, result.placement, camera, n)[1].reshape(*camera.shape, 2)
+        rc = seen[case.view]
         j = case_index(panel, case)
         E = exposed_irradiance(sky, lamps[list(illumination.lamp_index[j])], case.lighting)
         gray = alpha * np.clip(result.material.gray(E), 0.0, 1.0)

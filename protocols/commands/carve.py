@@ -443,8 +443,10 @@ def _final_check(mesh, result, job: CarveJob, bar, rooms: _RoomCheck | None) -> 
     t = time.perf_counter()
     px, spp, traced = s.render.px_per_module, s.render.spp, None
     straight = None if rooms is None else straight_sky(rooms.fields)
-    if straight is not None and render_px(result.conditions.max_px_per_module) >= px and CONDITIONS_SKY_SPP >= spp:
-        px, spp, traced = render_px(result.conditions.max_px_per_module), CONDITIONS_SKY_SPP, straight
+    if straight is not None:
+        check_px = render_px(result.conditions.max_px_per_module)
+        if check_px >= px and CONDITIONS_SKY_SPP >= spp:
+            px, spp, traced = check_px, CONDITIONS_SKY_SPP, straight
     image, sc_path, rms = final_render(result, px_per_module=px, spp=spp, seed=s.seed, traced=traced)
     seconds["render"] = time.perf_counter() - t
     photo = image.to_uint8()
