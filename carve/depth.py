@@ -830,6 +830,7 @@ def optimize_depths(
     reuse_uncarved: bool | None = None,
     floors: SlopedFloors | None = None,
     repair_share: float = 0.0,
+    close_short: bool = False,
 ) -> DepthResult:
     """The shallowest per-module depths that make the carved code meet ``target``.
 
@@ -871,6 +872,15 @@ def optimize_depths(
         modules fails, only failing modules move, deeper (0: only in the last
         :data:`REPAIR_ITERATIONS`). Trades a little depth for the loop's tail, where it
         fixed a module or two an iteration long after the mean depth settled.
+    close_short : bool
+        Close a module's bracket once its passing end passes by less than :data:`GOAL_MARGIN`
+        (short of the aim: a shallower depth would pass by less still), not only once it is
+        narrower than the tolerance. Regula falsi otherwise creeps from that end towards the
+        failing one, 15% of the bracket an iteration, each time passing on a margin the loop
+        does not aim for, and every move keeps the samples around it traced. The loop under
+        viewing conditions (:data:`carve.room.CLOSE_SHORT`): the bench's bunny, room target,
+        in 9 iterations instead of 11 at 1% more depth; under ``paper`` (pla-white-measured)
+        in 14 instead of 16 at 2.3% more, where the loop is 3 s of the carve, so off by default.
 
     Returns
     -------
@@ -927,7 +937,7 @@ def optimize_depths(
         repair = index >= max_iterations - REPAIR_ITERATIONS - 1 or (
             index >= REPAIR_FROM and it.n_failing <= repair_share * n_black)
         new, passing, failing, closed = _step(state, depth, br, black, material, t, module_size, limits, n_dark,
-                                              repair)
+                                              repair, close_short)
         new = _one_depth_a_blob(new, blobs, limits, black)
         settled = passing & (closed | (depth <= limits.lowest + 1e-9))
         stuck = failing & (depth >= limits.max_d - 1e-9)
@@ -1071,7 +1081,7 @@ def _keep_best(best: DepthState | None, fallback: DepthState | None, state: Dept
 
 
 def _step(state: DepthState, depth: np.ndarray, br: _Brackets, black: np.ndarray, material: Material,
-          t: Target, module_size: float, limits: _DepthLimits, n_dark: int, repair: bool):
+          t: Target, module_size: float, limits: _DepthLimits, n_dark: int, repair: bool, close_short: bool = False):
     """One step of the loop from ``state``, simulated at ``depth``: the verdict per module
     against the design goal, the brackets updated, the next depths on whole layers.
     Returns (new depths, passing, failing, closed), (n, n) arrays."""
@@ -1085,7 +1095,8 @@ def _step(state: DepthState, depth: np.ndarray, br: _Brackets, black: np.ndarray
     br.update(depth, means, passing, failing)
     aim = goal - GOAL_MARGIN
     model = _model_step(state, aim, black, material, t, module_size)
-    new, bracket, closed = _next_depths(br, depth, means, aim, model, passing, failing, limits.tol, repair)
+    new, bracket, closed = _next_depths(br, depth, means, aim, model, passing, failing, limits.tol, repair,
+                                        close_short)
     new = limits.snap(new, black)
     # snapped onto the passing end of a bracket: done
     new = np.where(bracket & (new >= br.hi), br.hi, new)
@@ -1094,11 +1105,12 @@ def _step(state: DepthState, depth: np.ndarray, br: _Brackets, black: np.ndarray
 
 
 def _next_depths(br: _Brackets, depth: np.ndarray, means: np.ndarray, aim: np.ndarray, model: np.ndarray,
-                 passing: np.ndarray, failing: np.ndarray, tol: float, repair: bool):
+                 passing: np.ndarray, failing: np.ndarray, tol: float, repair: bool, close_short: bool = False):
     """The next depths before snapping, and the (n, n) masks of bracketed and closed modules.
 
     Unbracketed modules step by the secant through the last two means, else the model step,
-    else a fixed growth or shrink; bracketed ones by regula falsi inside the bracket. In the
+    else a fixed growth or shrink; bracketed ones by regula falsi inside the bracket until it
+    is narrower than ``tol`` (or, ``close_short``, its passing end misses ``aim``). In the
     ``repair`` iterations only failing modules move, deeper, so that the loop ends on a met target.
     """
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -1117,8 +1129,10 @@ def _next_depths(br: _Brackets, depth: np.ndarray, means: np.ndarray, aim: np.nd
     shrink = passing & ~bracket
     down = np.where(usable, secant, np.where(np.isfinite(model), model, depth * SHRINK))
     new = np.where(shrink, np.clip(down, depth * MAX_STEP_DOWN, depth * 0.92), new)
-    # bracketed: secant inside the bracket, or done
+    # bracketed: regula falsi inside the bracket, or done (closed at its passing end)
     closed = bracket & (br.hi - br.lo <= tol + 1e-9)
+    if close_short:
+        closed |= bracket & (br.g_hi >= aim)
     inside = br.lo + frac * (br.hi - br.lo)
     new = np.where(bracket & ~closed, inside, new)
     new = np.where(closed, br.hi, new)

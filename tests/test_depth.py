@@ -184,6 +184,42 @@ def test_with_repair_share_the_loop_stops_shrinking_once_few_modules_fail(plate_
     assert all(b >= a - 1e-9 for a, b in zip(means[REPAIR_FROM:], means[REPAIR_FROM + 1:]))
 
 
+def test_close_short_ends_a_bracket_whose_passing_end_misses_the_aim():
+    """A bracketed module whose passing end passes by less than the loop's margin is done there
+    with ``close_short``; without it regula falsi probes shallower, inside the bracket."""
+    from carve.depth import GOAL_MARGIN, _Brackets, _next_depths
+
+    br = _Brackets.empty(2)
+    br.lo[:], br.g_lo[:] = 1.0, 0.40  # failing at 1 mm
+    br.hi[:] = 1.5  # passing at 1.5 mm: (0, 0) by less than the margin, (1, 1) by more
+    goal = np.full((2, 2), 0.30)
+    aim = goal - GOAL_MARGIN
+    br.g_hi[:] = goal - GOAL_MARGIN / 2
+    br.g_hi[1, 1] = goal[1, 1] - 5 * GOAL_MARGIN
+    depth = np.full((2, 2), 1.5)
+    means = br.g_hi.copy()
+    passing = np.ones((2, 2), dtype=bool)
+    args = (br, depth, means, aim, np.full((2, 2), np.nan), passing, ~passing, 0.05, False)
+    probed, bracket, closed = _next_depths(*args)
+    assert bracket.all() and not closed.any()
+    assert np.all((probed > 1.0) & (probed < 1.5))
+    new, _bracket, closed = _next_depths(*args, close_short=True)
+    assert closed[0, 0] and not closed[1, 1]
+    assert new[0, 0] == 1.5 and 1.0 < new[1, 1] < 1.5
+
+
+def test_the_loop_with_close_short_meets_the_target_about_as_deep(plate_case):
+    """Closing short of the aim ends the loop no later, on a met target, within 3% of its depth."""
+    plate, surface, matrix, func = plate_case
+    kw = dict(material=get_material("lambertian-0.87"), target="paper", n_rays=N_RAYS)
+    full = optimize_depths(plate, surface, matrix, func, **kw)
+    short = optimize_depths(plate, surface, matrix, func, **kw, close_short=True)
+    assert short.meets_target and full.meets_target
+    assert len(short.iterations) <= len(full.iterations)
+    mean = short.state.depths[matrix].mean()
+    assert mean == pytest.approx(full.state.depths[matrix].mean(), rel=0.03)
+
+
 def test_a_blob_is_one_depth_within_each_modules_limit():
     """The loop carves a wide blob at its neediest module's depth, but never past the maximal
     depth of a module under which the part is thinner (its wall stays)."""
