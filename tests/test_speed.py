@@ -202,3 +202,34 @@ def test_the_loops_fewer_bounced_paths_keep_the_module_means():
     assert np.sqrt(np.mean((fast_sky - all_sky) ** 2)) <= MODULE_RMS_TOL
     # a lamp of the room panel is at most a third of the sky
     assert np.sqrt(np.mean((fast_lamps - all_lamps) ** 2)) / 3.0 <= MODULE_RMS_TOL
+
+
+@pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 is not installed")
+def test_the_room_loop_closing_short_of_its_aim_costs_few_rays_and_little_depth(monkeypatch):
+    """The room target's loop closes a bracket once its passing end passes by less than the
+    loop's margin (:data:`carve.room.CLOSE_SHORT`): on the Version-1 plate a fifth fewer rays,
+    the mean depth within ``DEPTH_RTOL`` of the loop that creeps on, read by the same decoders.
+    (Per module the two searches end apart: they are two paths to the target, not one
+    computation with a shortcut. On the spherical cap the mean is 3.0% deeper, on the bench's
+    bunny, demo block and plate 1.2-2.1%.)"""
+    import carve.carving as carving_module
+    from carve.settings import TargetSettings
+
+    mesh = _plate()
+    placement = placement_for(mesh, (float(mesh.centroid[0]), float(mesh.centroid[1]), float(mesh.bounds[1, 2])),
+                              samples=SAMPLES)
+    settings = FAST.replace(material="lambertian-0.87", target=TargetSettings("room"))
+    carves = {}
+    for close in (False, True):
+        monkeypatch.setattr(carving_module, "CLOSE_SHORT", close)
+        before = sum(ray_tally().snapshot().values())
+        result = carve(mesh, PAYLOAD, placement, settings)
+        carves[close] = (result, sum(ray_tally().snapshot().values()) - before)
+    (full, full_rays), (short, short_rays) = carves[False], carves[True]
+    assert short_rays < 0.85 * full_rays
+    assert short.meets_target == full.meets_target
+    assert np.array_equal(short.carved, full.carved)
+    mean = short.depths[short.carved].mean()
+    assert mean == pytest.approx(full.depths[full.carved].mean(), rel=DEPTH_RTOL)
+    readers = _readers(full)
+    assert readers and _readers(short) == readers
