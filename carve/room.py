@@ -39,6 +39,7 @@ from sim.errors import InputError
 __all__ = [
     "DECODE_ROUNDS",
     "CLOSE_SHORT",
+    "EARLY_STOP_ORDER",
     "REPAIR_SHARE",
     "DECODE_STEP",
     "MISREAD_MARGIN",
@@ -88,6 +89,11 @@ MISREAD_MARGIN = 0.2
 WALL_RAYS = 8
 #: Pixels (camera) a side of the window a module's value is read over.
 READ_WINDOW_PX = 3
+#: The order in which :func:`read_case` tries the decoders a panel does not require when it
+#: may stop early: the likeliest to read for the least time first (ms a photograph of the
+#: bench's bunny, room carve, 377 px, and views of 24 read: zbar 3.4 and 24, wechat 6.2 and 24,
+#: opencv-aruco 4-6 and 13, opencv 9 and 21). The check's farther frames cost 10 ms each, not 13.
+EARLY_STOP_ORDER = ("zbar", "wechat", "opencv-aruco", "opencv", "zxing-cpp")
 
 
 @dataclass(frozen=True)
@@ -322,13 +328,17 @@ def read_case(photo, payload: str, conditions: Conditions, *, all_decoders: bool
     """Decoder -> read ``payload``, for the panel's decoders on one photo.
 
     Unless ``all_decoders``, stops once the requirement is settled (a required decoder
-    failed, or enough have read), so predicted views cost few decoder calls.
+    failed, or enough have read), trying the others in :data:`EARLY_STOP_ORDER`, so predicted
+    views and the check's farther frames cost few decoder calls.
     """
     from carve.decoders import available_decoders, decode
 
     req = conditions.decoders
     here = set(available_decoders())
-    names = [x for x in req.required if x in here] + [x for x in req.decoders if x not in req.required and x in here]
+    optional = [x for x in req.decoders if x not in req.required and x in here]
+    if not all_decoders:
+        optional.sort(key=lambda x: EARLY_STOP_ORDER.index(x) if x in EARLY_STOP_ORDER else len(EARLY_STOP_ORDER))
+    names = [x for x in req.required if x in here] + optional
     out: dict[str, bool] = {}
     for name in names:
         out[name] = decode(photo, name).text == payload
