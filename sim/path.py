@@ -44,6 +44,7 @@ import math
 import os
 import re
 import time
+import weakref
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -436,11 +437,12 @@ def path_light_fields(
     if not mi.variant().startswith(("llvm", "cuda")):
         return _fields_one_by_one(mesh, camera, dirs, albedo=albedo, ambient=float(ambient), bounces=bounces, spp=spp,
                                   seed=seed, start=start)
-    scene = mitsuba_scene(mesh, camera, albedo=albedo, ambient=0.0, bounces=bounces, spp=spp)
+    scene = _scene_of(mi, mesh, camera, albedo=albedo, bounces=bounces, spp=spp)
+    sensor = mi.load_dict(_sensor(mi, camera, spp))
     sky_rays = SKY_FIRST_RAYS[bounces is None or bounces > 0] if ambient > 0 else 1
     integrator = _diffuse_paths(mi)(float(ambient), dirs, float(albedo), max_depth_for(bounces), sky_rays)
     with watch_sigint("the path render was interrupted"):
-        image = np.array(mi.render(scene, integrator=integrator, spp=spp, seed=seed), dtype=np.float32)
+        image = np.array(mi.render(scene, integrator=integrator, sensor=sensor, spp=spp, seed=seed), dtype=np.float32)
     image = image.reshape(camera.height_px, camera.width_px, -1)
     # channels: luminance (the sky), alpha, one a lamp, then the camera and bounce rays and the
     # shadow rays a sample cast: a pixel holds the mean of its samples (box filter), so spp
@@ -478,6 +480,26 @@ def _fields_one_by_one(mesh, camera, dirs, *, albedo, ambient, bounces, spp, see
         rays=None,
         seconds=time.perf_counter() - start,
     )
+
+
+#: The last scene :func:`path_light_fields` traced: its mesh (a weak reference), a key of the
+#: mesh's content, albedo, depth and variant, and the scene. The check traces one mesh's sky and
+#: lamps in every view; its acceleration structure is built once (0.06 s a build on the bench's
+#: bunny) and each view's camera is a sensor of its own.
+_LAST_SCENE: dict = {}
+
+
+def _scene_of(mi, mesh, camera: Camera, *, albedo: float, bounces: int | None, spp: int):
+    """:func:`mitsuba_scene` of ``mesh`` (without lights), the last one again where the mesh,
+    albedo and depth are the same."""
+    key = (hash(mesh), float(albedo), max_depth_for(bounces), mi.variant())
+    ref = _LAST_SCENE.get("mesh")
+    if ref is not None and ref() is mesh and _LAST_SCENE.get("key") == key:
+        return _LAST_SCENE["scene"]
+    scene = mitsuba_scene(mesh, camera, albedo=albedo, ambient=0.0, bounces=bounces, spp=spp)
+    _LAST_SCENE.clear()
+    _LAST_SCENE.update(mesh=weakref.ref(mesh), key=key, scene=scene)
+    return scene
 
 
 _DIFFUSE_PATHS = {}
