@@ -23,7 +23,7 @@ from sim.files import atomic_write_bytes, check_not_input
 from sim.errors import InputError, MeshError
 from sim.checks import check_mesh
 
-__all__ = ["EXPORT_SUFFIXES", "export_mesh", "mesh_bytes", "three_mf_bytes"]
+__all__ = ["EXPORT_SUFFIXES", "ZIP_LEVEL", "export_mesh", "mesh_bytes", "three_mf_bytes"]
 
 #: Suffix -> format written for it.
 EXPORT_SUFFIXES = {".stl": "stl", ".3mf": "3mf", ".ply": "ply", ".obj": "obj"}
@@ -44,6 +44,11 @@ _3MF_RELS = (
 )
 #: Fixed zip timestamps so that the same mesh gives the same bytes.
 _ZIP_DATE = (2020, 1, 1, 0, 0, 0)
+
+
+#: Deflate level of a 3MF package: 1 writes the bench's bunny (53 k triangles) in 0.04 s
+#: instead of 0.17 s at zlib's default 6, 17% larger (1.2 MB for 1.0).
+ZIP_LEVEL = 1
 
 
 def three_mf_bytes(mesh: trimesh.Trimesh, *, name: str = "shadowqr") -> bytes:
@@ -86,7 +91,7 @@ def three_mf_bytes(mesh: trimesh.Trimesh, *, name: str = "shadowqr") -> bytes:
         ):
             info = zipfile.ZipInfo(arcname, date_time=_ZIP_DATE)
             info.compress_type = zipfile.ZIP_DEFLATED
-            archive.writestr(info, text.encode("utf-8"))
+            archive.writestr(info, text.encode("utf-8"), compresslevel=ZIP_LEVEL)
     return buffer.getvalue()
 
 
