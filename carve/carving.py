@@ -43,7 +43,7 @@ from carve.modules import DEFAULT_RESERVE, ModuleResult, NeighbourhoodModel, opt
 from carve.placement import Placement
 from carve.pockets import SlopedFloors, floors_for, grid_corner_depths
 from carve.qr import QRSymbol, encode
-from carve.room import CLOSE_SHORT, REPAIR_SHARE, conditions_illumination, refine_for_conditions
+from carve.room import REPAIR_SHARE, conditions_illumination, refine_for_conditions
 from carve.settings import (
     DEFAULT_ECC,
     DEPTH_OPTIMIZED,
@@ -474,7 +474,7 @@ def _optimized_depths(job: _DepthJob) -> tuple[DepthResult, tuple, dict]:
     illumination = conditions_illumination(job.placement, panel)
     offset = None if job.extra_margins is None else np.asarray(job.extra_margins, dtype=np.float64)
     first = optimize_depths(*args, **job.common(), **loop, illumination=illumination, goal_offset=offset,
-                            initial=job.initial_depths, repair_share=REPAIR_SHARE, close_short=CLOSE_SHORT)
+                            initial=job.initial_depths, repair_share=REPAIR_SHARE)
     depths_s = time.perf_counter() - t
     if not job.predicted_views:
         return first, (), {"depths": depths_s}

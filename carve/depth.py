@@ -65,6 +65,7 @@ __all__ = [
     "REUSE_UNCARVED",
     "uncarved_irradiance",
     "REUSE_RADIUS_MODULES",
+    "CLOSE_SHORT",
     "QUANTILE_FUNCTION_START",
     "reusable_irradiance",
     "BOUNCE_N_RAYS",
@@ -121,6 +122,14 @@ REUSE_UNCARVED = True
 #: last digit as tracing all, depth loop 63 s -> 47 s; at 2, the same mean but 43 of 466
 #: modules moved by over 3% (tests/test_speed.py: within 3% at 2 on small codes, not at 1).
 REUSE_RADIUS_MODULES: int | None = 4
+#: :func:`optimize_depths` closes a module's bracket once its passing end passes by less than
+#: :data:`GOAL_MARGIN` (its ``close_short``), for a material with bounced light, whose every
+#: iteration traces bounced paths: the bench's bunny under ``paper`` (lambertian-0.87, the
+#: command line's region) in 11 iterations instead of 16 at 1.87 mm (1.88), the carve 13.4 s
+#: instead of 19.0; under ``room`` in 9 instead of 11 at 2.23 mm (2.21). Not for ambient
+#: occlusion, whose iterations reuse the uncarved samples and cost little: under ``paper``
+#: (pla-white-measured) it saved 0.7 s of a 7 s carve for 2.3% more depth.
+CLOSE_SHORT = True
 #: The loop's sample rays start this far (modules, along u and v) off the points of the
 #: sample grid. A grid of 5 x 5 a module puts 9 samples on a module's diagonals and middle
 #: lines, where a sloped floor's faces meet (a pit's creases, its floor grid's edges): a ray
@@ -830,7 +839,7 @@ def optimize_depths(
     reuse_uncarved: bool | None = None,
     floors: SlopedFloors | None = None,
     repair_share: float = 0.0,
-    close_short: bool = False,
+    close_short: bool | None = None,
 ) -> DepthResult:
     """The shallowest per-module depths that make the carved code meet ``target``.
 
@@ -872,15 +881,13 @@ def optimize_depths(
         modules fails, only failing modules move, deeper (0: only in the last
         :data:`REPAIR_ITERATIONS`). Trades a little depth for the loop's tail, where it
         fixed a module or two an iteration long after the mean depth settled.
-    close_short : bool
+    close_short : bool, optional
         Close a module's bracket once its passing end passes by less than :data:`GOAL_MARGIN`
         (short of the aim: a shallower depth would pass by less still), not only once it is
         narrower than the tolerance. Regula falsi otherwise creeps from that end towards the
         failing one, 15% of the bracket an iteration, each time passing on a margin the loop
-        does not aim for, and every move keeps the samples around it traced. The loop under
-        viewing conditions (:data:`carve.room.CLOSE_SHORT`): the bench's bunny, room target,
-        in 9 iterations instead of 11 at 1% more depth; under ``paper`` (pla-white-measured)
-        in 14 instead of 16 at 2.3% more, where the loop is 3 s of the carve, so off by default.
+        does not aim for, and every move keeps the samples around it traced. Default: for a
+        material with bounced light (:data:`CLOSE_SHORT`).
 
     Returns
     -------
@@ -896,6 +903,8 @@ def optimize_depths(
     _check_loop(black, func, n, max_iterations, min_depth)
     if not (np.isfinite(repair_share) and 0.0 <= repair_share <= 1.0):
         raise InputError(f"repair_share must be in [0, 1], got {repair_share!r}")
+    if close_short is None:
+        close_short = CLOSE_SHORT and material.bounces != 0
     if corner_depths is None:
         corner_depths = grid_corner_depths(mesh, surface.placement, n)
     limits = _DepthLimits.of(surface, black, layer_height, min_depth)

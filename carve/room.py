@@ -38,7 +38,6 @@ from sim.errors import InputError
 
 __all__ = [
     "DECODE_ROUNDS",
-    "CLOSE_SHORT",
     "EARLY_STOP_ORDER",
     "REPAIR_SHARE",
     "DECODE_STEP",
@@ -68,10 +67,6 @@ __all__ = [
 #: (:func:`carve.depth.optimize_depths` ``repair_share``): the bunny's room carve took 16
 #: iterations, the last 10 for the last 5% of its modules.
 REPAIR_SHARE = 0.1
-#: ... and closes a module's bracket once its passing end passes by less than the loop's
-#: margin (:func:`carve.depth.optimize_depths` ``close_short``): the bunny's room carve in 9
-#: iterations, not 11, at 2.23 mm, not 2.21, every view read.
-CLOSE_SHORT = True
 #: Rounds of decoding the predicted views and deepening what they misread, at most. None by
 #: default: the prediction reads fewer views than the path renders do (the bunny's room
 #: carve: 10 of 24 where path renders read 20; it misses none they read), so its rounds

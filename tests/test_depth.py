@@ -78,12 +78,14 @@ def test_optimized_depths_meet_the_target_shallower_than_uniform(plate_case, opt
     assert np.all(depths[~matrix] == 0) and np.all(depths[matrix] > 0)
     assert np.all(depths <= optimized.max_depths + LAYER_TOL)
     mean = float(depths[matrix].mean())
-    # uniform carving at the optimized mean misses the target; it takes the deepest module's
-    # depth everywhere to meet it
+    # uniform carving at the optimized mean misses the target; the shallowest uniform depth
+    # that meets it is about the deepest module's (4.32 mm against 4.30 and 4.78 by the two
+    # loops of carve.depth.CLOSE_SHORT), far past the mean
     at_mean = uniform_depths(plate, surface, matrix, func, mean, material=material, n_rays=N_RAYS)
     assert not at_mean.meets_target
-    at_max = uniform_depths(plate, surface, matrix, func, float(depths.max()), material=material, n_rays=N_RAYS)
-    assert at_max.meets_target
+    uniform = shallowest_uniform_depths(plate, surface, matrix, func, material=material, n_rays=N_RAYS)
+    assert uniform.meets_target
+    assert mean < 0.8 * float(uniform.depths[matrix].max())
     assert mean < 0.8 * float(depths.max())
     # the carved mesh of the result is the one the check was made on
     assert optimized.mesh.is_watertight and optimized.mesh.body_count == 1

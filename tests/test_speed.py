@@ -205,28 +205,28 @@ def test_the_loops_fewer_bounced_paths_keep_the_module_means():
 
 
 @pytest.mark.skipif(not mitsuba_available(), reason="Mitsuba 3 is not installed")
-def test_the_room_loop_closing_short_of_its_aim_costs_few_rays_and_little_depth(monkeypatch):
-    """The room target's loop closes a bracket once its passing end passes by less than the
-    loop's margin (:data:`carve.room.CLOSE_SHORT`): on the Version-1 plate a fifth fewer rays,
-    the mean depth within ``DEPTH_RTOL`` of the loop that creeps on, read by the same decoders.
-    (Per module the two searches end apart: they are two paths to the target, not one
-    computation with a shortcut. On the spherical cap the mean is 3.0% deeper, on the bench's
-    bunny, demo block and plate 1.2-2.1%.)"""
-    import carve.carving as carving_module
+@pytest.mark.parametrize("target", ["paper", "room"])
+def test_the_loop_closing_short_of_its_aim_costs_few_rays_and_little_depth(target, monkeypatch):
+    """With bounced light the loop closes a bracket once its passing end passes by less than
+    the loop's margin (:data:`carve.depth.CLOSE_SHORT`): on the Version-1 plate fewer rays
+    (a fifth under ``room``), the mean depth within ``DEPTH_RTOL`` of the loop that creeps on,
+    read by the same decoders. (Per module the two searches end apart: they are two paths to
+    the target, not one computation with a shortcut. Under ``room`` the spherical cap comes out
+    3.0% deeper, the bench's bunny, demo block and plate 1.2-2.1%.)"""
     from carve.settings import TargetSettings
 
     mesh = _plate()
     placement = placement_for(mesh, (float(mesh.centroid[0]), float(mesh.centroid[1]), float(mesh.bounds[1, 2])),
                               samples=SAMPLES)
-    settings = FAST.replace(material="lambertian-0.87", target=TargetSettings("room"))
+    settings = FAST.replace(material="lambertian-0.87", target=TargetSettings(target))
     carves = {}
     for close in (False, True):
-        monkeypatch.setattr(carving_module, "CLOSE_SHORT", close)
+        monkeypatch.setattr(depth_module, "CLOSE_SHORT", close)
         before = sum(ray_tally().snapshot().values())
         result = carve(mesh, PAYLOAD, placement, settings)
         carves[close] = (result, sum(ray_tally().snapshot().values()) - before)
     (full, full_rays), (short, short_rays) = carves[False], carves[True]
-    assert short_rays < 0.85 * full_rays
+    assert short_rays < (0.85 if target == "room" else 1.0) * full_rays
     assert short.meets_target == full.meets_target
     assert np.array_equal(short.carved, full.carved)
     mean = short.depths[short.carved].mean()
