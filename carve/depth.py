@@ -125,8 +125,8 @@ REUSE_RADIUS_MODULES: int | None = 4
 #: :func:`optimize_depths` closes a module's bracket once its passing end passes by less than
 #: :data:`GOAL_MARGIN` (its ``close_short``), for a material with bounced light, whose every
 #: iteration traces bounced paths: the bench's bunny under ``paper`` (lambertian-0.87, the
-#: command line's region) in 11 iterations instead of 16 at 1.87 mm (1.88), the carve 13.4 s
-#: instead of 19.0; under ``room`` in 9 instead of 11 at 2.23 mm (2.21). Not for ambient
+#: command line's region) in 11 iterations instead of 16 at 1.87 mm (1.88), the carve 13.1 s
+#: instead of 18.6; under ``room`` in 9 instead of 11 at 2.23 mm (2.21). Not for ambient
 #: occlusion, whose iterations reuse the uncarved samples and cost little: under ``paper``
 #: (pla-white-measured) it saved 0.7 s of a 7 s carve for 2.3% more depth.
 CLOSE_SHORT = True

@@ -211,13 +211,14 @@ def test_close_short_ends_a_bracket_whose_passing_end_misses_the_aim():
 
 
 def test_the_loop_with_close_short_meets_the_target_about_as_deep(plate_case):
-    """Closing short of the aim ends the loop no later, on a met target, within 3% of its depth."""
+    """Closing short of the aim (the default with bounced light) ends the loop sooner, on a met
+    target, within 3% of the depth of the loop that creeps on (17 iterations against 15 here)."""
     plate, surface, matrix, func = plate_case
     kw = dict(material=get_material("lambertian-0.87"), target="paper", n_rays=N_RAYS)
-    full = optimize_depths(plate, surface, matrix, func, **kw)
-    short = optimize_depths(plate, surface, matrix, func, **kw, close_short=True)
+    full = optimize_depths(plate, surface, matrix, func, **kw, close_short=False)
+    short = optimize_depths(plate, surface, matrix, func, **kw)
     assert short.meets_target and full.meets_target
-    assert len(short.iterations) <= len(full.iterations)
+    assert len(short.iterations) < len(full.iterations)
     mean = short.state.depths[matrix].mean()
     assert mean == pytest.approx(full.state.depths[matrix].mean(), rel=0.03)
 
