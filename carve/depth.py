@@ -110,10 +110,16 @@ __all__ = [
 ]
 
 #: :func:`optimize_depths` traces the samples of uncarved modules in its first iteration
-#: only (:func:`uncarved_irradiance`), for ambient occlusion: on the bench's bunny
-#: (pla-white-measured, paper, flattest region) the depths come out identical and the loop
-#: casts half the rays (14.2 M against 29.1 M). With bounced light the depths moved by up
-#: to 2 mm (the optimizer follows small changes of the white level), so it is off there.
+#: only (:func:`uncarved_irradiance`), under the sky alone: for ambient occlusion on the
+#: bench's bunny (pla-white-measured, paper, flattest region) the depths come out identical
+#: and the loop casts half the rays (14.2 M against 29.1 M). With bounced light a pocket
+#: changes an uncarved sample's light only where its paths reach into the pocket, which a
+#: flat or convex surface never lets them: on the Version-1 plate and spherical cap
+#: (tests/test_speed.py) the same depths to the last digit for a fifth fewer rays; on the
+#: bunny (lambertian-0.87, paper) the same mean depth (1.87 mm through the command line,
+#: 1.853 mm on the bench's centre region, where 4 of 466 modules moved by over 3%) for 17%
+#: fewer rays. (An earlier loop, which crept on where :data:`CLOSE_SHORT` closes, moved
+#: depths by up to 2 mm so, following small changes of the white level.)
 REUSE_UNCARVED = True
 #: :func:`optimize_depths` traces again only the samples of modules within this many modules
 #: (chessboard distance) of one whose depth changed since the last iteration, and keeps the
@@ -874,8 +880,8 @@ def optimize_depths(
         Sloped floors below the depths found (:func:`evaluate_depths`); None: flat.
     reuse_uncarved : bool, optional
         Trace the samples of uncarved modules once, in the first iteration, and reuse
-        their irradiance after (default :data:`REUSE_UNCARVED`); for ambient occlusion
-        (``material.bounces == 0``) under the sky alone only.
+        their irradiance after (default :data:`REUSE_UNCARVED`); under the sky alone only
+        (a lamp's light reaches an uncarved sample past carved ridges).
     repair_share : float in [0, 1]
         From iteration :data:`REPAIR_FROM` on, once no more than this share of the black
         modules fails, only failing modules move, deeper (0: only in the last
@@ -929,7 +935,7 @@ def optimize_depths(
     history: list[DepthIteration] = []
     converged = False
     known = uncarved = None
-    reuse = (REUSE_UNCARVED if reuse_uncarved is None else bool(reuse_uncarved)) and material.bounces == 0
+    reuse = REUSE_UNCARVED if reuse_uncarved is None else bool(reuse_uncarved)
     for index in range(max_iterations):
         state = evaluate_depths(
             mesh, surface, depth, black, func, material, t, corner_depths=corner_depths, n_rays=n_rays, seed=seed,

@@ -31,8 +31,10 @@ PX = 8
 #: The issue's tolerance: depths of a shortcut within 3% of the full computation's.
 DEPTH_RTOL = 0.03
 #: Reusing the uncarved modules' samples saves at least this share of the carve's occlusion rays
-#: (a V1 code is 40-50% black; module optimization casts rays of its own).
+#: (a V1 code is 40-50% black; module optimization casts rays of its own); with bounced light,
+#: where an uncarved sample's paths escape at once and a carved one's bounce on, this share.
 MIN_RAYS_SAVED = 0.2
+MIN_BOUNCED_RAYS_SAVED = 0.15
 #: The reuse radius tried here: half the default (:data:`carve.depth.REUSE_RADIUS_MODULES`), so
 #: that a Version-1 code saves rays at all (at the default, every change reaches most of its
 #: 21 x 21 modules) and the check is the harder one. At 1 module the depths move by up to 4%.
@@ -85,6 +87,8 @@ def _same_carve(full, fast) -> None:
 SHORTCUTS = {
     # ambient occlusion: the uncarved modules' samples are traced once
     "uncarved-once": ("pla-white-measured", "REUSE_UNCARVED", False, True, MIN_RAYS_SAVED),
+    # bounced light under the sky: the same, the uncarved modules' paths traced once
+    "uncarved-once-bounced": ("lambertian-0.87", "REUSE_UNCARVED", False, True, MIN_BOUNCED_RAYS_SAVED),
     # bounced light: a sample is traced again when a module near it changed depth
     "near-changes": ("lambertian-0.87", "REUSE_RADIUS_MODULES", None, RADIUS, 0.0),
 }
