@@ -54,15 +54,17 @@ def _cap():
     return trimesh.creation.icosphere(subdivisions=5, radius=35.0)
 
 
-def _carve(mesh, material: str, monkeypatch, **constants):
-    """The carve of ``PAYLOAD`` on top of ``mesh`` with ``carve.depth``'s ``constants`` set, and
-    the rays it cast."""
+def _carve(mesh, material: str, monkeypatch, target: str = "paper", **constants):
+    """The carve of ``PAYLOAD`` on top of ``mesh`` for ``target`` with ``carve.depth``'s
+    ``constants`` set, and the rays it cast."""
+    from carve.settings import TargetSettings
+
     for name, value in constants.items():
         monkeypatch.setattr(depth_module, name, value)
     placement = placement_for(mesh, (float(mesh.centroid[0]), float(mesh.centroid[1]), float(mesh.bounds[1, 2])),
                               samples=SAMPLES)
     before = sum(ray_tally().snapshot().values())
-    result = carve(mesh, PAYLOAD, placement, FAST.replace(material=material))
+    result = carve(mesh, PAYLOAD, placement, FAST.replace(material=material, target=TargetSettings(target)))
     return result, sum(ray_tally().snapshot().values()) - before
 
 
@@ -217,19 +219,9 @@ def test_the_loop_closing_short_of_its_aim_costs_few_rays_and_little_depth(targe
     read by the same decoders. (Per module the two searches end apart: they are two paths to
     the target, not one computation with a shortcut. Under ``room`` the spherical cap comes out
     3.0% deeper, the bench's bunny, demo block and plate 1.2-2.1%.)"""
-    from carve.settings import TargetSettings
-
     mesh = _plate()
-    placement = placement_for(mesh, (float(mesh.centroid[0]), float(mesh.centroid[1]), float(mesh.bounds[1, 2])),
-                              samples=SAMPLES)
-    settings = FAST.replace(material="lambertian-0.87", target=TargetSettings(target))
-    carves = {}
-    for close in (False, True):
-        monkeypatch.setattr(depth_module, "CLOSE_SHORT", close)
-        before = sum(ray_tally().snapshot().values())
-        result = carve(mesh, PAYLOAD, placement, settings)
-        carves[close] = (result, sum(ray_tally().snapshot().values()) - before)
-    (full, full_rays), (short, short_rays) = carves[False], carves[True]
+    full, full_rays = _carve(mesh, "lambertian-0.87", monkeypatch, target, CLOSE_SHORT=False)
+    short, short_rays = _carve(mesh, "lambertian-0.87", monkeypatch, target, CLOSE_SHORT=True)
     assert short_rays < (0.85 if target == "room" else 1.0) * full_rays
     assert short.meets_target == full.meets_target
     assert np.array_equal(short.carved, full.carved)
