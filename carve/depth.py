@@ -65,6 +65,7 @@ __all__ = [
     "REUSE_UNCARVED",
     "uncarved_irradiance",
     "REUSE_RADIUS_MODULES",
+    "REUSE_RADIUS_SKY_MODULES",
     "CLOSE_SHORT",
     "QUANTILE_FUNCTION_START",
     "reusable_irradiance",
@@ -121,13 +122,22 @@ __all__ = [
 #: fewer rays. (An earlier loop, which crept on where :data:`CLOSE_SHORT` closes, moved
 #: depths by up to 2 mm so, following small changes of the white level.)
 REUSE_UNCARVED = True
-#: :func:`optimize_depths` traces again only the samples of modules within this many modules
-#: (chessboard distance) of one whose depth changed since the last iteration, and keeps the
-#: others' irradiance (:func:`reusable_irradiance`); None traces every sample every iteration.
+#: Under lamps, :func:`optimize_depths` traces again only the samples of modules within this many
+#: modules (chessboard distance) of one whose depth changed since the last iteration, and keeps
+#: the others' irradiance (:func:`reusable_irradiance`); None traces every sample every iteration.
 #: The bench's bunny room carve (lambertian-0.87, bounced light): at 4 the same depths to the
 #: last digit as tracing all, depth loop 63 s -> 47 s; at 2, the same mean but 43 of 466
-#: modules moved by over 3% (tests/test_speed.py: within 3% at 2 on small codes, not at 1).
+#: modules moved by over 3% (a later loop: 266, by up to 36%).
 REUSE_RADIUS_MODULES: int | None = 4
+#: ... and under the sky alone (no lamps), within this many. A sample's light changes where its
+#: paths reach: from a pocket's floor they stay in the cavity its carved neighbours open onto and
+#: leave it upwards, and a cosine-weighted path seldom runs low along it, where a low lamp's
+#: shadow rays do (at 15 degrees one leaving a floor 2 mm down crosses 6 modules under the
+#: surface). At 2, the same depths as at 4 to 3e-15 mm on the bench's bunny (paper target, the
+#: command line's region) for lambertian-0.87 (13% fewer loop rays: 33.9 M against 38.8 M) and
+#: for pla-white-measured, and as tracing all on tests/test_speed.py's Version-1 plate and cap;
+#: at 1, lambertian-0.87 moved 7 of the plate's 201 modules by over 3% (up to 13%).
+REUSE_RADIUS_SKY_MODULES: int | None = 2
 #: :func:`optimize_depths` closes a module's bracket once its passing end passes by less than
 #: :data:`GOAL_MARGIN` (its ``close_short``), for a material with bounced light, whose every
 #: iteration traces bounced paths: the bench's bunny under ``paper`` (lambertian-0.87, the
@@ -237,9 +247,9 @@ def reusable_irradiance(traced, depths, new_depths, radius: int | None) -> tuple
     changes from ``depths`` to ``new_depths``; None: nan everywhere (trace all again).
 
     A pocket's depth shapes the floors and corners of its neighbours (sloped floors) and
-    the light they bounce to each other; beyond :data:`REUSE_RADIUS_MODULES` the change
-    reaches a sample only as light sent up onto the surface and back, well under the
-    loop's sampling noise.
+    the light they bounce to each other; beyond :data:`REUSE_RADIUS_MODULES` (under the sky
+    alone :data:`REUSE_RADIUS_SKY_MODULES`) the change reaches a sample only as light sent up
+    onto the surface and back, well under the loop's sampling noise.
     """
     sky, lamps = (np.array(a, dtype=np.float64) for a in traced)
     if radius is None:
@@ -545,7 +555,8 @@ def simulate_irradiance(
     As :func:`simulate_gray`, with :func:`sim.irradiance.lamp_irradiance` on the same paths.
     ``known``: (sky, lamps) as returned here, nan at the samples to trace; the others are
     taken as given (:func:`optimize_depths` passes those no change of depth can reach:
-    :data:`REUSE_RADIUS_MODULES`). A traced sample gets the value a full pass would give it.
+    :data:`REUSE_RADIUS_MODULES`, :data:`REUSE_RADIUS_SKY_MODULES`). A traced sample gets the
+    value a full pass would give it.
 
     Returns
     -------
@@ -959,7 +970,8 @@ def optimize_depths(
         if np.allclose(new, depth, atol=1e-9, rtol=0.0) or (state.check.meets and np.all((settled | stuck)[black])):
             converged = True
             break
-        known = reusable_irradiance(state.traced, depth, new, REUSE_RADIUS_MODULES)
+        known = reusable_irradiance(state.traced, depth, new,
+                                    REUSE_RADIUS_SKY_MODULES if illumination is None else REUSE_RADIUS_MODULES)
         if uncarved is not None:
             known = np.where(np.isfinite(known[0]), known[0], uncarved)
         elif illumination is None:

@@ -115,6 +115,35 @@ def test_seeded_and_independent_of_batch():
     assert not np.array_equal(a, irradiance(plate, points, normals, albedo=0.87, n_rays=128, seed=3))
 
 
+@pytest.mark.parametrize("n_points, n_rays, threads", [(11650, 96, 2), (5000, 96, 2), (7, 96, 2), (1, 8, 4), (0, 96, 2),
+                                                       (40000, 256, 1)])
+def test_work_items_cover_the_points_in_items_of_similar_size(n_points, n_rays, threads):
+    from sim.irradiance import RAYS_PER_TASK, TASKS_PER_THREAD, _chunks
+    from sim.rays import MIN_RAYS_PER_THREAD
+
+    items = _chunks(n_points, n_rays, threads)
+    assert [i for s in items for i in range(s.start, s.stop)] == list(range(n_points))
+    sizes = [s.stop - s.start for s in items]
+    assert all(0 < size * n_rays <= max(RAYS_PER_TASK, n_rays) for size in sizes)
+    assert not sizes or max(sizes) - min(sizes) <= 1
+    if n_points * n_rays >= TASKS_PER_THREAD * threads * MIN_RAYS_PER_THREAD:
+        assert len(items) >= TASKS_PER_THREAD * threads
+
+
+def test_the_values_do_not_depend_on_the_work_items(monkeypatch):
+    import importlib
+
+    module = importlib.import_module("sim.irradiance")
+    plate, points = square_pockets()
+    points = np.repeat(points, 50, axis=0)
+    normals = np.repeat(UP, len(points), axis=0)
+    kw = dict(albedo=0.87, n_rays=64, seed=1, roulette=True)
+    whole = irradiance(plate, points, normals, **kw)
+    monkeypatch.setattr(module, "RAYS_PER_TASK", 64 * 7)  # items of 7 points, and one of the rest
+    monkeypatch.setattr(module, "TASKS_PER_THREAD", 1)
+    np.testing.assert_array_equal(irradiance(plate, points, normals, **kw), whole)
+
+
 def test_converged_bounces():
     assert converged_bounces(0.0) == 0
     k = converged_bounces(0.87)

@@ -35,10 +35,11 @@ DEPTH_RTOL = 0.03
 #: where an uncarved sample's paths escape at once and a carved one's bounce on, this share.
 MIN_RAYS_SAVED = 0.2
 MIN_BOUNCED_RAYS_SAVED = 0.15
-#: The reuse radius tried here: half the default (:data:`carve.depth.REUSE_RADIUS_MODULES`), so
-#: that a Version-1 code saves rays at all (at the default, every change reaches most of its
-#: 21 x 21 modules) and the check is the harder one. At 1 module the depths move by up to 4%.
-RADIUS = 2
+#: The reuse radius tried here under the sky alone: the default's
+#: (:data:`carve.depth.REUSE_RADIUS_SKY_MODULES`), 2; at 1 the depths move by up to 13%. Under lamps
+#: (:data:`carve.depth.REUSE_RADIUS_MODULES`, 4) every change reaches most of a Version-1 code's
+#: 21 x 21 modules.
+RADIUS = depth_module.REUSE_RADIUS_SKY_MODULES
 #: The depth loop's fewer bounced paths under lamps: the modules' mean irradiance, the sky's and
 #: a third of a lamp's, within this RMS of all paths' (E units: each estimate's own error against
 #: 1024 paths is about 0.01 a module on the bench's bunny), for at least this share of the rays saved.
@@ -92,7 +93,9 @@ SHORTCUTS = {
     # bounced light under the sky: the same, the uncarved modules' paths traced once
     "uncarved-once-bounced": ("lambertian-0.87", "REUSE_UNCARVED", False, True, MIN_BOUNCED_RAYS_SAVED),
     # bounced light: a sample is traced again when a module near it changed depth
-    "near-changes": ("lambertian-0.87", "REUSE_RADIUS_MODULES", None, RADIUS, 0.0),
+    "near-changes": ("lambertian-0.87", "REUSE_RADIUS_SKY_MODULES", None, RADIUS, 0.0),
+    # ambient occlusion: the same
+    "near-changes-ao": ("pla-white-measured", "REUSE_RADIUS_SKY_MODULES", None, RADIUS, 0.0),
 }
 
 
