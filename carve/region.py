@@ -306,7 +306,7 @@ def _screen(
 
     refuse(~hit.all(axis=1), _MISS)
     refuse(depth[:, -1] < -POINT_TOLERANCE_MODULES * m, _HIDDEN)
-    cos = -np.einsum("krj,kj->kr", normals[:, :-1], dirs)
+    cos = -np.matmul(normals[:, :-1], dirs[:, :, None])[..., 0]
     refuse((hit[:, :-1] & ~(cos > 0)).any(axis=1), _BACK)
     refuse(_screen_jump(depth, total, s) > jump_limit, _JUMP)
     sym = (slice(None), slice(q, q + n), slice(q, q + n))
@@ -338,14 +338,15 @@ def _cast_screen(engine, hull: np.ndarray, points: np.ndarray, dirs: np.ndarray,
     # the grid plane starts in front of every vertex (the hull's vertices bound the same max)
     lead = np.einsum("ij,ij->i", points, dirs) - (hull @ dirs.T).min(axis=0)
     start = np.maximum(lead, 0.0) + GRID_CLEARANCE_MM
-    origins = (points[:, None, :] + gx[None, :, None] * u[:, None, :] + gy[None, :, None] * v[:, None, :]
-               - start[:, None, None] * dirs[:, None, :])
-    k, r = origins.shape[:2]
-    ray_d = np.broadcast_to(dirs[:, None, :], origins.shape).reshape(-1, 3)
-    first = engine.first_hit(origins.reshape(-1, 3), ray_d)
-    hit = first.hit.reshape(k, r)
-    depth = np.where(hit, first.distance.reshape(k, r) - start[:, None], np.nan)
-    return hit, depth, first.normals.reshape(k, r, 3)
+    # the rays as the engine takes them (its frame, float32), built once: k x r rays of 3.4 M a search
+    k, r = len(points), len(gx)
+    centre = points - start[:, None] * dirs - engine.center
+    origins = (centre[:, None, :] + gx[None, :, None] * u[:, None, :] + gy[None, :, None] * v[:, None, :])
+    triangle, far = engine.intersect_prepared(origins.astype(np.float32).reshape(-1, 3),
+                                              np.repeat(dirs.astype(np.float32), r, axis=0))
+    hit = (triangle >= 0).reshape(k, r)
+    depth = np.where(hit, far.reshape(k, r) - start[:, None], np.nan)
+    return hit, depth, engine.hit_normals(triangle).reshape(k, r, 3)
 
 
 def _screen_jump(depth: np.ndarray, total: int, s: int) -> np.ndarray:
@@ -362,7 +363,7 @@ def _screen_steep(normals: np.ndarray, dirs: np.ndarray, sym, total: int, s: int
     k = len(normals)
     n_sym = normals[:, :-1].reshape(k, total, total, s, s, 3)[sym].sum(axis=(3, 4))
     with np.errstate(invalid="ignore", divide="ignore"):
-        cos_mod = -np.einsum("kijc,kc->kij", n_sym, dirs) / np.linalg.norm(n_sym, axis=-1)
+        cos_mod = -np.matmul(n_sym, dirs[:, None, :, None])[..., 0] / np.sqrt(np.sum(n_sym * n_sym, axis=-1))
         stretch = np.where(cos_mod > 0, 1.0 / cos_mod, np.inf)
     return (np.nan_to_num(stretch, nan=np.inf) > max_stretch).any(axis=(1, 2))
 
@@ -401,7 +402,7 @@ def _screen_planes(depth_sym: np.ndarray, pts_sym: np.ndarray, xs: np.ndarray, y
     rms = np.where(ok, np.sqrt(np.mean(np.nan_to_num(resid) ** 2, axis=1)), np.inf)
     # best-fit plane of the 3D points: its normal (smallest principal axis), turned along d
     centred = pts_sym - pts_sym.mean(axis=1, keepdims=True)
-    _w, vecs = np.linalg.eigh(np.einsum("kni,knj->kij", centred, centred))
+    _w, vecs = np.linalg.eigh(np.matmul(centred.transpose(0, 2, 1), centred))
     axis = vecs[:, :, 0]
     axis = np.where((np.einsum("ij,ij->i", axis, dirs) < 0)[:, None], -axis, axis)
     return peak, rms, axis

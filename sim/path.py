@@ -43,6 +43,7 @@ import glob
 import math
 import os
 import re
+import threading
 import time
 import weakref
 from dataclasses import dataclass
@@ -68,6 +69,7 @@ __all__ = [
     "MAX_PATH_SEED",
     "PathRadiance",
     "load_mitsuba",
+    "preload_mitsuba",
     "mitsuba_available",
     "max_depth_for",
     "mitsuba_scene",
@@ -122,6 +124,11 @@ def mitsuba_variant() -> str:
     return LLVM_VARIANT
 
 
+# one import and variant choice at a time (preload_mitsuba's thread and a render's caller)
+_LOAD_LOCK = threading.Lock()
+_PRELOAD: list[threading.Thread] = []
+
+
 def load_mitsuba():
     """Import Mitsuba 3 and set its variant (:func:`mitsuba_variant`); return the module.
 
@@ -130,6 +137,32 @@ def load_mitsuba():
     BackendUnavailable
         Mitsuba is not installed or lacks the variant.
     """
+    with _LOAD_LOCK:
+        return _load_mitsuba()
+
+
+def preload_mitsuba() -> None:
+    """Start :func:`load_mitsuba` on a background thread (once a process), for a caller that
+    will path-render after work that mostly waits on the ray engine: the import (about 0.4 s
+    of one core here, Dr.Jit's and Mitsuba's libraries and Python modules) then runs while
+    the ray threads leave a core to it, and the render's :func:`load_mitsuba` finds it done.
+    A failure is left to that call, which raises it."""
+    with _LOAD_LOCK:
+        if _PRELOAD:
+            return
+        thread = threading.Thread(target=_preload, name="shadowqr-mitsuba-preload", daemon=True)
+        _PRELOAD.append(thread)
+    thread.start()
+
+
+def _preload() -> None:
+    try:
+        load_mitsuba()
+    except BackendUnavailable:
+        pass  # the render's own load_mitsuba says what to do
+
+
+def _load_mitsuba():
     variant = mitsuba_variant()
     try:
         import mitsuba as mi

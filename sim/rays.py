@@ -304,6 +304,26 @@ class RayEngine:
         out = self.scene.run(origins32, directions32, dists=tmax32, output=1)
         return out["primID"], out["tfar"]
 
+    def intersect_prepared(self, origins32: np.ndarray, directions32: np.ndarray, tmax32=None):
+        """First hits of prepared rays (as :meth:`intersect_block`), split over the threads:
+        (triangle (n,) int32, -1 on a miss, tfar (n,) float32 in units of each direction's length)."""
+        parts = _slices(len(origins32), self.threads)
+        res = parallel_map(
+            lambda s: self.intersect_block(origins32[s], directions32[s], None if tmax32 is None else tmax32[s]),
+            parts, self.threads,
+        )
+        if not res:
+            return np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.float32)
+        return np.concatenate([r[0] for r in res]), np.concatenate([r[1] for r in res])
+
+    def hit_normals(self, triangle: np.ndarray) -> np.ndarray:
+        """(n, 3) float64: the stored unit normals of the ``triangle`` indices, nan where -1 (a miss)."""
+        triangle = np.asarray(triangle)
+        hit = triangle >= 0
+        normals = self.face_normals[np.where(hit, triangle, 0)] if self.n_faces else np.full((len(triangle), 3), np.nan)
+        normals[~hit] = np.nan
+        return normals
+
     # --- public batch queries -----------------------------------------------------------
 
     def occluded(self, origins, directions, tmax=None) -> np.ndarray:
@@ -347,22 +367,13 @@ class RayEngine:
         o = self.local_origins(o64)
         d = self._directions(directions, n)
         t = self._tmax(tmax, n)
-        parts = _slices(n, self.threads)
-        res = parallel_map(
-            lambda s: self.intersect_block(o[s], d[s], None if t is None else t[s]), parts, self.threads
-        )
-        if res:
-            tri = np.concatenate([r[0] for r in res]).astype(np.int64)
-            far = np.concatenate([r[1] for r in res]).astype(np.float64)
-        else:
-            tri, far = np.zeros(0, dtype=np.int64), np.zeros(0)
+        tri32, far32 = self.intersect_prepared(o, d, t)
+        tri, far = tri32.astype(np.int64), far32.astype(np.float64)
         hit = tri >= 0
         distance = np.where(hit, far, np.inf)
         # whole-array arithmetic (nan where missed), no fancy-indexed copies: the same values
         points = o64 + np.where(hit, far, np.nan)[:, None] * d
-        normals = self.face_normals[np.where(hit, tri, 0)] if self.n_faces else np.full((n, 3), np.nan)
-        normals[~hit] = np.nan
-        return RayHits(triangle=tri, distance=distance, points=points, normals=normals)
+        return RayHits(triangle=tri, distance=distance, points=points, normals=self.hit_normals(tri))
 
 
 # one engine per live mesh object, rebuilt when the mesh's data change (its hash)

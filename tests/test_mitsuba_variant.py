@@ -38,3 +38,19 @@ def test_the_environment_forces_a_variant(monkeypatch):
     monkeypatch.setenv("SHADOWQR_MITSUBA_VARIANT", "scalar_rgb")
     monkeypatch.setenv("DRJIT_LIBLLVM_PATH", "/nowhere/libLLVM-19.so")
     assert path.mitsuba_variant() == "scalar_rgb"
+
+
+def test_a_preload_starts_one_thread_and_the_render_finds_mitsuba_loaded():
+    import sys
+
+    import pytest
+
+    if not path.mitsuba_available():
+        pytest.skip("Mitsuba 3 is not installed")
+    path.preload_mitsuba()
+    path.preload_mitsuba()
+    assert len(path._PRELOAD) == 1
+    path._PRELOAD[0].join(timeout=120)
+    assert not path._PRELOAD[0].is_alive()
+    assert path.load_mitsuba() is sys.modules["mitsuba"]
+    assert path.load_mitsuba().variant() == path.mitsuba_variant()

@@ -407,8 +407,11 @@ def _carve_confirmed(mesh, placement, job: CarveJob, bar, timings: dict):
     """The carve; under viewing conditions confirmed on path renders of every view (modules they
     misread carved again): (result, :class:`_RoomCheck` or None)."""
     from carve.carving import carve
+    from sim.path import preload_mitsuba
 
     s, payload = job.settings, job.payload
+    # the final check is a path render: Mitsuba loads while the depth loop waits on its rays
+    preload_mitsuba()
 
     def do(placement, **more):
         # a conditioned carve is confirmed on path renders of every view below: the decoding of
