@@ -20,7 +20,9 @@ def test_the_newest_llvm_of_a_usable_major_version_is_found(tmp_path, monkeypatc
 
 def test_llvm_older_than_the_minimum_is_never_used(tmp_path, monkeypatch):
     monkeypatch.setattr(path, "LLVM_GLOBS", _libraries(tmp_path, ["libLLVM-14.so", "libLLVM-15.so.1"]))
-    monkeypatch.delenv("DRJIT_LIBLLVM_PATH", raising=False)
+    # empty (unset for mitsuba_variant, which sets it) and put back after: a bare delenv of an
+    # unset variable records nothing, and the fake library would stay for later renders
+    monkeypatch.setenv("DRJIT_LIBLLVM_PATH", "")
     monkeypatch.delenv("SHADOWQR_MITSUBA_VARIANT", raising=False)
     assert path._llvm_library() is None
     assert path.mitsuba_variant() == path.MITSUBA_VARIANT == "scalar_rgb"
@@ -28,7 +30,9 @@ def test_llvm_older_than_the_minimum_is_never_used(tmp_path, monkeypatch):
 
 def test_a_found_llvm_selects_the_llvm_variant_and_tells_drjit_where_it_is(tmp_path, monkeypatch):
     monkeypatch.setattr(path, "LLVM_GLOBS", _libraries(tmp_path, ["libLLVM-19.so"]))
-    monkeypatch.delenv("DRJIT_LIBLLVM_PATH", raising=False)
+    # empty (unset for mitsuba_variant, which sets it) and put back after: a bare delenv of an
+    # unset variable records nothing, and the fake library would stay for later renders
+    monkeypatch.setenv("DRJIT_LIBLLVM_PATH", "")
     monkeypatch.delenv("SHADOWQR_MITSUBA_VARIANT", raising=False)
     assert path.mitsuba_variant() == path.LLVM_VARIANT
     assert os.environ["DRJIT_LIBLLVM_PATH"] == str(tmp_path / "libLLVM-19.so")
