@@ -167,8 +167,14 @@ class NeighbourhoodModel:
 
     @property
     def kernel(self) -> np.ndarray:
-        """(5, 5) float: the neighbour weights, zero centre."""
-        return _neighbour_kernel(self.edge, self.corner, self.far)
+        """(5, 5) float: the neighbour weights, zero centre (built once: module optimization
+        asks for it 3,000 times; read-only)."""
+        kernel = self.__dict__.get("_kernel")
+        if kernel is None:
+            kernel = _neighbour_kernel(self.edge, self.corner, self.far)
+            kernel.setflags(write=False)
+            object.__setattr__(self, "_kernel", kernel)
+        return kernel
 
     def __call__(self, matrix: np.ndarray) -> np.ndarray:
         """(h, w) float intensities of the modules of ``matrix`` ((h, w) bool, True black)."""
@@ -696,13 +702,14 @@ class _GreedyFlips:
         """Flip ``mods`` ((k, 2) rows, cols): change of the sum of ratios, new inner intensities."""
         b, radius, h, w = self.b, self.radius, self.h, self.w
         rs, cs = mods[:, 0], mods[:, 1]
-        r0, r1 = max(rs.min() - 2 * radius, 0), min(rs.max() + 2 * radius + 1, h)
-        c0, c1 = max(cs.min() - 2 * radius, 0), min(cs.max() + 2 * radius + 1, w)
+        r_lo, r_hi, c_lo, c_hi = int(rs.min()), int(rs.max()), int(cs.min()), int(cs.max())
+        r0, r1 = max(r_lo - 2 * radius, 0), min(r_hi + 2 * radius + 1, h)
+        c0, c1 = max(c_lo - 2 * radius, 0), min(c_hi + 2 * radius + 1, w)
         win = b[r0:r1, c0:c1].copy()
         win[rs - r0, cs - c0] = False
         vals = _model_values(self.model, win)
-        i0, i1 = max(rs.min() - radius, 0), min(rs.max() + radius + 1, h)
-        j0, j1 = max(cs.min() - radius, 0), min(cs.max() + radius + 1, w)
+        i0, i1 = max(r_lo - radius, 0), min(r_hi + radius + 1, h)
+        j0, j1 = max(c_lo - radius, 0), min(c_hi + radius + 1, w)
         new = vals[i0 - r0 : i1 - r0, j0 - c0 : j1 - c0]
         blk_new = win[i0 - r0 : i1 - r0, j0 - c0 : j1 - c0]
         blk_old = b[i0:i1, j0:j1]
