@@ -309,10 +309,7 @@ def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int
     k_bounce = n_rays if bounce_paths is None else min(n_rays, int(bounce_paths))
     k_lamp = k_bounce if lamp_paths is None else min(k_bounce, int(lamp_paths))
 
-    # per face f: rows 2f and 2f+1 hold n and -n, n the unit normal as stored
     normals32 = engine.face_normals.astype(np.float32)
-    sided = np.empty((2 * engine.n_faces, 3), dtype=np.float32)
-    sided[0::2], sided[1::2] = normals32, -normals32
     offset = np.float32(engine.offset)  # hit points lie on the mesh: one offset fits all
 
     def task(s: slice) -> tuple[np.ndarray, np.ndarray]:
@@ -349,8 +346,8 @@ def _trace(mesh, pts, nrm, albedo: float, depth_max: int, n_rays: int, seed: int
             if len(live) == 0:
                 break
             # two-sided: leave on the side the ray came from
-            back = np.einsum("ij,ij->i", np.take(normals32, tri, axis=0), dirs) > 0.0
-            normal = np.take(sided, 2 * tri + back, axis=0)
+            normal = np.take(normals32, tri, axis=0)
+            np.negative(normal, out=normal, where=(np.einsum("ij,ij->i", normal, dirs) > 0.0)[:, None])
             pos += offset * normal
             if m:
                 # each lamp's direct light on this vertex, reflected towards the point: one
