@@ -58,7 +58,7 @@ from carve.surface import (
 from sim.checks import as_direction, check_positive_int, check_seed
 from sim.errors import PlacementError
 from sim.irradiance import ambient_occlusion
-from sim.rays import engine_for
+from sim.rays import engine_for, parallel_map
 
 __all__ = [
     "DEFAULT_CANDIDATES",
@@ -143,6 +143,10 @@ DEPTH_TIE_MM = 0.5
 SIDE_DEG = 10.0
 #: Candidates screened per batch of rays (bounds memory: ~1,700 rays each for Version 4).
 _BATCH = 256
+#: ... and at least as many batches as ray threads where each keeps this many candidates: the
+#: batches are screened side by side, each tracing on its own thread, so that one batch's
+#: array work runs while another's rays are traced (the bench's bunny: 1.4 -> 1.1 s a search).
+_MIN_BATCH = 16
 
 # refusal reasons of the screen, in the order project_grid checks them
 _MISS, _HIDDEN, _BACK, _JUMP, _STEEP, _THIN = (
@@ -426,9 +430,14 @@ def _repair_shift(hit: np.ndarray, depth: np.ndarray, cos: np.ndarray, gx: np.nd
 
 
 def _screen_all(engine, hull, points, dirs, up, **kw) -> _Screened:
-    """:func:`_screen` in batches of :data:`_BATCH` candidates."""
-    parts = [_screen(engine, hull, points[i:i + _BATCH], dirs[i:i + _BATCH], up, **kw)
-             for i in range(0, len(points), _BATCH)]
+    """:func:`_screen` in batches of at most :data:`_BATCH` candidates (of similar size, as many
+    as the ray threads where :data:`_MIN_BATCH` fill each), screened side by side on the ray
+    engine's threads; a candidate's screen is its own, however the batches fall."""
+    n = len(points)
+    count = max(-(-n // _BATCH), min(engine.threads, n // _MIN_BATCH))
+    edges = np.linspace(0, n, count + 1).astype(np.int64)
+    batches = [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    parts = parallel_map(lambda b: _screen(engine, hull, points[b], dirs[b], up, **kw), batches, engine.threads)
     if not parts:
         empty = np.zeros(0)
         return _Screened(np.zeros(0, bool), np.zeros(0, object), empty, empty, empty, np.zeros((0, 3)),
