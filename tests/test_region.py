@@ -172,6 +172,30 @@ def test_screen_accepts_what_the_full_check_accepts(bunny):
     assert screened.ok[0]
 
 
+def test_a_candidates_screen_does_not_depend_on_its_batch(bunny, monkeypatch):
+    import carve.region as region
+
+    # the centre-ray region (it passes) turned a little every way, and random faces (most fail)
+    p5 = _centre_ray_placement(bunny, 5)
+    tilts = np.random.default_rng(3).normal(scale=0.15, size=(30, 3))
+    turned = np.asarray(p5.direction) + tilts
+    faces = np.random.default_rng(4).choice(len(bunny.faces), 30, replace=False)
+    points = np.vstack([np.repeat([p5.point], 30, axis=0), bunny.triangles_center[faces]])
+    dirs = np.vstack([turned / np.linalg.norm(turned, axis=1, keepdims=True), -bunny.face_normals[faces]])
+    kw = dict(modules=BUNNY_MODULES, module_size=BUNNY_MODULE_MM, quiet_zone=p5.quiet_zone, screen_samples=1,
+              jump_limit=2.0 * BUNNY_MODULE_MM * p5.samples, max_stretch=MAX_STRETCH, min_wall=MIN_WALL_MM,
+              min_depth=MIN_USEFUL_DEPTH_MM)
+    engine, hull = engine_for(bunny), np.asarray(bunny.vertices)
+    monkeypatch.setattr(region, "_MIN_BATCH", 1000)  # one batch
+    whole = region._screen_all(engine, hull, points, dirs, None, **kw)
+    monkeypatch.setattr(region, "_MIN_BATCH", 1)
+    monkeypatch.setattr(region, "_BATCH", 7)  # nine batches, side by side
+    split = region._screen_all(engine, hull, points, dirs, None, **kw)
+    assert whole.ok.any() and not whole.ok.all()
+    for field in region._Screened.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(split, field), getattr(whole, field), err_msg=field)
+
+
 def test_cli_without_at_names_the_region(plate_with_ball, tmp_path, capsys):
     mesh_path = tmp_path / "plate.stl"
     plate_with_ball.export(mesh_path)
