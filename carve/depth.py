@@ -522,9 +522,12 @@ def illumination_for(placement, lightings, blur_modules: float = CAMERA_BLUR_MOD
     return Illumination(lightings=lightings, directions=dirs, lamp_index=tuple(index), blur_modules=float(blur_modules))
 
 
-def _hit_samples(carved: trimesh.Trimesh, surface: SurfaceSamples):
-    """Points (N, 3) where the sample rays along ``d`` meet ``carved`` and normals facing back."""
+def _hit_samples(carved: trimesh.Trimesh, surface: SurfaceSamples, which: np.ndarray | None = None):
+    """Points (N, 3) where the sample rays along ``d`` meet ``carved`` and normals facing back;
+    with ``which`` (indices into the flattened samples), those samples' only."""
     origins, d = _sample_origins(surface, carved)
+    if which is not None:
+        origins = origins[which]
     hits = engine_for(carved).first_hit(origins, np.broadcast_to(d, origins.shape))
     if not hits.hit.all():
         raise PlacementError(
@@ -564,29 +567,31 @@ def simulate_irradiance(
     lamps : (m, n, n, s, s) float
     """
     n, s = surface.modules, surface.samples
-    points, normals = _hit_samples(carved, surface)
+    count = n * n * s * s
     dirs = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
-    sky = np.full(len(points), np.nan)
-    lamps = np.full((len(dirs), len(points)), np.nan)
+    sky = np.full(count, np.nan)
+    lamps = np.full((len(dirs), count), np.nan)
     if known is not None:
         sky, lamps = (np.array(a, dtype=np.float64) for a in known)
-        if sky.size != len(points) or lamps.size != len(dirs) * len(points):
+        if sky.size != count or lamps.size != len(dirs) * count:
             raise InputError(f"known irradiance must be ({n}, {n}, {s}, {s}) and ({len(dirs)}, {n}, {n}, {s}, {s}), "
                              f"got {sky.shape} and {lamps.shape}")
-        sky, lamps = sky.reshape(-1), lamps.reshape(len(dirs), len(points))
+        sky, lamps = sky.reshape(-1), lamps.reshape(len(dirs), count)
     todo = np.flatnonzero(~np.isfinite(sky))
+    # only the samples traced need their points (the others' carve around them is as it was)
+    points, normals = _hit_samples(carved, surface, todo) if len(todo) else (np.zeros((0, 3)), np.zeros((0, 3)))
     if len(dirs) == 0:
-        sky[todo] = _resolved_irradiance(carved, points[todo], normals[todo], material, n_rays=n_rays, seed=seed,
+        sky[todo] = _resolved_irradiance(carved, points, normals, material, n_rays=n_rays, seed=seed,
                                          point_ids=todo)
         return sky.reshape(n, n, s, s), np.zeros((0, n, n, s, s))
     if len(todo):
-        E, L = lamp_irradiance(carved, points[todo], normals[todo], dirs, albedo=material.albedo,
+        E, L = lamp_irradiance(carved, points, normals, dirs, albedo=material.albedo,
                                bounces=material.bounces, n_rays=n_rays, seed=seed,
                                bounce_rays=_fewer_paths(n_rays, BOUNCE_RAY_SHARE, MIN_BOUNCE_RAYS),
                                lamp_rays=_fewer_paths(n_rays, LAMP_RAY_SHARE, MIN_LAMP_RAYS),
                                roulette=LOOP_ROULETTE, point_ids=todo)
-        sky[todo] = _resolved_irradiance(carved, points[todo], normals[todo], material, n_rays=n_rays, seed=seed,
-                                         estimate=E, point_ids=todo)
+        sky[todo] = _resolved_irradiance(carved, points, normals, material, n_rays=n_rays, seed=seed, estimate=E,
+                                         point_ids=todo)
         lamps[:, todo] = L
     return sky.reshape(n, n, s, s), lamps.reshape(len(dirs), n, n, s, s)
 

@@ -12,6 +12,7 @@ report. :func:`check_closed` names what keeps a mesh in memory from being a clos
 
 from __future__ import annotations
 
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -262,18 +263,30 @@ def manifold_or_none(vertices: np.ndarray, faces: np.ndarray):
     return m
 
 
+# the last mesh converted: (a weak reference to it, its content hash, its Manifold)
+_LAST_MANIFOLD: list = []
+
+
 def to_manifold(mesh: trimesh.Trimesh):
     """Convert a closed trimesh to a ``manifold3d.Manifold`` (float64 vertices, Mesh64).
+
+    The last mesh's is kept while that mesh lives and its content (trimesh's hash) stays the
+    same: the depth loop cuts one mesh every iteration (a Manifold is never changed in place;
+    its operations make new ones).
 
     Raises MeshError when manifold3d refuses the mesh (open or non-manifold), whichever way
     its version refuses (:func:`manifold_or_none`).
     """
+    state = hash(mesh)
+    if _LAST_MANIFOLD and _LAST_MANIFOLD[0]() is mesh and _LAST_MANIFOLD[1] == state:
+        return _LAST_MANIFOLD[2]
     m = manifold_or_none(mesh.vertices, mesh.faces)
     if m is None:
         raise MeshError(
             "the mesh is not a closed manifold (NotManifold); repair it (close holes, "
             "remove self-intersections) before carving"
         )
+    _LAST_MANIFOLD[:] = [weakref.ref(mesh), state, m]
     return m
 
 
