@@ -410,14 +410,19 @@ def _carve_confirmed(mesh, placement, job: CarveJob, bar, timings: dict):
     from sim.path import preload_mitsuba
 
     s, payload = job.settings, job.payload
-    # the final check is a path render: Mitsuba loads while the depth loop waits on its rays
-    preload_mitsuba()
+
+    def stage(name: str) -> None:
+        bar.library_stage(name)
+        if name == "depths":
+            # the final check is a path render: Mitsuba loads while the depth loop waits on its
+            # rays (earlier it would hold up the stages that work in Python)
+            preload_mitsuba()
 
     def do(placement, **more):
         # a conditioned carve is confirmed on path renders of every view below: the decoding of
         # its predicted views would only be reported
         return carve(mesh, payload, placement, s, symbol=job.symbol, progress=bar.iteration,
-                     stage=bar.library_stage, predicted_views=job.conditions is None, **more)
+                     stage=stage, predicted_views=job.conditions is None, **more)
 
     result = do(placement)
     if result.conditions is None:
