@@ -145,7 +145,8 @@ SIDE_DEG = 10.0
 _BATCH = 256
 #: ... and at least as many batches as ray threads where each keeps this many candidates: the
 #: batches are screened side by side, each tracing on its own thread, so that one batch's
-#: array work runs while another's rays are traced (the bench's bunny: 1.4 -> 1.1 s a search).
+#: array work runs while another's rays are traced (the bench's bunny, Version 4: 1.45 -> 1.05 s
+#: a search).
 _MIN_BATCH = 16
 
 # refusal reasons of the screen, in the order project_grid checks them
@@ -582,7 +583,7 @@ def find_region(
     of the code's width :data:`POLISH_DIRECTIONS` ways and are screened and refined
     again. The best :data:`VERIFY_TOP` are finally projected with
     :func:`~carve.surface.project_grid` at ``samples``; the best accepted one wins (the
-    next ones are tried until one is accepted). About 3 s for a Version 4 code on the
+    next ones are tried until one is accepted). About 1 s for a Version 4 code on the
     150 mm bunny (7k faces) on two cores.
 
     Parameters

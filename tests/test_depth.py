@@ -291,3 +291,15 @@ def test_the_loop_keeps_a_mesh_with_its_connectors(plate_case, optimized, tmp_pa
     assert len(_pinches(optimized.depths))  # the symbol has diagonal contacts
     back = load_mesh(export_mesh(optimized.mesh, tmp_path / "carved.stl"))
     assert back.is_watertight and back.body_count == 1
+
+
+def test_the_samples_a_loop_traces_meet_the_mesh_where_all_of_them_do(plate_case, optimized):
+    from carve.depth import _hit_samples
+
+    _plate, surface, _matrix, _func = plate_case
+    carved = optimized.state.mesh
+    points, normals = _hit_samples(carved, surface)
+    which = np.flatnonzero(np.random.default_rng(5).random(len(points)) < 0.3)
+    some_points, some_normals = _hit_samples(carved, surface, which)
+    np.testing.assert_array_equal(some_points, points[which])
+    np.testing.assert_array_equal(some_normals, normals[which])
