@@ -263,8 +263,16 @@ def manifold_or_none(vertices: np.ndarray, faces: np.ndarray):
     return m
 
 
-# the last mesh converted: (a weak reference to it, its content hash, its Manifold)
-_LAST_MANIFOLD: list = []
+# the last mesh converted: one (weak reference to it, its content hash, its Manifold), replaced
+# whole (one assignment, so a thread never reads one mesh's reference with another's Manifold)
+# and dropped with its mesh
+_LAST_MANIFOLD: list = [None]
+
+
+def _forget_manifold(ref) -> None:
+    entry = _LAST_MANIFOLD[0]
+    if entry is not None and entry[0] is ref:
+        _LAST_MANIFOLD[0] = None
 
 
 def to_manifold(mesh: trimesh.Trimesh):
@@ -278,15 +286,16 @@ def to_manifold(mesh: trimesh.Trimesh):
     its version refuses (:func:`manifold_or_none`).
     """
     state = hash(mesh)
-    if _LAST_MANIFOLD and _LAST_MANIFOLD[0]() is mesh and _LAST_MANIFOLD[1] == state:
-        return _LAST_MANIFOLD[2]
+    entry = _LAST_MANIFOLD[0]
+    if entry is not None and entry[0]() is mesh and entry[1] == state:
+        return entry[2]
     m = manifold_or_none(mesh.vertices, mesh.faces)
     if m is None:
         raise MeshError(
             "the mesh is not a closed manifold (NotManifold); repair it (close holes, "
             "remove self-intersections) before carving"
         )
-    _LAST_MANIFOLD[:] = [weakref.ref(mesh), state, m]
+    _LAST_MANIFOLD[0] = (weakref.ref(mesh, _forget_manifold), state, m)
     return m
 
 

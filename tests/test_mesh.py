@@ -222,3 +222,19 @@ def test_a_mesh_in_metres_through_the_cli_says_scale_in_its_one_line(tmp_path, c
     line = _one_line(capsys.readouterr().err)
     assert "no region of this mesh" in line and "plate_m.stl is only 0.044 mm across" in line
     assert "--scale 1000" in line and not (tmp_path / "out").exists()
+
+
+def test_the_last_meshs_manifold_is_kept_while_it_lives_unchanged():
+    import gc
+
+    import carve.mesh as mesh_module
+
+    box = trimesh.creation.box(extents=(10.0, 10.0, 10.0))
+    first = mesh_module.to_manifold(box)
+    assert mesh_module.to_manifold(box) is first
+    box.vertices = box.vertices * 2.0  # a changed mesh is converted again
+    again = mesh_module.to_manifold(box)
+    assert again is not first and abs(again.volume() - 8000.0) < 1e-6
+    del box
+    gc.collect()
+    assert mesh_module._LAST_MANIFOLD[0] is None
