@@ -58,7 +58,7 @@ from carve.surface import (
 from sim.checks import as_direction, check_positive_int, check_seed
 from sim.errors import PlacementError
 from sim.irradiance import ambient_occlusion
-from sim.rays import engine_for, parallel_map
+from sim.rays import engine_for, even_slices, parallel_map
 
 __all__ = [
     "DEFAULT_CANDIDATES",
@@ -435,9 +435,7 @@ def _screen_all(engine, hull, points, dirs, up, **kw) -> _Screened:
     as the ray threads where :data:`_MIN_BATCH` fill each), screened side by side on the ray
     engine's threads; a candidate's screen is its own, however the batches fall."""
     n = len(points)
-    count = max(-(-n // _BATCH), min(engine.threads, n // _MIN_BATCH))
-    edges = np.linspace(0, n, count + 1).astype(np.int64)
-    batches = [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    batches = even_slices(n, max(-(-n // _BATCH), min(engine.threads, n // _MIN_BATCH)))
     parts = parallel_map(lambda b: _screen(engine, hull, points[b], dirs[b], up, **kw), batches, engine.threads)
     if not parts:
         empty = np.zeros(0)

@@ -39,7 +39,7 @@ import numpy as np
 
 from sim.errors import InputError
 from sim.hemisphere import cosine_directions, sphere_directions, tangent_frames
-from sim.rays import MIN_RAYS_PER_THREAD, RayEngine, engine_for, parallel_map
+from sim.rays import MIN_RAYS_PER_THREAD, RayEngine, engine_for, even_slices, parallel_map
 from sim.checks import as_points, as_unit_vectors, check_mesh, check_positive_int, check_seed
 
 __all__ = [
@@ -108,11 +108,7 @@ def _chunks(n_points: int, n_rays: int, threads: int = 1) -> list[slice]:
     """Work items of at most ``RAYS_PER_TASK`` first-level rays, of similar size, at least
     ``TASKS_PER_THREAD`` a thread where each still has ``MIN_RAYS_PER_THREAD`` rays."""
     parts = -(-n_points // max(1, RAYS_PER_TASK // n_rays))
-    parts = max(parts, min(TASKS_PER_THREAD * threads, n_points * n_rays // MIN_RAYS_PER_THREAD))
-    if parts <= 1:
-        return [slice(0, n_points)] if n_points else []
-    edges = np.linspace(0, n_points, parts + 1).astype(np.int64)
-    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    return even_slices(n_points, max(parts, min(TASKS_PER_THREAD * threads, n_points * n_rays // MIN_RAYS_PER_THREAD)))
 
 
 def _first_rays(engine: RayEngine, pts, nrm, local32):

@@ -37,6 +37,7 @@ __all__ = [
     "ray_offset",
     "engine_for",
     "default_threads",
+    "even_slices",
     "RayTally",
     "ray_tally",
 ]
@@ -125,11 +126,15 @@ def parallel_map(func: Callable, items: Sequence, threads: int | None = None) ->
     return list(_pool().map(func, items))
 
 
+def even_slices(n: int, parts: int) -> list[slice]:
+    """``range(n)`` in ``parts`` contiguous slices whose sizes differ by at most one (empty ones left out)."""
+    edges = np.linspace(0, n, max(1, int(parts)) + 1).astype(np.int64)
+    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
 def _slices(n: int, threads: int, min_per_thread: int = MIN_RAYS_PER_THREAD) -> list[slice]:
     """Split ``range(n)`` into at most ``threads`` contiguous slices of similar size."""
-    parts = int(max(1, min(threads, n // max(1, min_per_thread))))
-    edges = np.linspace(0, n, parts + 1).astype(np.int64)
-    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    return even_slices(n, int(max(1, min(threads, n // max(1, min_per_thread)))))
 
 
 def ray_offset(points, mesh=None) -> np.ndarray:
